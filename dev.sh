@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# One entry point that sets everything up, then runs fsi or the tests.
+#   ./dev.sh run [fsi run options]   run the default case (the paper's tall building)
+#   ./dev.sh test [pytest options]   run the test suite
+#   ./dev.sh fsi ARGS...             any fsi command in the project's environment
+# On a machine with nothing installed (Debian 12, as root) it installs FreeFEM
+# from Debian's packages and the Python package into .venv.
+set -euo pipefail
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+venv="${FSI_VENV:-$here/.venv}"
+python="${PYTHON:-python3}"
+
+say() { printf '[dev.sh] %s\n' "$*" >&2; }
+
+need_apt=()
+command -v FreeFem++ >/dev/null 2>&1 || need_apt+=(freefem++)
+dpkg -s libfreefem++ >/dev/null 2>&1 || need_apt+=(libfreefem++)
+# off-screen pictures: VTK renders through Mesa's EGL
+dpkg -s libegl1 >/dev/null 2>&1 || need_apt+=(libegl1)
+dpkg -s libgl1-mesa-dri >/dev/null 2>&1 || need_apt+=(libgl1-mesa-dri)
+if ((${#need_apt[@]})); then
+    if [[ $(id -u) -ne 0 ]]; then
+        say "missing Debian packages: ${need_apt[*]}; run as root or: sudo apt-get install -y ${need_apt[*]}"
+        exit 4
+    fi
+    say "installing ${need_apt[*]} from Debian's packages"
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get update -qq
+    apt-get install -y -qq --no-install-recommends "${need_apt[@]}" >/dev/null
+fi
+
+if [[ ! -x "$venv/bin/python" ]]; then
+    say "creating the virtual environment $venv"
+    "$python" -m venv "$venv"
+    "$venv/bin/python" -m pip install -q --upgrade pip
+fi
+# a normal (not editable) install, so templates and cases come as package data
+say "installing fsi into $venv"
+"$venv/bin/python" -m pip install -q "$here[test]" 2>&1 | grep -v "^\s*$" | grep -vi "is ignored" >&2 || true
+"$venv/bin/python" -c "import fsi_cli" || { say "the fsi package did not install"; exit 1; }
+
+cmd="${1:-run}"
+shift || true
+case "$cmd" in
+    run)  exec "$venv/bin/fsi" run "$@" ;;
+    test) cd "$here" && exec "$venv/bin/pytest" "$@" ;;
+    fsi)  exec "$venv/bin/fsi" "$@" ;;
+    *)    say "unknown command '$cmd' (use: run, test, fsi)"; exit 2 ;;
+esac

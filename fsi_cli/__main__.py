@@ -1,0 +1,3 @@
+from fsi_cli.cli import main
+
+main()

@@ -1,0 +1,350 @@
+"""The case file: schema, loading and validation.
+
+Every error names its key path (``fluid.boundary.left.x``) and the reason;
+loading either returns a fully validated :class:`Case` or raises
+:class:`~fsi_cli.errors.CaseError`. Nothing here touches the disk besides
+reading the case file.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import re
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PlainSerializer,
+    ValidationError,
+    ValidationInfo,
+    WrapValidator,
+    field_validator,
+    model_validator,
+)
+
+from . import formula as formula_mod
+from .errors import CaseError
+
+IDENTIFIER = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,63}$")
+SIDES = ("bottom", "right", "top", "left")
+# FreeFEM labels of square()/our box borders, side name -> label
+SIDE_LABELS = {"bottom": 1, "right": 2, "top": 3, "left": 4}
+MAX_TRIANGLES = 2_000_000
+
+
+def _to_formula(value: Any, handler, info: ValidationInfo) -> formula_mod.Formula:
+    if isinstance(value, formula_mod.Formula):
+        return value
+    constants = (info.context or {}).get("constants", {})
+    try:
+        return formula_mod.parse(value, constants)
+    except formula_mod.FormulaError as exc:
+        raise ValueError(f"invalid formula {value!r}: {exc}") from None
+
+
+FormulaField = Annotated[
+    formula_mod.Formula,
+    WrapValidator(_to_formula),
+    PlainSerializer(lambda f: f.source, return_type=str),
+]
+Side = Literal["bottom", "right", "top", "left"]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", arbitrary_types_allowed=True)
+
+
+class Box(Strict):
+    """An axis-aligned rectangle with a target mesh size."""
+
+    origin: tuple[Finite, Finite]
+    size: tuple[Positive, Positive]
+    mesh_size: Positive = Field(description="target edge length (m)")
+
+    def segments(self) -> tuple[int, int]:
+        """Boundary segments along x and y for the target mesh size."""
+        return tuple(max(1, round(length / self.mesh_size)) for length in self.size)
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        (x0, y0), (lx, ly) = self.origin, self.size
+        return x0, x0 + lx, y0, y0 + ly
+
+    def estimated_triangles(self) -> int:
+        # unstructured Delaunay mesh of equilateral-ish triangles of side h
+        area = self.size[0] * self.size[1]
+        return int(math.ceil(area / (math.sqrt(3) / 4 * self.mesh_size**2)))
+
+
+class StructureBox(Box):
+    clamped: list[Side] = Field(default_factory=lambda: ["bottom"], min_length=1)
+
+    def divisions(self) -> tuple[int, int]:
+        return self.segments()
+
+    def estimated_triangles(self) -> int:
+        nx, ny = self.divisions()
+        return 2 * nx * ny
+
+
+class Geometry(Strict):
+    fluid: Box
+    structure: StructureBox
+
+
+class BoundaryCondition(Strict):
+    type: Literal["velocity", "no_slip", "outflow"]
+    x: FormulaField | None = None
+    y: FormulaField | None = None
+
+    @model_validator(mode="after")
+    def _components(self):
+        if self.type == "velocity":
+            missing = [c for c in ("x", "y") if getattr(self, c) is None]
+            if missing:
+                raise ValueError(f"a velocity condition needs both components x and y (missing: {', '.join(missing)})")
+        elif self.x is not None or self.y is not None:
+            raise ValueError(f"a {self.type!r} condition takes no x or y")
+        return self
+
+
+class Fluid(Strict):
+    viscosity: Positive
+    density: Positive
+    weight: Literal["hydrostatic", "body"] = "hydrostatic"
+    hydrostatic_reference_y: Finite | None = None
+    boundary: dict[Side, BoundaryCondition]
+
+    @field_validator("boundary")
+    @classmethod
+    def _all_sides(cls, value):
+        missing = [s for s in SIDES if s not in value]
+        if missing:
+            raise ValueError(f"every side of the fluid box needs a condition (missing: {', '.join(missing)})")
+        return value
+
+
+class Structure(Strict):
+    young_modulus: Positive
+    poisson_ratio: Annotated[float, Field(ge=0, lt=0.5)]
+    density: Positive
+    model: Literal["plane_strain", "plane_stress"] = "plane_strain"
+
+    def lame(self) -> tuple[float, float]:
+        e, nu = self.young_modulus, self.poisson_ratio
+        lam = e * nu / ((1 + nu) * (1 - 2 * nu))
+        mu = e / (2 * (1 + nu))
+        if self.model == "plane_stress":
+            lam = 2 * lam * mu / (lam + 2 * mu)
+        return lam, mu
+
+
+class Penalization(Strict):
+    epsilon: Positive
+
+
+class Displacement(Strict):
+    x: FormulaField = Field(default_factory=lambda: formula_mod.parse("0"))
+    y: FormulaField = Field(default_factory=lambda: formula_mod.parse("0"))
+
+
+class Coupling(Strict):
+    tolerance: Positive
+    max_iterations: Annotated[int, Field(ge=1, le=10_000)] = 50
+    initial_displacement: Displacement = Field(default_factory=Displacement)
+
+
+class Output(Strict):
+    folder: str | None = Field(default=None, min_length=1)
+    vtk_every_iteration: bool = True
+    pictures: bool = True
+    magnification: Positive = 50.0
+
+
+class Run(Strict):
+    step_timeout: Positive = 600.0
+    solver: Literal["mumps", "umfpack"] = "mumps"
+
+
+class CaseInfo(Strict):
+    name: str
+    title: str = ""
+    reference: Literal["paper-section-8"] | None = None
+
+    @field_validator("name")
+    @classmethod
+    def _safe_name(cls, value):
+        if not IDENTIFIER.match(value):
+            raise ValueError("must start with a letter and hold only letters, digits and _ (at most 64)")
+        return value
+
+
+class Case(Strict):
+    case: CaseInfo
+    constants: dict[str, Finite] = Field(default_factory=dict)
+    gravity: tuple[Finite, Finite] = (0.0, -9.81)
+    geometry: Geometry
+    fluid: Fluid
+    structure: Structure
+    penalization: Penalization
+    coupling: Coupling
+    output: Output = Field(default_factory=Output)
+    run: Run = Field(default_factory=Run)
+
+    @field_validator("constants")
+    @classmethod
+    def _constant_names(cls, value):
+        for name in value:
+            if not IDENTIFIER.match(name) or name in formula_mod.VARIABLES or name in formula_mod.FUNCTIONS:
+                raise ValueError(f"constant name {name!r} must be an identifier other than x, y and function names")
+        return value
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def name(self) -> str:
+        return self.case.name
+
+    def output_folder(self) -> Path:
+        return Path(self.output.folder or f"fsi-results/{self.name}")
+
+    def hydrostatic_reference_y(self) -> float:
+        ref = self.fluid.hydrostatic_reference_y
+        return self.geometry.fluid.origin[1] if ref is None else ref
+
+    def warnings(self) -> list[str]:
+        out = []
+        has_outflow = any(bc.type == "outflow" for bc in self.fluid.boundary.values())
+        if self.fluid.weight == "body" and has_outflow and any(self.gravity):
+            out.append(
+                "fluid.weight: 'body' with a stress-free outflow drives a spurious gravity current "
+                "(the outflow cannot hold a hydrostatic column); 'hydrostatic' absorbs the weight into the pressure"
+            )
+        return out
+
+
+def _check_geometry(case: Case) -> None:
+    fx0, fx1, fy0, fy1 = case.geometry.fluid.bounds
+    sx0, sx1, sy0, sy1 = case.geometry.structure.bounds
+    tol = 1e-9 * max(abs(fx1 - fx0), abs(fy1 - fy0))
+    if sx0 < fx0 - tol or sx1 > fx1 + tol or sy0 < fy0 - tol or sy1 > fy1 + tol:
+        raise CaseError(
+            "geometry.structure",
+            f"the structure [{sx0:g},{sx1:g}]x[{sy0:g},{sy1:g}] is not inside the fluid box "
+            f"[{fx0:g},{fx1:g}]x[{fy0:g},{fy1:g}]",
+        )
+    for key, box in (("geometry.fluid", case.geometry.fluid), ("geometry.structure", case.geometry.structure)):
+        if box.mesh_size > min(box.size):
+            raise CaseError(f"{key}.mesh_size", f"{box.mesh_size:g} is larger than the box's smaller side {min(box.size):g}")
+    if len(set(case.geometry.structure.clamped)) != len(case.geometry.structure.clamped):
+        raise CaseError("geometry.structure.clamped", "a side is listed twice")
+
+
+def check_size(case: Case, force: bool = False) -> None:
+    """Refuse meshes too fine for this machine unless forced."""
+    for key, box in (("geometry.fluid", case.geometry.fluid), ("geometry.structure", case.geometry.structure)):
+        n = box.estimated_triangles()
+        if n > MAX_TRIANGLES and not force:
+            raise CaseError(
+                f"{key}.mesh_size",
+                f"about {n:,} triangles (limit {MAX_TRIANGLES:,}); use --force to run it anyway",
+            )
+
+
+# ---------------------------------------------------------------------- errors
+def _known_fields(loc: tuple) -> list[str]:
+    model: Any = Case
+    for part in loc[:-1]:
+        if isinstance(model, type) and issubclass(model, BaseModel):
+            field = model.model_fields.get(part)
+            if field is None:
+                return []
+            model = field.annotation
+        elif isinstance(part, str) and part in SIDES:
+            model = BoundaryCondition
+        else:
+            return []
+        # unwrap Optional[...] / dict[..., Model]
+        args = getattr(model, "__args__", ())
+        for arg in args:
+            if isinstance(arg, type) and issubclass(arg, BaseModel):
+                model = arg
+    if isinstance(model, type) and issubclass(model, BaseModel):
+        return list(model.model_fields)
+    return []
+
+
+def _describe(error: dict) -> tuple[str, str]:
+    loc = tuple(p for p in error["loc"] if p not in ("function-wrap[_to_formula()]",))
+    key = ".".join(str(p) for p in loc)
+    kind = error["type"]
+    if kind == "extra_forbidden":
+        known = _known_fields(loc)
+        close = difflib.get_close_matches(str(loc[-1]), known, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else (f" (known keys: {', '.join(known)})" if known else "")
+        return key, f"unknown key{hint}"
+    if kind == "missing":
+        return key, "required key is missing"
+    message = error["msg"]
+    message = message.removeprefix("Value error, ")
+    if "input" in error and kind not in ("value_error",) and not isinstance(error["input"], dict):
+        message += f" (got {error['input']!r})"
+    return key, message
+
+
+def validate(data: dict, source: str | None = None) -> Case:
+    """Validate a parsed TOML document (a dict) into a Case."""
+    constants = data.get("constants", {}) if isinstance(data, dict) else {}
+    if not isinstance(constants, dict):
+        constants = {}
+    constants = {k: v for k, v in constants.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+    try:
+        case = Case.model_validate(data, context={"constants": constants})
+    except ValidationError as exc:
+        errors = exc.errors()
+        key, reason = _describe(errors[0])
+        if len(errors) > 1:
+            reason += f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})"
+        raise CaseError(key, reason, source) from None
+    try:
+        _check_geometry(case)
+    except CaseError as exc:
+        raise CaseError(exc.key, exc.reason, source) from None
+    return case
+
+
+def parse_toml(text: str, source: str | None = None) -> dict:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise CaseError("", f"TOML syntax error: {exc}", source) from None
+
+
+def load(path: str | Path) -> Case:
+    """Read and validate a case file."""
+    path = Path(path)
+    if not path.is_file():
+        raise CaseError("", f"case file not found: {path}")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CaseError("", f"cannot read case file {path}: {exc}") from None
+    return validate(parse_toml(text, str(path)), str(path))
+
+
+def with_overrides(case: Case, **changes: Any) -> Case:
+    """A copy of the case with dotted-key changes, validated again (e.g. penalization.epsilon=1e-4)."""
+    data = case.model_dump(mode="json")
+    for dotted, value in changes.items():
+        node = data
+        parts = dotted.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    return validate(data)

@@ -1,0 +1,45 @@
+"""Typed errors of the core. The CLI maps each to its exit code."""
+
+EXIT_OK = 0
+EXIT_BAD_INPUT = 2
+EXIT_NOT_CONVERGED = 3
+EXIT_FREEFEM = 4
+
+
+class FsiError(Exception):
+    """Base class: every error the core raises on purpose."""
+
+    exit_code = 1
+
+
+class CaseError(FsiError):
+    """The case file or a command-line argument is invalid (nothing was written)."""
+
+    exit_code = EXIT_BAD_INPUT
+
+    def __init__(self, key: str, reason: str, source: str | None = None):
+        self.key = key
+        self.reason = reason
+        self.source = source
+        where = f"{source}: " if source else ""
+        super().__init__(f"{where}{key}: {reason}" if key else f"{where}{reason}")
+
+
+class FreeFemError(FsiError):
+    """FreeFem++ is missing, its plugins are missing, or a step failed."""
+
+    exit_code = EXIT_FREEFEM
+
+    def __init__(self, message: str, log_file=None, log_tail: str = ""):
+        self.log_file = log_file
+        self.log_tail = log_tail
+        text = message
+        if log_file is not None:
+            text += f" (log: {log_file})"
+        if log_tail:
+            text += "\n--- last lines of the log ---\n" + log_tail
+        super().__init__(text)
+
+
+class FieldFileError(FreeFemError):
+    """A field file written by FreeFem++ is missing, truncated or malformed."""

@@ -1,0 +1,192 @@
+"""Field files exchanged with FreeFem++, read and written with numpy.
+
+Formats (all text, written by FreeFEM's ``<<`` or by :func:`write_array`):
+
+* array file: ``n`` then ``n`` numbers (FreeFEM's ``f << u[]``);
+* named-array file: repeated ``name`` / ``n`` / ``n numbers`` blocks;
+* scalars file: one ``name value`` pair per line;
+* FreeFEM mesh (``savemesh``): ``nv nt nbe``, then ``nv`` lines ``x y label``,
+  ``nt`` lines ``i j k label`` (1-based), ``nbe`` lines ``i j label``.
+
+Every reader checks counts and finiteness and raises FieldFileError naming
+the file, so a truncated or garbled file never passes as data.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import FieldFileError
+
+
+@dataclass(frozen=True)
+class TriMesh:
+    points: np.ndarray          # (nv, 2)
+    triangles: np.ndarray       # (nt, 3), 0-based
+    triangle_labels: np.ndarray  # (nt,)
+    edges: np.ndarray           # (nbe, 2), 0-based boundary edges
+    edge_labels: np.ndarray     # (nbe,)
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.points)
+
+    @property
+    def n_triangles(self) -> int:
+        return len(self.triangles)
+
+    def areas(self) -> np.ndarray:
+        a, b, c = (self.points[self.triangles[:, i]] for i in range(3))
+        return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+
+
+def _read_text(path: Path) -> str:
+    path = Path(path)
+    if not path.is_file():
+        raise FieldFileError(f"field file missing: {path}")
+    try:
+        return path.read_text(encoding="ascii")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise FieldFileError(f"field file unreadable: {path}: {exc}") from None
+
+
+def _numbers(tokens: list[str], path: Path) -> np.ndarray:
+    try:
+        values = np.array(tokens, dtype=float)
+    except ValueError:
+        bad = next(t for t in tokens if not _is_number(t))
+        raise FieldFileError(f"field file {path}: not a number: {bad!r}") from None
+    if not np.all(np.isfinite(values)):
+        raise FieldFileError(f"field file {path}: holds NaN or infinite values")
+    return values
+
+
+def _is_number(token: str) -> bool:
+    try:
+        float(token)
+        return True
+    except ValueError:
+        return False
+
+
+def _count(token: str, path: Path) -> int:
+    try:
+        n = int(token)
+    except ValueError:
+        raise FieldFileError(f"field file {path}: expected an array length, found {token!r}") from None
+    if n < 0:
+        raise FieldFileError(f"field file {path}: negative array length {n}")
+    return n
+
+
+def read_array(path: Path, expected: int | None = None) -> np.ndarray:
+    path = Path(path)
+    tokens = _read_text(path).split()
+    if not tokens:
+        raise FieldFileError(f"field file {path}: empty")
+    n = _count(tokens[0], path)
+    if len(tokens) - 1 != n:
+        raise FieldFileError(f"field file {path}: header says {n} values, found {len(tokens) - 1} (truncated?)")
+    if expected is not None and n != expected:
+        raise FieldFileError(f"field file {path}: {n} values, expected {expected}")
+    return _numbers(tokens[1:], path)
+
+
+def read_named_arrays(path: Path) -> dict[str, np.ndarray]:
+    path = Path(path)
+    tokens = _read_text(path).split()
+    out: dict[str, np.ndarray] = {}
+    i = 0
+    while i < len(tokens):
+        name = tokens[i]
+        if _is_number(name) or i + 1 >= len(tokens):
+            raise FieldFileError(f"field file {path}: expected a field name at token {i + 1}, found {name!r}")
+        n = _count(tokens[i + 1], path)
+        block = tokens[i + 2 : i + 2 + n]
+        if len(block) != n:
+            raise FieldFileError(f"field file {path}: field {name!r} has {len(block)} of {n} values (truncated?)")
+        out[name] = _numbers(block, path)
+        i += 2 + n
+    if not out:
+        raise FieldFileError(f"field file {path}: empty")
+    return out
+
+
+def read_scalars(path: Path) -> dict[str, float]:
+    path = Path(path)
+    out = {}
+    for lineno, line in enumerate(_read_text(path).splitlines(), 1):
+        if not line.strip():
+            continue
+        parts = line.split()
+        if len(parts) != 2 or not _is_number(parts[1]):
+            raise FieldFileError(f"scalars file {path}: line {lineno} is not 'name value': {line!r}")
+        out[parts[0]] = float(parts[1])
+    if not out:
+        raise FieldFileError(f"scalars file {path}: empty")
+    for name, value in out.items():
+        if not np.isfinite(value):
+            raise FieldFileError(f"scalars file {path}: {name} is {value}")
+    return out
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write to a temporary name and rename, so a killed run never leaves half a file."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(path)
+
+
+def format_array(values: np.ndarray) -> str:
+    values = np.asarray(values, dtype=float).ravel()
+    if not np.all(np.isfinite(values)):
+        raise ValueError("refusing to write NaN or infinite values to a field file")
+    body = "\n".join(repr(float(v)) for v in values)
+    return f"{len(values)}\n{body}\n"
+
+
+def write_array(path: Path, values: np.ndarray) -> None:
+    """Write an array in the format FreeFEM's ``f >> u[]`` reads."""
+    atomic_write_text(path, format_array(values))
+
+
+def read_mesh(path: Path) -> TriMesh:
+    path = Path(path)
+    tokens = _read_text(path).split()
+    if len(tokens) < 3:
+        raise FieldFileError(f"mesh file {path}: no header")
+    nv, nt, nbe = (_count(t, path) for t in tokens[:3])
+    need = 3 + 3 * nv + 4 * nt + 3 * nbe
+    if len(tokens) != need:
+        raise FieldFileError(f"mesh file {path}: expected {need} numbers for {nv} vertices, {nt} triangles, {nbe} edges; found {len(tokens)}")
+    values = _numbers(tokens[3:], path)
+    pos = 0
+    vert = values[pos : pos + 3 * nv].reshape(nv, 3)
+    pos += 3 * nv
+    tri = values[pos : pos + 4 * nt].reshape(nt, 4)
+    pos += 4 * nt
+    edg = values[pos : pos + 3 * nbe].reshape(nbe, 3)
+    triangles = tri[:, :3].astype(np.int64) - 1
+    edges = edg[:, :2].astype(np.int64) - 1
+    if nt and (triangles.min() < 0 or triangles.max() >= nv):
+        raise FieldFileError(f"mesh file {path}: a triangle refers to a vertex that does not exist")
+    return TriMesh(
+        points=vert[:, :2].copy(),
+        triangles=triangles,
+        triangle_labels=tri[:, 3].astype(np.int64),
+        edges=edges,
+        edge_labels=edg[:, 2].astype(np.int64),
+    )
+
+
+def split_vector(interleaved: np.ndarray) -> np.ndarray:
+    """FreeFEM's [P1, P1] array (ux0, uy0, ux1, uy1, ...) as an (n, 2) array."""
+    interleaved = np.asarray(interleaved, dtype=float)
+    if interleaved.size % 2:
+        raise FieldFileError(f"a 2-component P1 field has an odd length {interleaved.size}")
+    return interleaved.reshape(-1, 2)

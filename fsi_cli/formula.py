@@ -1,0 +1,251 @@
+"""Formulas from case files: a small grammar, parsed here, never passed through.
+
+A case file is untrusted and FreeFEM's language can run shell commands, so a
+formula is tokenized and parsed into a tree, and only that tree is written
+back out as FreeFEM code. Grammar::
+
+    expr   := term (("+" | "-") term)*
+    term   := unary (("*" | "/") unary)*
+    unary  := ("+" | "-") unary | power
+    power  := atom ("^" unary)?            (right-associative, -x^2 = -(x^2))
+    atom   := number | "x" | "y" | constant | func "(" expr ("," expr)* ")"
+              | "(" expr ")"
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+
+# name -> number of arguments
+FUNCTIONS: dict[str, int] = {
+    "sin": 1, "cos": 1, "tan": 1, "exp": 1, "log": 1, "sqrt": 1, "abs": 1,
+    "tanh": 1, "pow": 2, "min": 2, "max": 2, "atan2": 2,
+}
+VARIABLES = ("x", "y")
+MAX_LENGTH = 2000
+
+_TOKEN = re.compile(
+    r"\s*(?:(?P<num>(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)|(?P<name>[A-Za-z_][A-Za-z0-9_]*)|(?P<op>[-+*/^(),]))"
+)
+
+
+class FormulaError(ValueError):
+    """The text is not a formula of the grammar; the message says where."""
+
+
+@dataclass(frozen=True)
+class Num:
+    value: float
+
+
+@dataclass(frozen=True)
+class Var:
+    name: str
+
+
+@dataclass(frozen=True)
+class Unary:
+    op: str
+    arg: object
+
+
+@dataclass(frozen=True)
+class Binary:
+    op: str
+    left: object
+    right: object
+
+
+@dataclass(frozen=True)
+class Call:
+    func: str
+    args: tuple
+
+
+def _tokenize(text: str) -> list[tuple[str, str, int]]:
+    tokens, pos = [], 0
+    text = text.rstrip()
+    while pos < len(text):
+        m = _TOKEN.match(text, pos)
+        if not m or m.end() == pos:
+            bad = text[pos:].lstrip()[:1]
+            col = len(text) - len(text[pos:].lstrip()) + 1
+            raise FormulaError(f"unexpected character {bad!r} at column {col}")
+        kind = m.lastgroup
+        tokens.append((kind, m.group(kind), m.start(kind) + 1))
+        pos = m.end()
+    return tokens
+
+
+class _Parser:
+    def __init__(self, text: str, constants: dict[str, float]):
+        self.tokens = _tokenize(text)
+        self.i = 0
+        self.constants = constants
+
+    def peek(self):
+        return self.tokens[self.i] if self.i < len(self.tokens) else (None, None, None)
+
+    def take(self, value: str | None = None):
+        kind, tok, col = self.peek()
+        if kind is None:
+            raise FormulaError("unexpected end of formula" + (f", expected {value!r}" if value else ""))
+        if value is not None and tok != value:
+            raise FormulaError(f"expected {value!r} at column {col}, found {tok!r}")
+        self.i += 1
+        return kind, tok, col
+
+    def parse(self):
+        if not self.tokens:
+            raise FormulaError("empty formula")
+        node = self.expr()
+        kind, tok, col = self.peek()
+        if kind is not None:
+            raise FormulaError(f"unexpected {tok!r} at column {col}")
+        return node
+
+    def expr(self):
+        node = self.term()
+        while self.peek()[1] in ("+", "-"):
+            op = self.take()[1]
+            node = Binary(op, node, self.term())
+        return node
+
+    def term(self):
+        node = self.unary()
+        while self.peek()[1] in ("*", "/"):
+            op = self.take()[1]
+            node = Binary(op, node, self.unary())
+        return node
+
+    def unary(self):
+        if self.peek()[1] in ("+", "-"):
+            op = self.take()[1]
+            return Unary(op, self.unary())
+        return self.power()
+
+    def power(self):
+        base = self.atom()
+        if self.peek()[1] == "^":
+            self.take()
+            return Binary("^", base, self.unary())
+        return base
+
+    def atom(self):
+        kind, tok, col = self.take()
+        if kind == "num":
+            return Num(float(tok))
+        if tok == "(":
+            node = self.expr()
+            self.take(")")
+            return node
+        if kind == "name":
+            if self.peek()[1] == "(":
+                if tok not in FUNCTIONS:
+                    raise FormulaError(
+                        f"unknown function {tok!r} at column {col} (allowed: {', '.join(sorted(FUNCTIONS))})"
+                    )
+                self.take("(")
+                args = [self.expr()]
+                while self.peek()[1] == ",":
+                    self.take()
+                    args.append(self.expr())
+                self.take(")")
+                if len(args) != FUNCTIONS[tok]:
+                    raise FormulaError(f"{tok}() takes {FUNCTIONS[tok]} argument(s), got {len(args)}")
+                return Call(tok, tuple(args))
+            if tok in VARIABLES:
+                return Var(tok)
+            if tok in self.constants:
+                return Num(float(self.constants[tok]))
+            if tok in FUNCTIONS:
+                raise FormulaError(f"function {tok!r} at column {col} needs parentheses")
+            known = ", ".join(list(VARIABLES) + sorted(self.constants))
+            raise FormulaError(f"unknown name {tok!r} at column {col} (known: {known})")
+        raise FormulaError(f"unexpected {tok!r} at column {col}")
+
+
+@dataclass(frozen=True)
+class Formula:
+    """A parsed formula in x and y; `source` is what the user wrote."""
+
+    source: str
+    tree: object
+
+    def to_freefem(self) -> str:
+        return _emit(self.tree)
+
+    def evaluate(self, x, y):
+        """Evaluate with numpy semantics (x, y scalars or arrays)."""
+        return _evaluate(self.tree, x, y)
+
+    @property
+    def is_zero(self) -> bool:
+        return isinstance(self.tree, Num) and self.tree.value == 0.0
+
+    def __str__(self) -> str:
+        return self.source
+
+
+def parse(text, constants: dict[str, float] | None = None) -> Formula:
+    """Parse a formula (str, or a bare number) into a Formula, or raise FormulaError."""
+    if isinstance(text, bool):
+        raise FormulaError("expected a formula or a number, got a boolean")
+    if isinstance(text, (int, float)):
+        if not math.isfinite(text):
+            raise FormulaError("number is not finite")
+        return Formula(repr(float(text)), Num(float(text)))
+    if not isinstance(text, str):
+        raise FormulaError(f"expected a formula string, got {type(text).__name__}")
+    if len(text) > MAX_LENGTH:
+        raise FormulaError(f"formula longer than {MAX_LENGTH} characters")
+    return Formula(text, _Parser(text, constants or {}).parse())
+
+
+def _number(value: float) -> str:
+    if not math.isfinite(value):
+        raise FormulaError("number is not finite")
+    text = repr(float(value))
+    return f"({text})" if value < 0 else text
+
+
+def _emit(node) -> str:
+    if isinstance(node, Num):
+        return _number(node.value)
+    if isinstance(node, Var):
+        return node.name
+    if isinstance(node, Unary):
+        return f"({node.op}{_emit(node.arg)})"
+    if isinstance(node, Binary):
+        if node.op == "^":
+            return f"pow({_emit(node.left)}, {_emit(node.right)})"
+        return f"({_emit(node.left)} {node.op} {_emit(node.right)})"
+    if isinstance(node, Call):
+        return f"{node.func}({', '.join(_emit(a) for a in node.args)})"
+    raise TypeError(node)
+
+
+def _evaluate(node, x, y):
+    import numpy as np
+
+    if isinstance(node, Num):
+        return node.value + 0.0 * np.asarray(x, dtype=float)
+    if isinstance(node, Var):
+        return np.asarray(x if node.name == "x" else y, dtype=float)
+    if isinstance(node, Unary):
+        value = _evaluate(node.arg, x, y)
+        return -value if node.op == "-" else value
+    if isinstance(node, Binary):
+        a, b = _evaluate(node.left, x, y), _evaluate(node.right, x, y)
+        return {"+": np.add, "-": np.subtract, "*": np.multiply, "/": np.divide, "^": np.power}[node.op](a, b)
+    if isinstance(node, Call):
+        args = [_evaluate(a, x, y) for a in node.args]
+        funcs = {
+            "sin": np.sin, "cos": np.cos, "tan": np.tan, "exp": np.exp, "log": np.log,
+            "sqrt": np.sqrt, "abs": np.abs, "tanh": np.tanh, "pow": np.power,
+            "min": np.minimum, "max": np.maximum, "atan2": np.arctan2,
+        }
+        return funcs[node.func](*args)
+    raise TypeError(node)

@@ -1,0 +1,174 @@
+"""Finding and running FreeFem++.
+
+One function runs one script: an argv list, no shell, a timeout, one log
+file per call, and on failure an exception carrying the log's last lines.
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+import shutil
+import signal
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from .errors import FreeFemError
+
+PLUGINS = ("iovtk", "gmsh", "medit", "MUMPS_seq")
+_PLUGIN_GLOBS = (
+    "/usr/lib/freefem++",
+    "/usr/lib/*/freefem++",
+    "/usr/local/lib/ff++/*/lib",
+    "/usr/lib/ff++/*/lib",
+)
+TAIL_LINES = 15
+
+
+@dataclass(frozen=True)
+class FreeFem:
+    executable: str
+    plugin_dir: str | None
+
+    def environment(self, threads: int | None = None) -> dict[str, str]:
+        env = dict(os.environ)
+        if self.plugin_dir:
+            env["FF_LOADPATH"] = self.plugin_dir
+        if threads is not None:
+            for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+                env[var] = str(threads)
+        return env
+
+
+def find_executable() -> str:
+    explicit = os.environ.get("FREEFEM")
+    if explicit:
+        path = shutil.which(explicit) or (explicit if os.access(explicit, os.X_OK) else None)
+        if not path:
+            raise FreeFemError(f"FREEFEM is set to {explicit!r}, which is not an executable file")
+        return path
+    for name in ("FreeFem++", "FreeFem++-nw"):
+        path = shutil.which(name)
+        if path:
+            return path
+    raise FreeFemError(
+        "FreeFem++ not found: install it (as root: apt-get install -y freefem++ libfreefem++), "
+        "or set FREEFEM to its path"
+    )
+
+
+def _has_plugins(folder: str) -> bool:
+    return os.path.isfile(os.path.join(folder, "iovtk.so"))
+
+
+def find_plugin_dir() -> str | None:
+    """The folder holding iovtk.so (the non-MPI one), or None."""
+    explicit = os.environ.get("FF_LOADPATH")
+    if explicit:
+        for part in explicit.split(":"):
+            if part and _has_plugins(part):
+                return part
+    if shutil.which("dpkg"):
+        try:
+            listing = subprocess.run(
+                ["dpkg", "-L", "libfreefem++"], capture_output=True, text=True, timeout=20, check=False
+            ).stdout
+        except (OSError, subprocess.SubprocessError):
+            listing = ""
+        for line in listing.splitlines():
+            if line.endswith("/iovtk.so") and "/mpi/" not in line:
+                return os.path.dirname(line)
+    for pattern in _PLUGIN_GLOBS:
+        for folder in sorted(glob.glob(pattern)):
+            if _has_plugins(folder):
+                return folder
+    return None
+
+
+def locate() -> FreeFem:
+    return FreeFem(find_executable(), find_plugin_dir())
+
+
+def tail(path: Path, lines: int = TAIL_LINES) -> str:
+    try:
+        text = Path(path).read_text(errors="replace")
+    except OSError:
+        return ""
+    return "\n".join(text.rstrip().splitlines()[-lines:])
+
+
+def run_script(
+    ff: FreeFem,
+    script: Path,
+    cwd: Path,
+    log_file: Path,
+    args: list[str] = (),
+    timeout: float = 600.0,
+    step: str = "",
+    threads: int | None = None,
+) -> float:
+    """Run one FreeFEM script; return its wall time in seconds, or raise FreeFemError."""
+    argv = [ff.executable, "-nw", "-v", "0", str(Path(script).resolve()), *args]
+    log_file = Path(log_file)
+    log_file.parent.mkdir(parents=True, exist_ok=True)
+    label = step or Path(script).name
+    start = time.perf_counter()
+    with open(log_file, "wb") as log:
+        log.write(("$ " + " ".join(argv) + "\n").encode())
+        log.flush()
+        try:
+            proc = subprocess.Popen(
+                argv, cwd=cwd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                env=ff.environment(threads), start_new_session=True,
+            )
+        except OSError as exc:
+            raise FreeFemError(f"{label}: cannot start {ff.executable}: {exc}", log_file) from None
+        try:
+            code = proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            _kill(proc)
+            raise FreeFemError(f"{label}: FreeFem++ still running after the step timeout of {timeout:g} s, killed",
+                               log_file, tail(log_file)) from None
+        except BaseException:
+            _kill(proc)  # Ctrl-C or any error here must not leave a FreeFem++ child behind
+            raise
+    seconds = time.perf_counter() - start
+    if code != 0:
+        how = f"killed by signal {-code}" if code < 0 else f"exit code {code}"
+        raise FreeFemError(f"{label}: FreeFem++ failed ({how})", log_file, tail(log_file))
+    return seconds
+
+
+def _kill(proc: subprocess.Popen) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+    proc.wait()
+
+
+def probe(ff: FreeFem, workdir: Path) -> dict:
+    """Version and plugin availability, for `fsi doctor`."""
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    report = {"executable": ff.executable, "plugin_dir": ff.plugin_dir, "version": None, "plugins": {}}
+    script = workdir / "version.edp"
+    script.write_text('cout << "FFVERSION " << version << endl;\n')
+    try:
+        run_script(ff, script, workdir, workdir / "version.log", timeout=60, step="version")
+        for line in (workdir / "version.log").read_text(errors="replace").splitlines():
+            if line.startswith("FFVERSION"):
+                report["version"] = line.split()[1]
+    except FreeFemError as exc:
+        report["error"] = str(exc)
+    for name in PLUGINS:
+        script = workdir / f"load_{name}.edp"
+        script.write_text(f'load "{name}"\ncout << "LOADED" << endl;\n')
+        try:
+            run_script(ff, script, workdir, workdir / f"load_{name}.log", timeout=60, step=f"load {name}")
+            report["plugins"][name] = "LOADED" in (workdir / f"load_{name}.log").read_text(errors="replace")
+        except FreeFemError:
+            report["plugins"][name] = False
+    return report

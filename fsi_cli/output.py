@@ -1,0 +1,99 @@
+"""Results on disk: summary.json, history.csv, VTK files and .pvd series.
+
+Every file is written under a temporary name and renamed into place.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import meshio
+import numpy as np
+
+from .fields import TriMesh, atomic_write_text
+
+
+def write_json(path: Path, data: dict) -> None:
+    atomic_write_text(path, json.dumps(data, indent=2, sort_keys=False, default=_jsonable) + "\n")
+
+
+def _jsonable(value):
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON serializable: {type(value).__name__}")
+
+
+def write_csv(path: Path, rows: list[dict], columns: list[str] | None = None) -> None:
+    columns = columns or (list(rows[0]) if rows else [])
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: _csv_value(row.get(k)) for k in columns})
+    atomic_write_text(path, buf.getvalue())
+
+
+def _csv_value(value):
+    if isinstance(value, float):
+        return repr(value)
+    if value is None:
+        return ""
+    return value
+
+
+def _points3d(mesh: TriMesh) -> np.ndarray:
+    return np.column_stack([mesh.points, np.zeros(mesh.n_vertices)])
+
+
+def _vector3d(vec2: np.ndarray) -> np.ndarray:
+    return np.column_stack([vec2, np.zeros(len(vec2))])
+
+
+def write_vtu(path: Path, mesh: TriMesh, point_data: dict, cell_data: dict | None = None) -> None:
+    path = Path(path)
+    point_data = {k: (_vector3d(v) if np.ndim(v) == 2 and np.shape(v)[1] == 2 else np.asarray(v)) for k, v in point_data.items()}
+    cells = [("triangle", mesh.triangles)]
+    cdata = {k: [np.asarray(v)] for k, v in (cell_data or {}).items()}
+    out = meshio.Mesh(_points3d(mesh), cells, point_data=point_data, cell_data=cdata)
+    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
+    meshio.write(tmp, out, file_format="vtu")
+    tmp.replace(path)
+
+
+def fluid_vtu(path: Path, mesh: TriMesh, fluid: dict) -> None:
+    velocity = np.column_stack([fluid["velocity_x"], fluid["velocity_y"]])
+    write_vtu(
+        path, mesh,
+        point_data={
+            "velocity": velocity,
+            "velocity_magnitude": np.hypot(velocity[:, 0], velocity[:, 1]),
+            "pressure": fluid["pressure"],
+            "pressure_dynamic": fluid["pressure_dynamic"],
+        },
+        cell_data={"chi": fluid["chi"]},
+    )
+
+
+def structure_vtu(path: Path, mesh: TriMesh, displacement: np.ndarray) -> None:
+    write_vtu(
+        path, mesh,
+        point_data={"displacement": displacement, "displacement_magnitude": np.hypot(displacement[:, 0], displacement[:, 1])},
+    )
+
+
+def write_pvd(path: Path, entries: list[tuple[float, str]]) -> None:
+    """A ParaView collection: (time, file relative to the .pvd) pairs."""
+    lines = ['<?xml version="1.0"?>', '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">', "  <Collection>"]
+    for t, name in entries:
+        lines.append(f'    <DataSet timestep="{t:g}" group="" part="0" file={quoteattr(name)}/>')
+    lines += ["  </Collection>", "</VTKFile>", ""]
+    atomic_write_text(path, "\n".join(lines))

@@ -1,0 +1,116 @@
+"""Render the FreeFEM scripts of a case from the Jinja templates.
+
+Only numbers formatted here and formulas re-emitted from their parse tree
+reach a template, so no text of the case file lands in a script verbatim.
+Undefined template variables are errors, never empty text.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import jinja2
+
+from . import __version__
+from .case import SIDE_LABELS, Case
+from .resources import templates_dir
+
+SCRIPTS = ("mesh", "fluid", "structure")
+
+
+def number(value: float) -> str:
+    """A float as FreeFEM source: full precision, negative values parenthesized."""
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"non-finite number {value!r} cannot go into a script")
+    text = repr(value)
+    return f"({text})" if value < 0 else text
+
+
+def _environment() -> jinja2.Environment:
+    return jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(templates_dir())),
+        undefined=jinja2.StrictUndefined,
+        keep_trailing_newline=True,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        autoescape=False,
+    )
+
+
+def context(case: Case) -> dict:
+    """Everything the templates need, as FreeFEM-ready strings."""
+    fb, sb = case.geometry.fluid, case.geometry.structure
+    fnx, fny = fb.segments()
+    snx, sny = sb.divisions()
+    gx, gy = case.gravity
+    rho_f, rho_s = case.fluid.density, case.structure.density
+    lam, mu = case.structure.lame()
+    hydrostatic = case.fluid.weight == "hydrostatic"
+    x_ref, y_ref = fb.origin[0], case.hydrostatic_reference_y()
+    velocity_bcs, outflow = [], []
+    for side in ("bottom", "right", "top", "left"):
+        bc = case.fluid.boundary[side]
+        if bc.type == "outflow":
+            outflow.append(side)
+            continue
+        if bc.type == "no_slip":
+            velocity_bcs.append({"side": side, "label": SIDE_LABELS[side], "x": "0", "y": "0", "kind": "no-slip"})
+        else:
+            velocity_bcs.append({
+                "side": side, "label": SIDE_LABELS[side], "kind": "given velocity",
+                "x": bc.x.to_freefem(), "y": bc.y.to_freefem(),
+            })
+    return {
+        "version": __version__,
+        "case_name": case.name,
+        "solver": case.run.solver,
+        "structure_element": "P1",
+        "fluid_box": {
+            "x0": number(fb.origin[0]), "y0": number(fb.origin[1]),
+            "lx": number(fb.size[0]), "ly": number(fb.size[1]), "nx": fnx, "ny": fny,
+        },
+        "structure_box": {
+            "x0": number(sb.origin[0]), "y0": number(sb.origin[1]),
+            "lx": number(sb.size[0]), "ly": number(sb.size[1]), "nx": snx, "ny": sny,
+        },
+        "initial_displacement": {
+            "x": case.coupling.initial_displacement.x.to_freefem(),
+            "y": case.coupling.initial_displacement.y.to_freefem(),
+        },
+        "fluid": {"viscosity": number(case.fluid.viscosity)},
+        "structure": {"lame_lambda": number(lam), "lame_mu": number(mu)},
+        "epsilon": number(case.penalization.epsilon),
+        "hydrostatic": hydrostatic,
+        "hydrostatic_pressure": (
+            f"{number(rho_f)} * ({number(gx)} * (x - {number(x_ref)}) + {number(gy)} * (y - {number(y_ref)}))"
+        ),
+        "fluid_body_force": (
+            None if hydrostatic or (gx == 0 and gy == 0)
+            else {"x": number(rho_f * gx), "y": number(rho_f * gy)}
+        ),
+        "net_body_force": {"x": number((rho_s - rho_f) * gx), "y": number((rho_s - rho_f) * gy)},
+        "velocity_bcs": velocity_bcs,
+        "outflow_sides": outflow,
+        "clamped_labels": [SIDE_LABELS[s] for s in sb.clamped],
+    }
+
+
+def render(case: Case) -> dict[str, str]:
+    """The three scripts of a case, name -> FreeFEM source."""
+    env = _environment()
+    ctx = context(case)
+    return {name: env.get_template(f"{name}.edp.j2").render(script=f"{name}.edp", **ctx) for name in SCRIPTS}
+
+
+def write(scripts: dict[str, str], folder: Path) -> dict[str, Path]:
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = {}
+    for name, text in scripts.items():
+        path = folder / f"{name}.edp"
+        tmp = path.with_suffix(".edp.tmp")
+        tmp.write_text(text, encoding="utf-8")
+        tmp.replace(path)
+        paths[name] = path
+    return paths
