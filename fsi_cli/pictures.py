@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import threading
+from functools import wraps
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +15,20 @@ from .fields import TriMesh
 # An empty value makes VTK crash, so only a real choice is kept.
 if not os.environ.get("VTK_DEFAULT_OPENGL_WINDOW"):
     os.environ["VTK_DEFAULT_OPENGL_WINDOW"] = "vtkEGLRenderWindow"
+
+
+# VTK rendering is not thread-safe: sweeps run points in threads, so pictures take turns.
+_RENDER_LOCK = threading.Lock()
+
+
+def _one_at_a_time(func):
+    @wraps(func)
+    def wrapper(*args, **kwargs):
+        with _RENDER_LOCK:
+            import pyvista  # noqa: F401  (imported under the lock: a half-imported module has no Plotter)
+
+            return func(*args, **kwargs)
+    return wrapper
 
 
 def _grid(mesh: TriMesh, points2d: np.ndarray | None = None):
@@ -43,6 +59,7 @@ def _save(plotter, path: Path) -> None:
     tmp.replace(path)
 
 
+@_one_at_a_time
 def deformed_structure(path: Path, mesh: TriMesh, displacement: np.ndarray, magnification: float) -> None:
     """Figure 4: the initial and the deformed structure mesh, displacement magnified."""
     import pyvista as pv
@@ -61,6 +78,7 @@ def deformed_structure(path: Path, mesh: TriMesh, displacement: np.ndarray, magn
     _save(p, path)
 
 
+@_one_at_a_time
 def velocity_around_structure(path: Path, fluid_mesh: TriMesh, velocity: np.ndarray,
                               structure_mesh: TriMesh, displacement: np.ndarray) -> None:
     """Figure 5: the fluid velocity magnitude around the final position of the structure."""

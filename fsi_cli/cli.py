@@ -1,0 +1,236 @@
+"""The command line. The only module that imports click: it parses arguments,
+prints progress, and maps the core's typed errors to exit codes."""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+import traceback
+from pathlib import Path
+
+import click
+
+from . import __version__
+from .errors import EXIT_BAD_INPUT, EXIT_FREEFEM, EXIT_NOT_CONVERGED, EXIT_OK, CaseError, FsiError
+
+EXIT_CODES_HELP = f"""\b
+Exit codes:
+  {EXIT_OK}  converged (or the command succeeded)
+  {EXIT_BAD_INPUT}  bad case file or arguments; nothing was written
+  {EXIT_NOT_CONVERGED}  not converged within the maximum iterations, or diverged;
+     results are still written, with "converged": false in summary.json
+  {EXIT_FREEFEM}  FreeFem++ missing or failed; the message names the log file
+     and shows its last lines
+"""
+
+
+def _err(message: str) -> None:
+    click.echo(f"fsi: error: {message}", err=True)
+
+
+class _Context:
+    def __init__(self, debug: bool):
+        self.debug = debug
+
+
+def _guard(ctx: click.Context, func, *args, **kwargs):
+    """Run a command body; turn the core's errors into a message and an exit code."""
+    debug = ctx.find_object(_Context).debug if ctx.find_object(_Context) else False
+    try:
+        return func(*args, **kwargs)
+    except FsiError as exc:
+        if debug:
+            traceback.print_exc()
+        _err(str(exc))
+        ctx.exit(exc.exit_code)
+    except KeyboardInterrupt:
+        _err("interrupted")
+        ctx.exit(130)
+    except click.exceptions.Exit:
+        raise
+    except Exception as exc:  # a bug of ours: say so briefly unless --debug
+        if debug:
+            traceback.print_exc()
+        _err(f"internal error: {type(exc).__name__}: {exc} (rerun with --debug for the traceback)")
+        ctx.exit(1)
+
+
+def _load(case_path: str | None):
+    from . import case as case_mod
+    from .resources import default_case_path
+
+    return case_mod.load(Path(case_path) if case_path else default_case_path())
+
+
+def _progress_printer(quiet: bool):
+    def show(event: dict) -> None:
+        if quiet:
+            return
+        kind = event["event"]
+        if kind == "start":
+            click.echo(f"fsi: case {event['case']} -> {event['folder']}", err=True)
+        elif kind == "meshes":
+            click.echo(f"meshes: fluid {event['fluid_triangles']} triangles, structure {event['structure_triangles']} triangles", err=True)
+        elif kind == "iteration":
+            click.echo(
+                f"iter {event['iteration']:3d}  change {event['displacement_change']:.3e} (tol {event['tolerance']:.1e})"
+                f"  max|u| {event['max_displacement']:.5g} m  ||v||_S {event['v_structure_l2']:.4e}"
+                f"  {event['elapsed_seconds']:7.1f} s",
+                err=True,
+            )
+        elif kind == "point":
+            state = "converged" if event["converged"] else event["status"]
+            click.echo(f"[{event['done']}/{event['total']}] eps={event['epsilon']:.2e}: {state}"
+                       + (f", {event['seconds']:.1f} s" if event.get("seconds") is not None else ""), err=True)
+    return show
+
+
+@click.group(epilog=EXIT_CODES_HELP, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="fsi")
+@click.option("--debug", is_flag=True, help="Show tracebacks of errors.")
+@click.pass_context
+def main(ctx: click.Context, debug: bool) -> None:
+    """Steady fluid-structure interaction: a Stokes fluid penalized in a fictitious
+    domain, a linear elastic structure, and the partitioned fixed point of
+    Algorithm 1, driving FreeFem++.
+
+    With no case file, commands use the embedded default case, the paper's tall
+    building (section 8).
+    """
+    ctx.obj = _Context(debug)
+
+
+@main.command(epilog=EXIT_CODES_HELP)
+@click.argument("case_file", required=False, type=click.Path(dir_okay=False))
+@click.option("--out", "out", type=click.Path(file_okay=False), help="Run folder (default: the case's output.folder).")
+@click.option("--force", is_flag=True, help="Replace a previous run in the folder.")
+@click.option("--quiet", is_flag=True, help="Print only the final line.")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
+@click.pass_context
+def run(ctx, case_file, out, force, quiet, as_json):
+    """Run CASE_FILE (default: the paper's tall building) to convergence."""
+
+    def body():
+        from . import pipeline
+
+        case = _load(case_file)
+        for w in case.warnings():
+            click.echo(f"fsi: warning: {w}", err=True)
+        result = pipeline.run(case, Path(out) if out else None, force=force, progress=_progress_printer(quiet or as_json))
+        s = result.summary
+        if as_json:
+            click.echo(json.dumps(s, indent=2))
+        else:
+            state = f"converged in {s['iterations']} iterations" if s["converged"] else f"NOT converged after {s['iterations']} iterations"
+            click.echo(
+                f"{state}: max displacement {s['max_displacement']:.4g} m, ||v||_L2(S) {s['v_structure_l2']:.4e}, "
+                f"last change {s['displacement_change']:.3e}, {s['seconds']:.1f} s; results in {result.folder}/ (summary.json)"
+            )
+        ctx.exit(EXIT_OK if result.converged else EXIT_NOT_CONVERGED)
+
+    _guard(ctx, body)
+
+
+@main.command(epilog=EXIT_CODES_HELP)
+@click.argument("case_file", required=False, type=click.Path(dir_okay=False))
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Folder for the scripts.")
+@click.pass_context
+def render(ctx, case_file, out):
+    """Write the FreeFEM scripts of CASE_FILE without running them."""
+
+    def body():
+        from . import templates
+
+        case = _load(case_file)
+        paths = templates.write(templates.render(case), Path(out))
+        for p in paths.values():
+            click.echo(str(p))
+        click.echo(f"run them by hand from a work folder: FreeFem++ {paths['mesh']}; then, for k = 0, 1, ...: "
+                   f"FreeFem++ fluid.edp -k K; FreeFem++ structure.edp -k K; copy utilde_<K+1>.txt to u_<K+1>.txt",
+                   err=True)
+
+    _guard(ctx, body)
+
+
+@main.command()
+@click.argument("case_file", required=False, type=click.Path(dir_okay=False))
+@click.pass_context
+def check(ctx, case_file):
+    """Validate CASE_FILE and print the resolved case and the mesh sizes."""
+
+    def body():
+        case = _load(case_file)
+        fb, sb = case.geometry.fluid, case.geometry.structure
+        click.echo(json.dumps(case.model_dump(mode="json"), indent=2))
+        nx, ny = fb.segments()
+        click.echo(f"fluid mesh: {nx} x {ny} boundary segments, about {fb.estimated_triangles():,} triangles", err=True)
+        click.echo(f"structure mesh: {sb.divisions()[0]} x {sb.divisions()[1]} squares, {sb.estimated_triangles()} triangles", err=True)
+        for w in case.warnings():
+            click.echo(f"fsi: warning: {w}", err=True)
+        click.echo("case is valid", err=True)
+
+    _guard(ctx, body)
+
+
+@main.command("sweep-eps", epilog=EXIT_CODES_HELP)
+@click.argument("case_file", required=False, type=click.Path(dir_okay=False))
+@click.option("--eps", "eps", default="1e-3,5e-4,1e-4,5e-5", show_default=True, help="Comma-separated epsilons.")
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Sweep folder.")
+@click.option("--jobs", default=1, show_default=True, type=int, help="Runs at once.")
+@click.option("--force", is_flag=True, help="Replace previous results in the folder.")
+@click.option("--quiet", is_flag=True, help="Print only the table.")
+@click.option("--json", "as_json", is_flag=True, help="Print the rows as JSON on stdout.")
+@click.pass_context
+def sweep_eps(ctx, case_file, eps, out, jobs, force, quiet, as_json):
+    """Run CASE_FILE for each penalization epsilon; write sweep.csv and sweep.png."""
+
+    def body():
+        from . import freefem, sweep
+
+        values = sweep.parse_eps_list(eps)
+        case = _load(case_file)
+        freefem.locate()  # fail with exit 4 before any folder is made
+        result = sweep.sweep_eps(case, values, Path(out), jobs=jobs, force=force, progress=_progress_printer(quiet or as_json))
+        if as_json:
+            click.echo(json.dumps(result.rows, indent=2))
+        else:
+            click.echo(sweep.table(result))
+            click.echo(f"results in {result.folder}/ (sweep.csv, sweep.png)")
+        if result.any_freefem_failure:
+            ctx.exit(EXIT_FREEFEM)
+        ctx.exit(EXIT_OK if result.all_converged else EXIT_NOT_CONVERGED)
+
+    _guard(ctx, body)
+
+
+@main.command()
+@click.pass_context
+def doctor(ctx):
+    """Check FreeFem++: version, plugin folder, and whether the plugins load."""
+
+    def body():
+        from . import freefem
+
+        ff = freefem.locate()
+        with tempfile.TemporaryDirectory(prefix="fsi-doctor-") as tmp:
+            report = freefem.probe(ff, Path(tmp))
+        click.echo(f"FreeFem++:     {report['executable']}")
+        click.echo(f"version:       {report['version'] or 'unknown'}")
+        click.echo(f"plugin folder: {report['plugin_dir'] or 'NOT FOUND'}")
+        ok = report["version"] is not None and report["plugin_dir"] is not None
+        for name, loaded in report["plugins"].items():
+            click.echo(f"  {name:10s} {'loads' if loaded else 'DOES NOT LOAD'}")
+            ok = ok and loaded
+        if report.get("error"):
+            click.echo(report["error"], err=True)
+        if not ok:
+            _err("FreeFEM is incomplete (as root: apt-get install -y freefem++ libfreefem++)")
+            ctx.exit(EXIT_FREEFEM)
+        click.echo("all good")
+
+    _guard(ctx, body)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

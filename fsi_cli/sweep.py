@@ -1,0 +1,170 @@
+"""`fsi sweep-eps`: the same case for several penalization parameters (the paper's Table 1)."""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from . import output, pipeline
+from .case import Case, with_overrides
+from .errors import CaseError, FsiError
+
+# Table 1 of the paper (section 8): epsilon -> (||v|| in L2 of the deformed structure, ||v||/epsilon)
+PAPER_TABLE_1 = {
+    1e-3: (0.009443, 9.44397),
+    5e-4: (0.004723, 9.44766),
+    1e-4: (0.000949, 9.49400),
+    5e-5: (0.000607, 12.1533),
+}
+COLUMNS = ["epsilon", "v_structure_l2", "ratio", "iterations", "max_displacement", "seconds", "converged", "status", "folder"]
+
+
+@dataclass
+class SweepResult:
+    folder: Path
+    rows: list[dict]
+    reference: str | None
+
+    @property
+    def all_converged(self) -> bool:
+        return all(r["converged"] for r in self.rows)
+
+    @property
+    def any_freefem_failure(self) -> bool:
+        return any(r["status"] == "freefem_failed" for r in self.rows)
+
+
+def parse_eps_list(text: str) -> list[float]:
+    values = []
+    for part in text.split(","):
+        part = part.strip()
+        try:
+            value = float(part)
+        except ValueError:
+            raise CaseError("--eps", f"{part!r} is not a number") from None
+        if not value > 0 or value != value or value == float("inf"):
+            raise CaseError("--eps", f"{part!r}: epsilon must be a positive finite number")
+        values.append(value)
+    if not values:
+        raise CaseError("--eps", "give at least one value")
+    if len(set(values)) != len(values):
+        raise CaseError("--eps", "a value is listed twice")
+    return values
+
+
+def point_folder(out: Path, eps: float) -> Path:
+    return out / f"eps_{eps:.3e}"
+
+
+def paper_value(eps: float) -> tuple[float, float] | None:
+    for key, value in PAPER_TABLE_1.items():
+        if abs(key - eps) <= 1e-9 * key:
+            return value
+    return None
+
+
+def sweep_eps(case: Case, eps_values: list[float], out: Path, *, jobs: int = 1, force: bool = False,
+              progress: Callable[[dict], None] | None = None) -> SweepResult:
+    progress = progress or (lambda event: None)
+    if jobs < 1:
+        raise CaseError("--jobs", "must be at least 1")
+    out = Path(out)
+    cases = {eps: with_overrides(case, **{"penalization.epsilon": eps}) for eps in eps_values}
+    if (out / "sweep.csv").exists() and not force:
+        raise CaseError("--out", f"{out} holds another sweep; choose another folder or use --force")
+    for eps in eps_values:
+        if pipeline.holds_run(point_folder(out, eps)) and not force:
+            raise CaseError("--out", f"{point_folder(out, eps)} holds another run; use --force")
+    out.mkdir(parents=True, exist_ok=True)
+    # with several runs at once, each FreeFem++ gets one thread so they do not fight for the cores
+    threads = 1 if jobs > 1 else None
+
+    def one(eps: float) -> dict:
+        folder = point_folder(out, eps)
+        try:
+            result = pipeline.run(cases[eps], folder, force=force, threads=threads)
+            s = result.summary
+        except FsiError as exc:
+            s = {"status": "freefem_failed", "converged": False, "error": str(exc).splitlines()[0]}
+        row = {
+            "epsilon": eps,
+            "v_structure_l2": s.get("v_structure_l2"),
+            "ratio": None if s.get("v_structure_l2") is None else s["v_structure_l2"] / eps,
+            "iterations": s.get("iterations"),
+            "max_displacement": s.get("max_displacement"),
+            "seconds": s.get("seconds"),
+            "converged": bool(s.get("converged")),
+            "status": s.get("status"),
+            "folder": os.path.relpath(folder, out),
+        }
+        if s.get("error"):
+            row["error"] = s["error"]
+        return row
+
+    rows: dict[float, dict] = {}
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        futures = {pool.submit(one, eps): eps for eps in eps_values}
+        for fut in as_completed(futures):
+            row = fut.result()
+            rows[futures[fut]] = row
+            progress({"event": "point", "done": len(rows), "total": len(eps_values), **row})
+    ordered = [rows[eps] for eps in eps_values]
+    reference = case.case.reference
+    output.write_csv(out / "sweep.csv", ordered, COLUMNS)
+    output.write_json(out / "sweep.json", {"case": case.name, "reference": reference, "rows": ordered})
+    plot(out / "sweep.png", ordered, reference == "paper-section-8")
+    return SweepResult(out, ordered, reference)
+
+
+def plot(path: Path, rows: list[dict], with_paper: bool) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pts = sorted((r["epsilon"], r["v_structure_l2"]) for r in rows if r["v_structure_l2"])
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    if pts:
+        ax.loglog(*zip(*pts), "o-", label="fsi")
+    if with_paper:
+        paper = sorted((e, v[0]) for e, v in PAPER_TABLE_1.items())
+        ax.loglog(*zip(*paper), "s--", label="paper, Table 1")
+    if pts:
+        e0, v0 = pts[-1]
+        xs = [p[0] for p in pts]
+        ax.loglog(xs, [v0 * x / e0 for x in xs], ":", color="gray", label="slope 1")
+    ax.set_xlabel("penalization epsilon")
+    ax.set_ylabel("||v|| in L2 of the deformed structure (m/s)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    tmp = Path(path).with_name(f".{Path(path).stem}.tmp{os.getpid()}.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def table(result: SweepResult) -> str:
+    paper = result.reference == "paper-section-8"
+    head = f"{'epsilon':>10} {'||v||_L2(S)':>12} {'||v||/eps':>10} {'iter':>5} {'max|u| (m)':>11} {'seconds':>8} {'converged':>10}"
+    if paper:
+        head += f"  | {'paper ||v||':>11} {'paper ratio':>11}"
+    lines = [head, "-" * len(head)]
+    for r in result.rows:
+        def f(v, fmt):
+            return format(v, fmt) if v is not None else "-"
+        line = (f"{r['epsilon']:>10.2e} {f(r['v_structure_l2'], '12.6f'):>12} {f(r['ratio'], '10.5f'):>10} "
+                f"{f(r['iterations'], 'd'):>5} {f(r['max_displacement'], '11.5f'):>11} {f(r['seconds'], '8.1f'):>8} "
+                f"{str(r['converged']).lower():>10}")
+        if paper:
+            ref = paper_value(r["epsilon"])
+            line += f"  | {ref[0]:>11.6f} {ref[1]:>11.5f}" if ref else f"  | {'-':>11} {'-':>11}"
+        lines.append(line)
+    ratios = [r["ratio"] for r in result.rows if r["ratio"]]
+    if len(ratios) > 1:
+        spread = (max(ratios) - min(ratios)) / min(ratios)
+        lines.append(f"||v||/eps varies by {100 * spread:.1f}% over the sweep")
+    return "\n".join(lines)
