@@ -281,7 +281,7 @@ def _known_fields(loc: tuple) -> list[str]:
 
 
 def _describe(error: dict) -> tuple[str, str]:
-    loc = tuple(p for p in error["loc"] if p not in ("function-wrap[_to_formula()]",))
+    loc = tuple(p for p in error["loc"] if p not in ("function-wrap[_to_formula()]", "[key]"))
     key = ".".join(str(p) for p in loc)
     kind = error["type"]
     if kind == "extra_forbidden":

@@ -29,6 +29,7 @@ MAX_LENGTH = 2000
 _TOKEN = re.compile(
     r"\s*(?:(?P<num>(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)|(?P<name>[A-Za-z_][A-Za-z0-9_]*)|(?P<op>[-+*/^(),]))"
 )
+_CALL = re.compile(r"(?<![A-Za-z0-9_.])([A-Za-z_][A-Za-z0-9_]*)\s*\(")
 
 
 class FormulaError(ValueError):
@@ -201,6 +202,12 @@ def parse(text, constants: dict[str, float] | None = None) -> Formula:
         raise FormulaError(f"expected a formula string, got {type(text).__name__}")
     if len(text) > MAX_LENGTH:
         raise FormulaError(f"formula longer than {MAX_LENGTH} characters")
+    # name the offending call first: exec("...") is a forbidden function before it is a bad character
+    for m in _CALL.finditer(text):
+        if m.group(1) not in FUNCTIONS:
+            raise FormulaError(
+                f"unknown function {m.group(1)!r} at column {m.start(1) + 1} (allowed: {', '.join(sorted(FUNCTIONS))})"
+            )
     return Formula(text, _Parser(text, constants or {}).parse())
 
 

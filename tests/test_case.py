@@ -1,0 +1,118 @@
+import copy
+
+import pytest
+
+from conftest import default_case_dict, set_key
+from fsi_cli import case as case_mod
+from fsi_cli.errors import CaseError
+
+
+def validate_with(**changes):
+    data = copy.deepcopy(default_case_dict())
+    for key, value in changes.items():
+        if value is KeyError:
+            parts = key.split("__")
+            node = data
+            for p in parts[:-1]:
+                node = node[p]
+            del node[parts[-1]]
+        else:
+            set_key(data, key.replace("__", "."), value)
+    return case_mod.validate(data, "case.toml")
+
+
+def test_default_case_is_the_papers_tall_building():
+    c = case_mod.load(case_mod.Path(__file__).parent.parent / "cases" / "tall_building.toml")
+    assert c.geometry.fluid.size == (750.0, 540.0)
+    assert c.geometry.structure.divisions() == (4, 24)  # 192 triangles, 125 vertices
+    assert c.geometry.structure.estimated_triangles() == 192
+    assert c.geometry.fluid.segments() == (101, 73)
+    lam, mu = c.structure.lame()
+    assert lam == pytest.approx(9.2e7) and mu == pytest.approx(9.2e7)
+    assert c.fluid.boundary["left"].x.evaluate(0.0, 180.0) == pytest.approx(100.0)
+    assert c.warnings() == []
+
+
+@pytest.mark.parametrize(
+    "changes, key, reason",
+    [
+        ({"fluid__viscosity": -1.0}, "fluid.viscosity", "greater than 0"),
+        ({"fluid__density": 0.0}, "fluid.density", "greater than 0"),
+        ({"structure__young_modulus": "big"}, "structure.young_modulus", "valid number"),
+        ({"structure__poisson_ratio": 0.5}, "structure.poisson_ratio", "less than 0.5"),
+        ({"structure__poisson_ratio": -0.1}, "structure.poisson_ratio", "greater than or equal to 0"),
+        ({"penalization__epsilon": 0.0}, "penalization.epsilon", "greater than 0"),
+        ({"coupling__tolerance": -1e-3}, "coupling.tolerance", "greater than 0"),
+        ({"coupling__max_iterations": 0}, "coupling.max_iterations", "greater than or equal to 1"),
+        ({"fluid__viscosityy": 1.0}, "fluid.viscosityy", "did you mean 'viscosity'"),
+        ({"structure__modell": "plane_strain"}, "structure.modell", "did you mean 'model'"),
+        ({"fluid__weight": "heavy"}, "fluid.weight", "'hydrostatic' or 'body'"),
+        ({"fluid__boundary__left__x": 'exec("ls")'}, "fluid.boundary.left.x", "unknown function 'exec'"),
+        ({"fluid__boundary__left__x": "100*(z/180)"}, "fluid.boundary.left.x", "unknown name 'z'"),
+        ({"fluid__boundary__left": {"type": "velocity", "x": "1"}}, "fluid.boundary.left", "missing: y"),
+        ({"fluid__boundary__bottom": {"type": "no_slip", "x": "1"}}, "fluid.boundary.bottom", "takes no x or y"),
+        ({"fluid__boundary__middle": {"type": "no_slip"}}, "fluid.boundary.middle", "Input should be"),
+        ({"fluid__boundary__top": KeyError}, "fluid.boundary", "missing: top"),
+        ({"penalization": KeyError}, "penalization", "required key is missing"),
+        ({"geometry__structure__origin": [740.0, 0.0]}, "geometry.structure", "not inside the fluid box"),
+        ({"geometry__structure__size": [30.0, 0.0]}, "geometry.structure.size.1", "greater than 0"),
+        ({"geometry__fluid__mesh_size": 600.0}, "geometry.fluid.mesh_size", "larger than the box"),
+        ({"geometry__structure__clamped": ["front"]}, "geometry.structure.clamped.0", "Input should be"),
+        ({"geometry__structure__clamped": []}, "geometry.structure.clamped", "at least 1"),
+        ({"case__name": "../../etc"}, "case.name", "must start with a letter"),
+        ({"coupling__initial_displacement__x": "0.0003*y^2;"}, "coupling.initial_displacement.x", "unexpected character ';'"),
+        ({"gravity": [0.0, float("nan")]}, "gravity.1", "finite number"),
+    ],
+)
+def test_errors_name_the_key_and_the_reason(changes, key, reason):
+    with pytest.raises(CaseError) as info:
+        validate_with(**changes)
+    err = info.value
+    assert err.key == key, str(err)
+    assert reason in err.reason, str(err)
+    assert str(err).startswith("case.toml: ") and "\n" not in str(err)
+
+
+def test_toml_syntax_error_gives_line_and_column(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text("[fluid]\nviscosity = = 1\n")
+    with pytest.raises(CaseError, match=r"TOML syntax error: .*line 2, column"):
+        case_mod.load(path)
+
+
+def test_missing_case_file():
+    with pytest.raises(CaseError, match="case file not found"):
+        case_mod.load("/nonexistent/case.toml")
+
+
+def test_constants_feed_formulas():
+    c = validate_with(constants={"U": 100.0, "H": 180.0}, fluid__boundary__left__x="U*(y/H)^0.19")
+    assert c.fluid.boundary["left"].x.evaluate(0.0, 180.0) == pytest.approx(100.0)
+    with pytest.raises(CaseError, match="constants"):
+        validate_with(constants={"sin": 1.0})
+
+
+def test_body_weight_with_outflow_warns():
+    c = validate_with(fluid__weight="body")
+    assert any("gravity current" in w for w in c.warnings())
+
+
+def test_overrides_are_validated_again():
+    c = validate_with()
+    assert case_mod.with_overrides(c, **{"penalization.epsilon": 1e-4}).penalization.epsilon == 1e-4
+    with pytest.raises(CaseError, match="penalization.epsilon"):
+        case_mod.with_overrides(c, **{"penalization.epsilon": -1.0})
+
+
+def test_plane_stress_lame():
+    c = validate_with(structure__model="plane_stress")
+    lam, mu = c.structure.lame()
+    e, nu = 2.3e8, 0.25
+    assert lam == pytest.approx(e * nu / (1 - nu**2)) and mu == pytest.approx(e / (2 * (1 + nu)))
+
+
+def test_size_limit_refuses_absurd_meshes_unless_forced():
+    c = validate_with(geometry__fluid__mesh_size=0.1)
+    with pytest.raises(CaseError, match="--force"):
+        case_mod.check_size(c)
+    case_mod.check_size(c, force=True)

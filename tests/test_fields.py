@@ -1,0 +1,93 @@
+import numpy as np
+import pytest
+
+from fsi_cli import fields
+from fsi_cli.errors import FieldFileError
+
+TINY_MESH = """4 2 4
+0 0 4
+1 0 1
+1 1 2
+0 1 3
+1 2 3 0
+1 3 4 0
+1 2 1
+2 3 2
+3 4 3
+4 1 4
+"""
+
+
+def test_array_round_trip_keeps_every_digit(tmp_path):
+    values = np.array([1 / 3, -2.5e-300, 1e300, 0.0, np.pi])
+    fields.write_array(tmp_path / "a.txt", values)
+    assert np.array_equal(fields.read_array(tmp_path / "a.txt", expected=5), values)
+
+
+def test_reads_freefem_layout(tmp_path):
+    # what FreeFEM's `f << u[]` writes: a count, then tab-separated rows of five
+    (tmp_path / "u.txt").write_text("7\t\n\t0\t1\t2\t3\t4\n\t5\t6\t\n")
+    assert fields.read_array(tmp_path / "u.txt").tolist() == list(range(7))
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("", "empty"),
+        ("5\n1 2 3\n", "header says 5 values, found 3"),
+        ("2\n1 nan\n", "NaN"),
+        ("2\n1 inf\n", "NaN or infinite"),
+        ("2\n1 abc\n", "not a number"),
+        ("x\n1\n", "expected an array length"),
+    ],
+)
+def test_broken_array_files_are_refused(tmp_path, text, message):
+    (tmp_path / "a.txt").write_text(text)
+    with pytest.raises(FieldFileError, match=message):
+        fields.read_array(tmp_path / "a.txt")
+
+
+def test_missing_file_and_wrong_size(tmp_path):
+    with pytest.raises(FieldFileError, match="missing"):
+        fields.read_array(tmp_path / "nope.txt")
+    fields.write_array(tmp_path / "a.txt", np.ones(4))
+    with pytest.raises(FieldFileError, match="expected 6"):
+        fields.read_array(tmp_path / "a.txt", expected=6)
+
+
+def test_named_arrays_and_truncation(tmp_path):
+    (tmp_path / "f.txt").write_text("velocity_x\n3\n1 2 3\nchi\n2\n0 1\n")
+    got = fields.read_named_arrays(tmp_path / "f.txt")
+    assert list(got) == ["velocity_x", "chi"] and got["chi"].tolist() == [0, 1]
+    (tmp_path / "g.txt").write_text("velocity_x\n3\n1 2 3\nchi\n2\n0\n")
+    with pytest.raises(FieldFileError, match="truncated"):
+        fields.read_named_arrays(tmp_path / "g.txt")
+
+
+def test_scalars(tmp_path):
+    (tmp_path / "s").write_text("v_structure_l2 0.0076\nchi_area 5338\n")
+    assert fields.read_scalars(tmp_path / "s") == {"v_structure_l2": 0.0076, "chi_area": 5338.0}
+    (tmp_path / "t").write_text("v_structure_l2\n")
+    with pytest.raises(FieldFileError, match="name value"):
+        fields.read_scalars(tmp_path / "t")
+
+
+def test_mesh_parses_a_tiny_freefem_mesh(tmp_path):
+    (tmp_path / "m.msh").write_text(TINY_MESH)
+    m = fields.read_mesh(tmp_path / "m.msh")
+    assert m.n_vertices == 4 and m.n_triangles == 2
+    assert m.triangles.tolist() == [[0, 1, 2], [0, 2, 3]]
+    assert m.edge_labels.tolist() == [1, 2, 3, 4]
+    assert m.areas().sum() == pytest.approx(1.0)
+
+
+def test_truncated_mesh_is_refused(tmp_path):
+    (tmp_path / "m.msh").write_text(TINY_MESH[:-12])
+    with pytest.raises(FieldFileError, match="expected"):
+        fields.read_mesh(tmp_path / "m.msh")
+
+
+def test_split_vector_deinterleaves():
+    assert fields.split_vector(np.array([0, 100, 1, 101])).tolist() == [[0, 100], [1, 101]]
+    with pytest.raises(FieldFileError):
+        fields.split_vector(np.ones(3))
