@@ -56,11 +56,13 @@ def _guard(ctx: click.Context, func, *args, **kwargs):
         ctx.exit(1)
 
 
-def _load(case_path: str | None):
+def _load(case_path: str | None, force: bool = False):
     from . import case as case_mod
     from .resources import default_case_path
 
-    return case_mod.load(Path(case_path) if case_path else default_case_path())
+    case = case_mod.load(Path(case_path) if case_path else default_case_path())
+    case_mod.check_size(case, force=force)
+    return case
 
 
 def _progress_printer(quiet: bool):
@@ -104,7 +106,7 @@ def main(ctx: click.Context, debug: bool) -> None:
 @main.command(epilog=EXIT_CODES_HELP)
 @click.argument("case_file", required=False, type=click.Path(dir_okay=False))
 @click.option("--out", "out", type=click.Path(file_okay=False), help="Run folder (default: the case's output.folder).")
-@click.option("--force", is_flag=True, help="Replace a previous run in the folder.")
+@click.option("--force", is_flag=True, help="Replace a previous run in the folder; lift the mesh-size limit.")
 @click.option("--quiet", is_flag=True, help="Print only the final line.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
 @click.pass_context
@@ -114,7 +116,7 @@ def run(ctx, case_file, out, force, quiet, as_json):
     def body():
         from . import pipeline
 
-        case = _load(case_file)
+        case = _load(case_file, force)
         for w in case.warnings():
             click.echo(f"fsi: warning: {w}", err=True)
         result = pipeline.run(case, Path(out) if out else None, force=force, progress=_progress_printer(quiet or as_json))
@@ -160,7 +162,7 @@ def check(ctx, case_file):
     """Validate CASE_FILE and print the resolved case and the mesh sizes."""
 
     def body():
-        case = _load(case_file)
+        case = _load(case_file, force=True)
         fb, sb = case.geometry.fluid, case.geometry.structure
         click.echo(json.dumps(case.model_dump(mode="json"), indent=2))
         nx, ny = fb.segments()
@@ -178,7 +180,7 @@ def check(ctx, case_file):
 @click.option("--eps", "eps", default="1e-3,5e-4,1e-4,5e-5", show_default=True, help="Comma-separated epsilons.")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Sweep folder.")
 @click.option("--jobs", default=1, show_default=True, type=int, help="Runs at once.")
-@click.option("--force", is_flag=True, help="Replace previous results in the folder.")
+@click.option("--force", is_flag=True, help="Replace previous results in the folder; lift the mesh-size limit.")
 @click.option("--quiet", is_flag=True, help="Print only the table.")
 @click.option("--json", "as_json", is_flag=True, help="Print the rows as JSON on stdout.")
 @click.pass_context
@@ -189,7 +191,7 @@ def sweep_eps(ctx, case_file, eps, out, jobs, force, quiet, as_json):
         from . import freefem, sweep
 
         values = sweep.parse_eps_list(eps)
-        case = _load(case_file)
+        case = _load(case_file, force)
         freefem.locate()  # fail with exit 4 before any folder is made
         result = sweep.sweep_eps(case, values, Path(out), jobs=jobs, force=force, progress=_progress_printer(quiet or as_json))
         if as_json:

@@ -1,0 +1,51 @@
+"""The installed `fsi` (not the checkout) finds its templates and the embedded case."""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+FSI = shutil.which("fsi", path=os.path.dirname(sys.executable)) or shutil.which("fsi")
+
+
+@pytest.mark.skipif(FSI is None, reason="fsi console script not installed in this environment")
+def test_installed_console_script_renders_the_default_case(tmp_path):
+    out = tmp_path / "scripts"
+    proc = subprocess.run([FSI, "render", "--out", str(out)], cwd=tmp_path, capture_output=True, text=True,
+                          env={**os.environ, "PYTHONPATH": ""})
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["fluid.edp", "mesh.edp", "structure.edp"]
+    assert "tall_building" in (out / "mesh.edp").read_text()
+
+
+@pytest.mark.skipif(FSI is None, reason="fsi console script not installed in this environment")
+def test_installed_package_data_is_inside_the_package(tmp_path):
+    code = "from fsi_cli import resources; print(resources.templates_dir()); print(resources.default_case_path())"
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
+                          env={**os.environ, "PYTHONPATH": ""})
+    assert proc.returncode == 0, proc.stderr
+    templates, case = proc.stdout.split()
+    assert Path(templates).is_dir() and Path(case).is_file()
+    assert "site-packages" in templates, "templates must come from the installed package"
+
+
+def test_help_documents_exit_codes():
+    from click.testing import CliRunner
+
+    from fsi_cli.cli import main
+
+    res = CliRunner().invoke(main, ["--help"])
+    for code in ("0  converged", "2  bad case file", "3  not converged", "4  FreeFem++ missing"):
+        assert code in res.output
+
+
+@pytest.mark.skipif(FSI is None, reason="fsi console script not installed in this environment")
+def test_doctor_reports_version_and_plugins():
+    proc = subprocess.run([FSI, "doctor"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "version:       4." in proc.stdout
+    for plugin in ("iovtk", "gmsh", "medit"):
+        assert f"{plugin}" in proc.stdout and "DOES NOT LOAD" not in proc.stdout

@@ -1,0 +1,204 @@
+"""End-to-end runs of coarse versions of the tall building with the real FreeFem++."""
+
+import json
+
+import meshio
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from conftest import make_case
+from fsi_cli import case as case_mod
+from fsi_cli import fields, pipeline
+from fsi_cli.cli import main
+
+
+@pytest.fixture(scope="module")
+def coarse_run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("coarse")
+    c = case_mod.load(make_case(folder))
+    events = []
+    result = pipeline.run(c, folder / "run", progress=events.append)
+    return result, events
+
+
+def test_fixed_point_converges_to_a_physical_answer(coarse_run):
+    result, _ = coarse_run
+    s = result.summary
+    assert s["status"] == "converged" and s["converged"] is True
+    assert 2 <= s["iterations"] <= 4
+    assert s["displacement_change"] <= s["tolerance"]
+    # self-weight dominates: about 0.1 m down at the top (paper: 0.12 m, NOTES: 0.103 m)
+    assert 0.05 < s["max_displacement"] < 0.2
+    # the penalized velocity inside the structure is O(epsilon)
+    assert 0 < s["v_structure_l2"] < 50 * s["epsilon"]
+    assert 0.7 < s["chi_area_ratio"] < 1.3
+    assert s["case"]["penalization"]["epsilon"] == s["epsilon"]
+
+
+def test_progress_and_history_have_one_row_per_iteration(coarse_run):
+    result, events = coarse_run
+    its = [e for e in events if e["event"] == "iteration"]
+    assert len(its) == result.summary["iterations"] == len(result.history)
+    lines = (result.folder / "history.csv").read_text().splitlines()
+    assert lines[0].split(",")[:3] == ["iteration", "displacement_change", "max_displacement"]
+    assert len(lines) == 1 + result.summary["iterations"]
+    changes = [r["displacement_change"] for r in result.history]
+    assert changes[-1] < changes[0]
+
+
+def test_vtk_files_hold_the_fields_with_the_right_sizes(coarse_run):
+    result, _ = coarse_run
+    m = result.summary["mesh"]
+    fluid = meshio.read(result.folder / "vtk" / "fluid_final.vtu")
+    assert len(fluid.points) == m["fluid_vertices"]
+    assert fluid.cells_dict["triangle"].shape == (m["fluid_triangles"], 3)
+    assert fluid.point_data["velocity"].shape == (m["fluid_vertices"], 3)
+    assert fluid.point_data["pressure"].shape == (m["fluid_vertices"],)
+    chi = fluid.cell_data["chi"][0]
+    assert chi.shape == (m["fluid_triangles"],) and set(np.unique(chi)) <= {0.0, 1.0} and chi.sum() > 0
+    # inflow profile on the left side: 100 (y/180)^0.19
+    left = np.isclose(fluid.points[:, 0], 0.0) & (fluid.points[:, 1] > 1)
+    y = fluid.points[left, 1]
+    assert np.allclose(fluid.point_data["velocity"][left, 0], 100 * (y / 180) ** 0.19, rtol=1e-9)
+
+    structure = meshio.read(result.folder / "vtk" / "structure_final.vtu")
+    assert len(structure.points) == m["structure_vertices"]
+    u = structure.point_data["displacement"]
+    assert np.max(np.hypot(u[:, 0], u[:, 1])) == pytest.approx(result.summary["max_displacement"])
+    # clamped side: no displacement at y = 0
+    assert np.allclose(u[np.isclose(structure.points[:, 1], 0.0)], 0.0)
+    last = fields.split_vector(fields.read_array(result.folder / "work" / f"u_{result.summary['iterations']}.txt"))
+    assert np.allclose(u[:, :2], last)
+
+
+def test_pvd_series_and_pictures(coarse_run):
+    result, _ = coarse_run
+    n = result.summary["iterations"]
+    pvd = (result.folder / "vtk" / "fluid.pvd").read_text()
+    assert pvd.count("<DataSet") == n and f"fluid_{n:04d}.vtu" in pvd
+    for it in range(1, n + 1):
+        assert len(meshio.read(result.folder / "vtk" / f"structure_{it:04d}.vtu").points) > 0
+    for name in ("deformed_structure.png", "velocity.png"):
+        png = (result.folder / "figures" / name).read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
+    assert set(result.summary["files"]) >= {"fluid_vtk", "structure_vtk", "fluid_series", "velocity_png"}
+
+
+def test_cli_run_exit_0_and_json_summary(tmp_path):
+    path = make_case(tmp_path, output__pictures=False)
+    res = CliRunner().invoke(main, ["run", str(path), "--json"])
+    assert res.exit_code == 0, res.output
+    s = json.loads(res.stdout)
+    assert s["converged"] and (tmp_path / "run" / "summary.json").is_file()
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["iterations"] == s["iterations"]
+
+
+def test_cli_not_converged_is_exit_3_with_results_written(tmp_path):
+    path = make_case(tmp_path, coupling__max_iterations=1, output__pictures=False)
+    res = CliRunner().invoke(main, ["run", str(path), "--quiet"])
+    assert res.exit_code == 3, res.output
+    assert res.stdout.count("\n") == 1 and "NOT converged after 1 iterations" in res.stdout
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["converged"] is False and s["status"] == "not_converged" and s["iterations"] == 1
+    assert (tmp_path / "run" / "vtk" / "structure_final.vtu").is_file()
+
+
+def test_cli_bad_case_is_exit_2_and_writes_nothing(tmp_path):
+    path = make_case(tmp_path, fluid__viscosity=-1.0)
+    res = CliRunner().invoke(main, ["run", str(path)])
+    assert res.exit_code == 2
+    assert "fluid.viscosity" in res.stderr and "greater than 0" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "run").exists()
+
+
+def test_cli_formula_with_exec_is_refused_before_any_script(tmp_path):
+    path = make_case(tmp_path, fluid__boundary__left__x='exec("touch /tmp/fsi-pwned")')
+    res = CliRunner().invoke(main, ["run", str(path)])
+    assert res.exit_code == 2 and "fluid.boundary.left.x" in res.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_cli_missing_freefem_is_exit_4_with_the_reason(tmp_path, monkeypatch):
+    monkeypatch.setenv("FREEFEM", str(tmp_path / "no-such-FreeFem++"))
+    path = make_case(tmp_path)
+    res = CliRunner().invoke(main, ["run", str(path)])
+    assert res.exit_code == 4
+    assert "FREEFEM" in res.stderr and "not an executable" in res.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_cli_refuses_to_overwrite_a_run_unless_forced(tmp_path):
+    path = make_case(tmp_path, coupling__max_iterations=1, output__pictures=False)
+    runner = CliRunner()
+    assert runner.invoke(main, ["run", str(path), "--quiet"]).exit_code == 3
+    again = runner.invoke(main, ["run", str(path), "--quiet"])
+    assert again.exit_code == 2 and "holds another run" in again.stderr
+    assert runner.invoke(main, ["run", str(path), "--quiet", "--force"]).exit_code == 3
+
+
+def test_a_failing_step_is_exit_4_and_keeps_a_summary(tmp_path, monkeypatch):
+    # a FreeFem++ stand-in that fails on the fluid step: the message names the step and the log
+    fake = tmp_path / "fake-freefem"
+    real = pipeline.freefem.find_executable()
+    fake.write_text(f'#!/bin/sh\ncase "$*" in *fluid.edp*) echo "boom: singular matrix" >&2; exit 7;; esac\nexec {real} "$@"\n')
+    fake.chmod(0o755)
+    monkeypatch.setenv("FREEFEM", str(fake))
+    path = make_case(tmp_path, output__pictures=False)
+    res = CliRunner().invoke(main, ["run", str(path)])
+    assert res.exit_code == 4
+    assert "fluid step, iteration 1" in res.stderr and "fluid_0001.log" in res.stderr
+    assert "boom: singular matrix" in res.stderr
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["status"] == "freefem_failed" and s["converged"] is False
+
+
+def test_render_writes_scripts_a_freefem_user_can_run(tmp_path):
+    path = make_case(tmp_path)
+    res = CliRunner().invoke(main, ["render", str(path), "--out", str(tmp_path / "scripts")])
+    assert res.exit_code == 0, res.output
+    fluid = (tmp_path / "scripts" / "fluid.edp").read_text()
+    assert "pow((y / 180.0), 0.19)" in fluid and "100*(y/180)^0.19" not in fluid
+    assert "(1. / epsilon) * chiS" in fluid
+    # run them by hand, as the README says
+    from fsi_cli import freefem
+
+    ff = freefem.locate()
+    work = tmp_path / "work"
+    work.mkdir()
+    for name, args in (("mesh", []), ("fluid", ["-k", "0"]), ("structure", ["-k", "0"])):
+        freefem.run_script(ff, tmp_path / "scripts" / f"{name}.edp", work, work / f"{name}.log", args=args)
+    u1 = fields.read_array(work / "utilde_1.txt")
+    assert np.all(np.isfinite(u1)) and 0.05 < np.abs(u1).max() < 0.2
+
+
+def test_body_weight_mode_runs_and_warns(tmp_path):
+    path = make_case(tmp_path, fluid__weight="body", output__pictures=False, coupling__max_iterations=3)
+    res = CliRunner().invoke(main, ["run", str(path), "--quiet"])
+    assert "gravity current" in res.stderr
+    assert res.exit_code in (0, 3)
+    assert "fFy" in (tmp_path / "run" / "scripts" / "fluid.edp").read_text()
+
+
+def test_sweep_eps_writes_the_table(tmp_path):
+    path = make_case(tmp_path, output__pictures=False, output__vtk_every_iteration=False)
+    out = tmp_path / "sweep"
+    res = CliRunner().invoke(main, ["sweep-eps", str(path), "--eps", "1e-3,1e-4", "--out", str(out), "--jobs", "2"])
+    assert res.exit_code == 0, res.output
+    lines = (out / "sweep.csv").read_text().splitlines()
+    assert lines[0].startswith("epsilon,v_structure_l2,ratio,iterations,max_displacement,seconds,converged")
+    rows = [line.split(",") for line in lines[1:]]
+    assert [float(r[0]) for r in rows] == [1e-3, 1e-4]
+    ratios = [float(r[2]) for r in rows]
+    assert ratios[0] == pytest.approx(float(rows[0][1]) / 1e-3)
+    assert "paper ||v||" in res.stdout and "9.44397" in res.stdout
+    assert (out / "sweep.png").read_bytes()[:4] == b"\x89PNG"
+    assert (out / "eps_1.000e-03" / "summary.json").is_file()
+
+
+def test_sweep_eps_rejects_bad_lists(tmp_path):
+    path = make_case(tmp_path)
+    res = CliRunner().invoke(main, ["sweep-eps", str(path), "--eps", "1e-3,-1", "--out", str(tmp_path / "s")])
+    assert res.exit_code == 2 and "--eps" in res.stderr
+    assert not (tmp_path / "s").exists()
