@@ -136,6 +136,7 @@ class Structure(Strict):
     poisson_ratio: Annotated[float, Field(ge=0, lt=0.5)]
     density: Positive
     model: Literal["plane_strain", "plane_stress"] = "plane_strain"
+    element: Literal["P1", "P2"] = "P1"
 
     def lame(self) -> tuple[float, float]:
         e, nu = self.young_modulus, self.poisson_ratio
@@ -157,8 +158,29 @@ class Displacement(Strict):
 
 class Coupling(Strict):
     tolerance: Positive
+    measure: Literal["absolute", "relative", "residual"] = "absolute"
+    min_iterations: Annotated[int, Field(ge=1, le=10_000)] = 1
     max_iterations: Annotated[int, Field(ge=1, le=10_000)] = 50
     initial_displacement: Displacement = Field(default_factory=Displacement)
+    method: Literal["none", "constant", "aitken", "iqn-ils"] = "none"
+    relaxation: Annotated[float, Field(gt=0, le=2, allow_inf_nan=False)] = 0.5
+    relaxation_bounds: tuple[Finite, Finite] | None = None
+    iqn_columns: Annotated[int, Field(ge=1, le=100)] = 10
+    iqn_filter: Annotated[float, Field(ge=0, lt=1)] = 1e-8
+    divergence_window: Annotated[int, Field(ge=1, le=1000)] = 5
+
+    @model_validator(mode="after")
+    def _ranges(self):
+        if self.min_iterations > self.max_iterations:
+            raise ValueError(f"min_iterations ({self.min_iterations}) is above max_iterations ({self.max_iterations})")
+        if self.relaxation_bounds is not None and not self.relaxation_bounds[0] < self.relaxation_bounds[1]:
+            raise ValueError("relaxation_bounds must be [lower, upper] with lower < upper")
+        return self
+
+    def settings(self):
+        from .coupling import Settings
+
+        return Settings(self.method, self.relaxation, self.relaxation_bounds, self.iqn_columns, self.iqn_filter)
 
 
 class Output(Strict):
@@ -171,6 +193,7 @@ class Output(Strict):
 class Run(Strict):
     step_timeout: Positive = 600.0
     solver: Literal["mumps", "umfpack"] = "mumps"
+    residual_warning: Positive = 1e-8
 
 
 class CaseInfo(Strict):
@@ -225,6 +248,12 @@ class Case(Strict):
             out.append(
                 "fluid.weight: 'body' with a stress-free outflow drives a spurious gravity current "
                 "(the outflow cannot hold a hydrostatic column); 'hydrostatic' absorbs the weight into the pressure"
+            )
+        thinnest = min(self.geometry.structure.size)
+        if thinnest < 2 * self.geometry.fluid.mesh_size:
+            out.append(
+                f"geometry: the structure is {thinnest:g} m thin, less than two fluid triangles "
+                f"(fluid mesh_size {self.geometry.fluid.mesh_size:g} m): the P0 indicator under-resolves it"
             )
         return out
 

@@ -81,11 +81,30 @@ def _progress_printer(quiet: bool):
                 f"  {event['elapsed_seconds']:7.1f} s",
                 err=True,
             )
+        elif kind == "stopped":
+            click.echo(f"stopped at iteration {event['iteration']}: {event['status']}: {event['diagnosis']}", err=True)
         elif kind == "point":
             state = "converged" if event["converged"] else event["status"]
             click.echo(f"[{event['done']}/{event['total']}] eps={event['epsilon']:.2e}: {state}"
                        + (f", {event['seconds']:.1f} s" if event.get("seconds") is not None else ""), err=True)
     return show
+
+
+def _fmt(value, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def _final_line(result) -> str:
+    s = result.summary
+    if s["converged"]:
+        state = f"converged in {s['iterations']} iterations"
+    elif s["status"] == "not_converged":
+        state = f"NOT converged after {s['iterations']} iterations"
+    else:
+        state = f"STOPPED ({s['status']}) at iteration {s['stopped_at_iteration']}, last good iterate {s['iterations']}"
+    return (f"{state}: max displacement {_fmt(s['max_displacement'], '.4g')} m, "
+            f"||v||_L2(S) {_fmt(s['v_structure_l2'], '.4e')}, last change {_fmt(s['displacement_change'], '.3e')}, "
+            f"{s['seconds']:.1f} s; results in {result.folder}/ (summary.json)")
 
 
 @click.group(epilog=EXIT_CODES_HELP, context_settings={"help_option_names": ["-h", "--help"]})
@@ -117,18 +136,14 @@ def run(ctx, case_file, out, force, quiet, as_json):
         from . import pipeline
 
         case = _load(case_file, force)
-        for w in case.warnings():
-            click.echo(f"fsi: warning: {w}", err=True)
         result = pipeline.run(case, Path(out) if out else None, force=force, progress=_progress_printer(quiet or as_json))
         s = result.summary
+        for w in s["warnings"]:
+            click.echo(f"fsi: warning: {w}", err=True)
         if as_json:
             click.echo(json.dumps(s, indent=2))
         else:
-            state = f"converged in {s['iterations']} iterations" if s["converged"] else f"NOT converged after {s['iterations']} iterations"
-            click.echo(
-                f"{state}: max displacement {s['max_displacement']:.4g} m, ||v||_L2(S) {s['v_structure_l2']:.4e}, "
-                f"last change {s['displacement_change']:.3e}, {s['seconds']:.1f} s; results in {result.folder}/ (summary.json)"
-            )
+            click.echo(_final_line(result))
         ctx.exit(EXIT_OK if result.converged else EXIT_NOT_CONVERGED)
 
     _guard(ctx, body)

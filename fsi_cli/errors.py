@@ -43,3 +43,7 @@ class FreeFemError(FsiError):
 
 class FieldFileError(FreeFemError):
     """A field file written by FreeFem++ is missing, truncated or malformed."""
+
+
+class NonFiniteFieldError(FieldFileError):
+    """A field computed by FreeFem++ holds NaN or infinity: the iteration diverged."""

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import FieldFileError
+from .errors import FieldFileError, NonFiniteFieldError
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,8 @@ def _numbers(tokens: list[str], path: Path) -> np.ndarray:
         bad = next(t for t in tokens if not _is_number(t))
         raise FieldFileError(f"field file {path}: not a number: {bad!r}") from None
     if not np.all(np.isfinite(values)):
-        raise FieldFileError(f"field file {path}: holds NaN or infinite values")
+        bad = int(np.count_nonzero(~np.isfinite(values)))
+        raise NonFiniteFieldError(f"field file {path}: holds NaN or infinite values ({bad} of {values.size})")
     return values
 
 
@@ -130,7 +131,7 @@ def read_scalars(path: Path) -> dict[str, float]:
         raise FieldFileError(f"scalars file {path}: empty")
     for name, value in out.items():
         if not np.isfinite(value):
-            raise FieldFileError(f"scalars file {path}: {name} is {value}")
+            raise NonFiniteFieldError(f"scalars file {path}: {name} is {value}")
     return out
 
 
@@ -182,6 +183,35 @@ def read_mesh(path: Path) -> TriMesh:
         edges=edges,
         edge_labels=edg[:, 2].astype(np.int64),
     )
+
+
+def read_matrix(path: Path):
+    """A sparse matrix written by FreeFEM's ``f << M`` (COO: '# ...' comments, then
+    ``n m nnz half fortran state``, then ``i j value`` lines)."""
+    import scipy.sparse as sp
+
+    path = Path(path)
+    lines = [line for line in _read_text(path).splitlines() if line.strip() and not line.lstrip().startswith("#")]
+    if not lines:
+        raise FieldFileError(f"matrix file {path}: empty")
+    head = lines[0].split()
+    if len(head) < 5:
+        raise FieldFileError(f"matrix file {path}: bad header {lines[0]!r}")
+    n, m, nnz = (_count(t, path) for t in head[:3])
+    half, fortran = int(head[3]), int(head[4])
+    body = " ".join(lines[1:]).split()
+    if len(body) != 3 * nnz:
+        raise FieldFileError(f"matrix file {path}: header says {nnz} entries, found {len(body) / 3:g} (truncated?)")
+    triples = _numbers(body, path).reshape(nnz, 3) if nnz else np.zeros((0, 3))
+    rows = triples[:, 0].astype(np.int64) - fortran
+    cols = triples[:, 1].astype(np.int64) - fortran
+    vals = triples[:, 2]
+    if nnz and (rows.min() < 0 or rows.max() >= n or cols.min() < 0 or cols.max() >= m):
+        raise FieldFileError(f"matrix file {path}: an index is out of range")
+    mat = sp.coo_matrix((vals, (rows, cols)), shape=(n, m)).tocsr()
+    if half:  # only one triangle stored
+        mat = mat + mat.T - sp.diags(mat.diagonal())
+    return mat
 
 
 def split_vector(interleaved: np.ndarray) -> np.ndarray:

@@ -29,3 +29,9 @@ def l2_norm(field: np.ndarray, mass: sp.spmatrix) -> float:
         field = field[:, None]
     total = sum(float(field[:, j] @ (mass @ field[:, j])) for j in range(field.shape[1]))
     return float(np.sqrt(max(total, 0.0)))
+
+
+def dof_norm(vector: np.ndarray, mass: sp.spmatrix) -> float:
+    """sqrt(u' M u) for a vector of degrees of freedom and the mass matrix of its space."""
+    vector = np.asarray(vector, dtype=float)
+    return float(np.sqrt(max(float(vector @ (mass @ vector)), 0.0)))

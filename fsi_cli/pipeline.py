@@ -8,6 +8,12 @@ Layout of a run folder::
     work/     meshes and field files exchanged with FreeFem++
     vtk/      fluid_final.vtu structure_final.vtu, per-iteration files, *.pvd
     figures/  deformed_structure.png velocity.png
+
+A run stops at once, with a named status, when a field holds NaN or infinity,
+when the change grows for `coupling.divergence_window` iterations, or when the
+next displacement would invert structure triangles or leave D. The last good
+iterate is then the final state; the rejected one is kept only as
+``work/rejected_u_<k>.txt``.
 """
 
 from __future__ import annotations
@@ -20,15 +26,18 @@ from typing import Callable
 
 import numpy as np
 
-from . import __version__, coupling, fields, freefem, norms, output, templates
+from . import __version__, coupling, fields, freefem, geometry_checks, norms, output, templates
 from .case import Case
-from .errors import CaseError, FsiError
+from .errors import CaseError, FsiError, NonFiniteFieldError
 
 RUN_ENTRIES = ("summary.json", "history.csv", "scripts", "logs", "work", "vtk", "figures")
 HISTORY_COLUMNS = [
-    "iteration", "displacement_change", "max_displacement", "v_structure_l2", "chi_area",
-    "relaxation", "fluid_seconds", "structure_seconds", "elapsed_seconds",
+    "iteration", "displacement_change", "convergence_measure", "max_displacement", "v_structure_l2",
+    "chi_area", "relaxation", "iqn_columns", "fluid_residual", "structure_residual",
+    "fluid_seconds", "structure_seconds", "fluid_assembly_seconds", "fluid_solve_seconds", "elapsed_seconds", "note",
 ]
+DIVERGED = ("diverged_nan", "diverged_growing", "inverted_elements", "left_domain")
+CHI_AREA_WARNING = 0.25  # warn when the area of chi is off the structure's area by more than this fraction
 
 Progress = Callable[[dict], None]
 
@@ -46,6 +55,14 @@ class RunResult:
     @property
     def status(self) -> str:
         return self.summary["status"]
+
+
+class _Stop(Exception):
+    """The iteration cannot go on: a named diagnosis, at an iteration."""
+
+    def __init__(self, status: str, iteration: int, diagnosis: str):
+        super().__init__(diagnosis)
+        self.status, self.iteration, self.diagnosis = status, iteration, diagnosis
 
 
 def holds_run(folder: Path) -> bool:
@@ -78,7 +95,10 @@ class _Run:
         self.vtk_series: dict[str, list[tuple[float, str]]] = {"fluid": [], "structure": []}
         self.start = time.perf_counter()
         self.state: dict = {}
+        self.warnings: list[str] = list(case.warnings())
+        self.stop: _Stop | None = None
 
+    # -------------------------------------------------------------- steps
     def step(self, name: str, iteration: int | None = None) -> float:
         suffix = "" if iteration is None else f"_{iteration:04d}"
         args = [] if iteration is None else ["-k", str(iteration - 1)]
@@ -88,93 +108,175 @@ class _Run:
             args=args, timeout=self.case.run.step_timeout, step=where, threads=self.threads,
         )
 
-    def execute(self) -> dict:
+    def _read(self, reader, path: Path, iteration: int, what: str, **kw):
+        try:
+            return reader(path, **kw)
+        except NonFiniteFieldError as exc:
+            raise _Stop("diverged_nan", iteration, f"{what} produced NaN or infinite values: {exc}") from None
+
+    def _setup(self) -> np.ndarray:
         case = self.case
         for d in (self.scripts_dir, self.logs, self.work, self.vtk, self.figures):
             d.mkdir(parents=True, exist_ok=True)
         templates.write(templates.render(case), self.scripts_dir)
         self.progress({"event": "start", "case": case.name, "folder": str(self.folder)})
-
         self.step("mesh")
         fmesh = fields.read_mesh(self.work / "fluid.msh")
         smesh = fields.read_mesh(self.work / "structure.msh")
-        self.state.update(fluid_mesh=fmesh, structure_mesh=smesh)
-        mass = norms.p1_mass_matrix(smesh.points, smesh.triangles)
-        n_u = 2 * smesh.n_vertices
-        u = fields.read_array(self.work / "u_0.txt", expected=n_u)
-        self.state["u"] = fields.split_vector(u)
+        mass = fields.read_matrix(self.work / "mass.txt")
+        nodes = fields.split_vector(fields.read_array(self.work / "dofs.txt", expected=mass.shape[0]))
+        self.state.update(fluid_mesh=fmesh, structure_mesh=smesh, mass=mass, nodes=nodes,
+                          vertex_dofs=geometry_checks.vertex_dofs(smesh, nodes))
+        u = self._read(fields.read_array, self.work / "u_0.txt", 0, "the initial displacement", expected=mass.shape[0])
+        self._check_displacement(u, 0, "the initial displacement")
+        self.state["u"] = u
         self.progress({"event": "meshes", "fluid_triangles": fmesh.n_triangles, "structure_triangles": smesh.n_triangles})
+        return u
 
-        updater = coupling.make("none")
-        tol = case.coupling.tolerance
-        status = "not_converged"
-        for iteration in range(1, case.coupling.max_iterations + 1):
+    def _vertex_displacement(self, u: np.ndarray) -> np.ndarray:
+        return fields.split_vector(u)[self.state["vertex_dofs"]]
+
+    def _check_displacement(self, u: np.ndarray, iteration: int, what: str) -> None:
+        smesh = self.state["structure_mesh"]
+        flipped = geometry_checks.inverted_triangles(smesh, self._vertex_displacement(u))
+        if flipped:
+            raise _Stop("inverted_elements", iteration,
+                        f"{what} inverts {flipped} of {smesh.n_triangles} structure triangles")
+        moved = self.state["nodes"] + fields.split_vector(u)
+        outside = geometry_checks.outside_box(moved, self.case.geometry.fluid.bounds)
+        if outside:
+            raise _Stop("left_domain", iteration, f"{what} moves {outside} structure nodes outside the fluid box D")
+
+    # -------------------------------------------------------------- the loop
+    def execute(self) -> str:
+        case = self.case
+        cfg = case.coupling
+        u = self._setup()
+        mass = self.state["mass"]
+        updater = coupling.make(cfg.settings())
+        changes: list[float] = []
+        for iteration in range(1, cfg.max_iterations + 1):
             k = iteration - 1
             t_fluid = self.step("fluid", iteration)
-            fluid = fields.read_named_arrays(self.work / f"fluid_{k}.txt")
-            scalars = fields.read_scalars(self.work / f"fluid_{k}.scalars")
-            self._check_fluid(fluid, fmesh, k)
+            fluid = self._read(fields.read_named_arrays, self.work / f"fluid_{k}.txt", iteration, "the fluid step")
+            fscal = self._read(fields.read_scalars, self.work / f"fluid_{k}.scalars", iteration, "the fluid step")
+            self._check_fluid(fluid, k)
+            # the fluid state belongs with the current iterate u^k: both are valid from here on
+            self.state.update(fluid=fluid, scalars=fscal)
+            self._watch_indicator(fscal, iteration)
             t_struct = self.step("structure", iteration)
-            proposed = fields.read_array(self.work / f"utilde_{k + 1}.txt", expected=n_u)
-            change = norms.l2_norm(fields.split_vector(proposed) - fields.split_vector(u), mass)
+            proposed = self._read(fields.read_array, self.work / f"utilde_{k + 1}.txt", iteration, "the structure step",
+                                  expected=mass.shape[0])
+            sscal = self._read(fields.read_scalars, self.work / f"structure_{k + 1}.scalars", iteration, "the structure step")
+            change = norms.dof_norm(proposed - u, mass)
+            changes.append(change)
+            measure = coupling.convergence_measure(cfg.measure, change, norms.dof_norm(u, mass),
+                                                   norms.dof_norm(proposed, mass), changes[0])
             u_next = updater.update(u, proposed)
-            fields.write_array(self.work / f"u_{k + 1}.txt", u_next)
-            disp = fields.split_vector(u_next)
-            max_disp = float(np.max(np.hypot(disp[:, 0], disp[:, 1])))
+            info = updater.info()
             row = {
                 "iteration": iteration,
                 "displacement_change": change,
-                "max_displacement": max_disp,
-                "v_structure_l2": scalars["v_structure_l2"],
-                "chi_area": scalars["chi_area"],
-                "relaxation": updater.info().get("relaxation"),
+                "convergence_measure": measure,
+                "max_displacement": _max_norm(u_next),
+                "v_structure_l2": fscal["v_structure_l2"],
+                "chi_area": fscal["chi_area"],
+                "relaxation": info.get("relaxation"),
+                "iqn_columns": info.get("iqn_columns"),
+                "fluid_residual": fscal.get("residual"),
+                "structure_residual": sscal.get("residual"),
                 "fluid_seconds": round(t_fluid, 4),
                 "structure_seconds": round(t_struct, 4),
+                "fluid_assembly_seconds": fscal.get("seconds_assembly"),
+                "fluid_solve_seconds": fscal.get("seconds_solve"),
                 "elapsed_seconds": round(time.perf_counter() - self.start, 4),
+                "note": "",
             }
+            self.state["change"] = change
+            self.state["measure"] = measure
+            try:
+                if not np.all(np.isfinite(u_next)):
+                    raise _Stop("diverged_nan", iteration, "the coupling update produced NaN or infinite values")
+                self._check_displacement(u_next, iteration, f"the displacement of iteration {iteration}")
+            except _Stop as stop:
+                row["note"] = f"rejected: {stop.status}"
+                self.history.append(row)
+                if np.all(np.isfinite(u_next)):
+                    fields.write_array(self.work / f"rejected_u_{k + 1}.txt", u_next)
+                output.write_csv(self.folder / "history.csv", self.history, HISTORY_COLUMNS)
+                self.progress({"event": "iteration", **row, "tolerance": cfg.tolerance})
+                raise
+            fields.write_array(self.work / f"u_{k + 1}.txt", u_next)
             self.history.append(row)
-            self.state.update(u=disp, fluid=fluid, scalars=scalars, change=change, iterations=iteration)
+            self.state.update(u=u_next, iterations=iteration)
             if case.output.vtk_every_iteration:
-                self._write_iteration_vtk(iteration, fmesh, smesh, fluid, disp)
+                self._write_iteration_vtk(iteration, fluid, u_next)
             output.write_csv(self.folder / "history.csv", self.history, HISTORY_COLUMNS)
-            self.progress({"event": "iteration", **row, "tolerance": tol})
+            self.progress({"event": "iteration", **row, "tolerance": cfg.tolerance})
             u = u_next
-            if change <= tol:
-                status = "converged"
-                break
-        self._write_final(status)
-        return self.summary(status)
+            if measure <= cfg.tolerance and iteration >= cfg.min_iterations:
+                return "converged"
+            if coupling.is_growing(changes, cfg.divergence_window):
+                raise _Stop("diverged_growing", iteration,
+                            f"the change grew at each of the last {cfg.divergence_window} iterations "
+                            f"(from {changes[-cfg.divergence_window - 1]:.3e} to {change:.3e})")
+        return "not_converged"
 
-    def _check_fluid(self, fluid: dict, fmesh: fields.TriMesh, k: int) -> None:
+    def _check_fluid(self, fluid: dict, k: int) -> None:
+        fmesh = self.state["fluid_mesh"]
         for name in ("velocity_x", "velocity_y", "pressure", "pressure_dynamic"):
             if name not in fluid or len(fluid[name]) != fmesh.n_vertices:
                 raise fields.FieldFileError(f"fluid step {k + 1}: field {name!r} missing or of the wrong size in fluid_{k}.txt")
         if "chi" not in fluid or len(fluid["chi"]) != fmesh.n_triangles:
             raise fields.FieldFileError(f"fluid step {k + 1}: field 'chi' missing or of the wrong size in fluid_{k}.txt")
 
-    def _write_iteration_vtk(self, iteration, fmesh, smesh, fluid, disp) -> None:
+    def _watch_indicator(self, scalars: dict, iteration: int) -> None:
+        if iteration != 1:
+            return
+        ratio = scalars["chi_area"] / scalars["deformed_area"]
+        if abs(ratio - 1.0) > CHI_AREA_WARNING:
+            self.warnings.append(
+                f"indicator: the area of chi is {100 * ratio:.0f}% of the structure's area: "
+                "the fluid mesh under-resolves the structure (refine geometry.fluid.mesh_size)"
+            )
+
+    def _write_iteration_vtk(self, iteration: int, fluid: dict, u: np.ndarray) -> None:
         fname, sname = f"fluid_{iteration:04d}.vtu", f"structure_{iteration:04d}.vtu"
-        output.fluid_vtu(self.vtk / fname, fmesh, fluid)
-        output.structure_vtu(self.vtk / sname, smesh, disp)
+        output.fluid_vtu(self.vtk / fname, self.state["fluid_mesh"], fluid)
+        output.structure_vtu(self.vtk / sname, self.state["structure_mesh"], self._vertex_displacement(u))
         self.vtk_series["fluid"].append((iteration, fname))
         self.vtk_series["structure"].append((iteration, sname))
         output.write_pvd(self.vtk / "fluid.pvd", self.vtk_series["fluid"])
         output.write_pvd(self.vtk / "structure.pvd", self.vtk_series["structure"])
 
-    def _write_final(self, status: str) -> None:
+    def write_final(self) -> None:
         st = self.state
         if "fluid" not in st:
             return
+        disp = self._vertex_displacement(st["u"])
         output.fluid_vtu(self.vtk / "fluid_final.vtu", st["fluid_mesh"], st["fluid"])
-        output.structure_vtu(self.vtk / "structure_final.vtu", st["structure_mesh"], st["u"])
+        output.structure_vtu(self.vtk / "structure_final.vtu", st["structure_mesh"], disp)
         if self.case.output.pictures:
             from . import pictures
 
             velocity = np.column_stack([st["fluid"]["velocity_x"], st["fluid"]["velocity_y"]])
-            pictures.deformed_structure(self.figures / "deformed_structure.png", st["structure_mesh"], st["u"],
+            pictures.deformed_structure(self.figures / "deformed_structure.png", st["structure_mesh"], disp,
                                         self.case.output.magnification)
             pictures.velocity_around_structure(self.figures / "velocity.png", st["fluid_mesh"], velocity,
-                                               st["structure_mesh"], st["u"])
+                                               st["structure_mesh"], disp)
+
+    # -------------------------------------------------------------- summary
+    def _residual_warnings(self) -> list[str]:
+        out = []
+        limit = self.case.run.residual_warning
+        for step in ("fluid", "structure"):
+            values = [(r[f"{step}_residual"], r["iteration"]) for r in self.history if r.get(f"{step}_residual") is not None]
+            if values:
+                worst, it = max(values)
+                if worst > limit:
+                    out.append(f"linear solver: the {step} system's relative residual |Ax-b|/|b| reached {worst:.1e} "
+                               f"at iteration {it} (threshold {limit:.0e}): the system is ill-conditioned")
+        return out
 
     def summary(self, status: str, error: str | None = None) -> dict:
         case, st = self.case, self.state
@@ -182,35 +284,46 @@ class _Run:
         scalars = st.get("scalars", {})
         u = st.get("u")
         chi_area, deformed_area = scalars.get("chi_area"), scalars.get("deformed_area")
-        summary = {
+        residuals = {
+            step: max((r[f"{step}_residual"] for r in self.history if r.get(f"{step}_residual") is not None), default=None)
+            for step in ("fluid", "structure")
+        }
+        return {
             "status": status,
             "converged": status == "converged",
             "iterations": st.get("iterations", 0),
+            "diagnosis": None if self.stop is None else self.stop.diagnosis,
+            "stopped_at_iteration": None if self.stop is None else self.stop.iteration,
             "epsilon": case.penalization.epsilon,
             "tolerance": case.coupling.tolerance,
-            "max_displacement": None if u is None else float(np.max(np.hypot(u[:, 0], u[:, 1]))),
+            "convergence_measure": case.coupling.measure,
+            "coupling_method": case.coupling.method,
+            "max_displacement": None if u is None else _max_norm(u),
             "v_structure_l2": scalars.get("v_structure_l2"),
             "v_structure_l2_over_epsilon": (
                 None if "v_structure_l2" not in scalars else scalars["v_structure_l2"] / case.penalization.epsilon
             ),
             "displacement_change": st.get("change"),
+            "last_measure": st.get("measure"),
             "chi_area_ratio": None if not chi_area or not deformed_area else chi_area / deformed_area,
+            "max_linear_residual": residuals,
             "seconds": round(time.perf_counter() - self.start, 3),
             "mesh": None if fmesh is None else {
                 "fluid_triangles": fmesh.n_triangles,
                 "fluid_vertices": fmesh.n_vertices,
-                "fluid_unknowns": 2 * (fmesh.n_vertices + fmesh.n_triangles) + fmesh.n_vertices,
+                "fluid_unknowns": int(scalars.get("unknowns", 2 * (fmesh.n_vertices + fmesh.n_triangles) + fmesh.n_vertices)),
                 "structure_triangles": smesh.n_triangles,
                 "structure_vertices": smesh.n_vertices,
+                "structure_unknowns": int(st["mass"].shape[0]),
+                "structure_element": case.structure.element,
             },
-            "warnings": case.warnings(),
+            "warnings": self.warnings + self._residual_warnings(),
             "error": error,
             "files": self._files(),
             "fsi_version": __version__,
             "freefem": {"executable": self.ff.executable, "plugin_dir": self.ff.plugin_dir},
             "case": case.model_dump(mode="json"),
         }
-        return summary
 
     def _files(self) -> dict:
         names = {
@@ -225,9 +338,14 @@ class _Run:
         return {k: v for k, v in names.items() if (self.folder / v).exists()}
 
 
+def _max_norm(u: np.ndarray) -> float:
+    pairs = fields.split_vector(u)
+    return float(np.max(np.hypot(pairs[:, 0], pairs[:, 1])))
+
+
 def run(case: Case, folder: Path | None = None, *, force: bool = False, progress: Progress | None = None,
         ff: freefem.FreeFem | None = None, threads: int | None = None) -> RunResult:
-    """Run a validated case to convergence (or to its iteration cap) and write its results.
+    """Run a validated case to convergence, its iteration cap, or a diagnosed stop, and write its results.
 
     FreeFEM failures are re-raised after a summary with the status
     ``freefem_failed`` has been written beside the results so far.
@@ -237,12 +355,19 @@ def run(case: Case, folder: Path | None = None, *, force: bool = False, progress
     prepare_folder(folder, force)
     r = _Run(case, folder, ff, progress, threads)
     try:
-        summary = r.execute()
+        try:
+            status = r.execute()
+        except _Stop as stop:
+            r.stop = stop
+            status = stop.status
+            r.progress({"event": "stopped", "status": stop.status, "iteration": stop.iteration, "diagnosis": stop.diagnosis})
+        r.write_final()
     except FsiError as exc:
         output.write_json(folder / "summary.json", r.summary("freefem_failed", error=str(exc).splitlines()[0]))
         raise
     except KeyboardInterrupt:
         output.write_json(folder / "summary.json", r.summary("interrupted"))
         raise
+    summary = r.summary(status)
     output.write_json(folder / "summary.json", summary)
     return RunResult(folder, summary, r.history)

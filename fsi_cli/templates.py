@@ -66,7 +66,7 @@ def context(case: Case) -> dict:
         "version": __version__,
         "case_name": case.name,
         "solver": case.run.solver,
-        "structure_element": "P1",
+        "structure_element": case.structure.element,
         "fluid_box": {
             "x0": number(fb.origin[0]), "y0": number(fb.origin[1]),
             "lx": number(fb.size[0]), "ly": number(fb.size[1]), "nx": fnx, "ny": fny,

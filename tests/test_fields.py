@@ -91,3 +91,17 @@ def test_split_vector_deinterleaves():
     assert fields.split_vector(np.array([0, 100, 1, 101])).tolist() == [[0, 100], [1, 101]]
     with pytest.raises(FieldFileError):
         fields.split_vector(np.ones(3))
+
+
+def test_freefem_matrix_file(tmp_path):
+    (tmp_path / "M.txt").write_text(
+        "#  HashMatrix Matrix (COO) 0x55\n#    n       m        nnz     half     fortran   state  \n"
+        "2 2 3 0 0 0 0 \n         0         0 2.5\n         0         1 -1\n         1         1 4\n"
+    )
+    m = fields.read_matrix(tmp_path / "M.txt").toarray()
+    assert m.tolist() == [[2.5, -1.0], [0.0, 4.0]]
+    (tmp_path / "H.txt").write_text("2 2 2 1 0 0 0\n0 0 1\n1 0 3\n")
+    assert fields.read_matrix(tmp_path / "H.txt").toarray().tolist() == [[1.0, 3.0], [3.0, 0.0]]
+    (tmp_path / "T.txt").write_text("2 2 3 0 0 0 0\n0 0 1\n")
+    with pytest.raises(FieldFileError, match="truncated"):
+        fields.read_matrix(tmp_path / "T.txt")

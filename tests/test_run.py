@@ -41,7 +41,7 @@ def test_progress_and_history_have_one_row_per_iteration(coarse_run):
     its = [e for e in events if e["event"] == "iteration"]
     assert len(its) == result.summary["iterations"] == len(result.history)
     lines = (result.folder / "history.csv").read_text().splitlines()
-    assert lines[0].split(",")[:3] == ["iteration", "displacement_change", "max_displacement"]
+    assert {"iteration", "displacement_change", "max_displacement", "relaxation"} <= set(lines[0].split(","))
     assert len(lines) == 1 + result.summary["iterations"]
     changes = [r["displacement_change"] for r in result.history]
     assert changes[-1] < changes[0]

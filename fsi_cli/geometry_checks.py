@@ -1,0 +1,37 @@
+"""Checks of a displacement before it is used: the deformed structure must stay a mesh inside D."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .fields import TriMesh
+
+
+def vertex_dofs(mesh: TriMesh, node_coordinates: np.ndarray) -> np.ndarray:
+    """For each mesh vertex, the index of the displacement node at the same point.
+
+    P1 nodes are the vertices; P2 adds edge midpoints. Coordinates come from the same
+    FreeFEM run, so vertices match nodes to rounding."""
+    scale = max(1.0, float(np.abs(mesh.points).max()))
+    key = lambda pts: [tuple(p) for p in np.round(pts / scale, 10)]  # noqa: E731
+    index = {k: i for i, k in enumerate(key(node_coordinates))}
+    try:
+        return np.array([index[k] for k in key(mesh.points)], dtype=np.int64)
+    except KeyError:
+        raise ValueError("a structure vertex is not a displacement node") from None
+
+
+def inverted_triangles(mesh: TriMesh, vertex_displacement: np.ndarray) -> int:
+    """Number of triangles whose orientation flips (or that collapse) under the displacement."""
+    before = mesh.areas()
+    moved = TriMesh(mesh.points + vertex_displacement, mesh.triangles, mesh.triangle_labels, mesh.edges, mesh.edge_labels)
+    after = moved.areas()
+    return int(np.count_nonzero(np.sign(after) != np.sign(before)) + np.count_nonzero(after == 0))
+
+
+def outside_box(points: np.ndarray, bounds: tuple[float, float, float, float]) -> int:
+    """Number of points outside the box (x0, x1, y0, y1), with a relative tolerance."""
+    x0, x1, y0, y1 = bounds
+    tol = 1e-9 * max(x1 - x0, y1 - y0)
+    x, y = points[:, 0], points[:, 1]
+    return int(np.count_nonzero((x < x0 - tol) | (x > x1 + tol) | (y < y0 - tol) | (y > y1 + tol)))
