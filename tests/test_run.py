@@ -66,8 +66,10 @@ def test_vtk_files_hold_the_fields_with_the_right_sizes(coarse_run):
     assert len(structure.points) == m["structure_vertices"]
     u = structure.point_data["displacement"]
     assert np.max(np.hypot(u[:, 0], u[:, 1])) == pytest.approx(result.summary["max_displacement"])
-    # clamped side: no displacement at y = 0
+    # clamped side: no displacement at y = 0; the self-weight pulls the top down
     assert np.allclose(u[np.isclose(structure.points[:, 1], 0.0)], 0.0)
+    top = np.isclose(structure.points[:, 1], 180.0)
+    assert np.all(u[top, 1] < -0.05)
     last = fields.split_vector(fields.read_array(result.folder / "work" / f"u_{result.summary['iterations']}.txt"))
     assert np.allclose(u[:, :2], last)
 
@@ -169,8 +171,8 @@ def test_render_writes_scripts_a_freefem_user_can_run(tmp_path):
     work.mkdir()
     for name, args in (("mesh", []), ("fluid", ["-k", "0"]), ("structure", ["-k", "0"])):
         freefem.run_script(ff, tmp_path / "scripts" / f"{name}.edp", work, work / f"{name}.log", args=args)
-    u1 = fields.read_array(work / "utilde_1.txt")
-    assert np.all(np.isfinite(u1)) and 0.05 < np.abs(u1).max() < 0.2
+    u1 = fields.split_vector(fields.read_array(work / "utilde_1.txt"))
+    assert np.all(np.isfinite(u1)) and -0.2 < u1[:, 1].min() < -0.05  # downwards, about 0.1 m
 
 
 def test_body_weight_mode_runs_and_warns(tmp_path):
