@@ -367,13 +367,31 @@ def load(path: str | Path) -> Case:
     return validate(parse_toml(text, str(path)), str(path))
 
 
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """`key.path=value` from the command line; the value is read as a TOML value
+    (numbers, booleans, arrays, quoted strings) or else taken as a bare string."""
+    key, sep, raw = text.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise CaseError("--set", f"{text!r} is not key.path=value")
+    if not all(IDENTIFIER.match(part) for part in key.split(".")):
+        raise CaseError("--set", f"{key!r} is not a dotted key path")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return key, value
+
+
 def with_overrides(case: Case, **changes: Any) -> Case:
     """A copy of the case with dotted-key changes, validated again (e.g. penalization.epsilon=1e-4)."""
     data = case.model_dump(mode="json")
     for dotted, value in changes.items():
         node = data
         parts = dotted.split(".")
-        for part in parts[:-1]:
+        for i, part in enumerate(parts[:-1]):
             node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise CaseError(dotted, f"{'.'.join(parts[: i + 1])} is not a table")
         node[parts[-1]] = value
-    return validate(data)
+    return validate(data, source="--set" if changes else None)

@@ -56,13 +56,18 @@ def _guard(ctx: click.Context, func, *args, **kwargs):
         ctx.exit(1)
 
 
-def _load(case_path: str | None, force: bool = False):
+def _load(case_path: str | None, force: bool = False, assignments: tuple[str, ...] = ()):
     from . import case as case_mod
     from .resources import default_case_path
 
     case = case_mod.load(Path(case_path) if case_path else default_case_path())
+    if assignments:
+        case = case_mod.with_overrides(case, **dict(case_mod.parse_assignment(a) for a in assignments))
     case_mod.check_size(case, force=force)
     return case
+
+
+_SET_HELP = "Override a case value: --set penalization.epsilon=1e-4 (repeatable; validated like the file)."
 
 
 def _progress_printer(quiet: bool):
@@ -128,14 +133,15 @@ def main(ctx: click.Context, debug: bool) -> None:
 @click.option("--force", is_flag=True, help="Replace a previous run in the folder; lift the mesh-size limit.")
 @click.option("--quiet", is_flag=True, help="Print only the final line.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
+@click.option("--set", "assignments", multiple=True, metavar="KEY=VALUE", help=_SET_HELP)
 @click.pass_context
-def run(ctx, case_file, out, force, quiet, as_json):
+def run(ctx, case_file, out, force, quiet, as_json, assignments):
     """Run CASE_FILE (default: the paper's tall building) to convergence."""
 
     def body():
         from . import pipeline
 
-        case = _load(case_file, force)
+        case = _load(case_file, force, assignments)
         result = pipeline.run(case, Path(out) if out else None, force=force, progress=_progress_printer(quiet or as_json))
         s = result.summary
         for w in s["warnings"]:
@@ -152,14 +158,15 @@ def run(ctx, case_file, out, force, quiet, as_json):
 @main.command(epilog=EXIT_CODES_HELP)
 @click.argument("case_file", required=False, type=click.Path(dir_okay=False))
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Folder for the scripts.")
+@click.option("--set", "assignments", multiple=True, metavar="KEY=VALUE", help=_SET_HELP)
 @click.pass_context
-def render(ctx, case_file, out):
+def render(ctx, case_file, out, assignments):
     """Write the FreeFEM scripts of CASE_FILE without running them."""
 
     def body():
         from . import templates
 
-        case = _load(case_file)
+        case = _load(case_file, assignments=assignments)
         paths = templates.write(templates.render(case), Path(out))
         for p in paths.values():
             click.echo(str(p))
@@ -172,12 +179,13 @@ def render(ctx, case_file, out):
 
 @main.command()
 @click.argument("case_file", required=False, type=click.Path(dir_okay=False))
+@click.option("--set", "assignments", multiple=True, metavar="KEY=VALUE", help=_SET_HELP)
 @click.pass_context
-def check(ctx, case_file):
+def check(ctx, case_file, assignments):
     """Validate CASE_FILE and print the resolved case and the mesh sizes."""
 
     def body():
-        case = _load(case_file, force=True)
+        case = _load(case_file, force=True, assignments=assignments)
         fb, sb = case.geometry.fluid, case.geometry.structure
         click.echo(json.dumps(case.model_dump(mode="json"), indent=2))
         nx, ny = fb.segments()
@@ -198,15 +206,16 @@ def check(ctx, case_file):
 @click.option("--force", is_flag=True, help="Replace previous results in the folder; lift the mesh-size limit.")
 @click.option("--quiet", is_flag=True, help="Print only the table.")
 @click.option("--json", "as_json", is_flag=True, help="Print the rows as JSON on stdout.")
+@click.option("--set", "assignments", multiple=True, metavar="KEY=VALUE", help=_SET_HELP)
 @click.pass_context
-def sweep_eps(ctx, case_file, eps, out, jobs, force, quiet, as_json):
+def sweep_eps(ctx, case_file, eps, out, jobs, force, quiet, as_json, assignments):
     """Run CASE_FILE for each penalization epsilon; write sweep.csv and sweep.png."""
 
     def body():
         from . import freefem, sweep
 
         values = sweep.parse_eps_list(eps)
-        case = _load(case_file, force)
+        case = _load(case_file, force, assignments)
         freefem.locate()  # fail with exit 4 before any folder is made
         result = sweep.sweep_eps(case, values, Path(out), jobs=jobs, force=force, progress=_progress_printer(quiet or as_json))
         if as_json:

@@ -36,8 +36,8 @@ HISTORY_COLUMNS = [
     "chi_area", "relaxation", "iqn_columns", "fluid_residual", "structure_residual",
     "fluid_seconds", "structure_seconds", "fluid_assembly_seconds", "fluid_solve_seconds", "elapsed_seconds", "note",
 ]
-DIVERGED = ("diverged_nan", "diverged_growing", "inverted_elements", "left_domain")
-CHI_AREA_WARNING = 0.25  # warn when the area of chi is off the structure's area by more than this fraction
+DIVERGED = ("diverged_nan", "diverged_growing", "inverted_elements", "left_domain", "cycling")
+CHI_AREA_WARNING = 0.05  # warn when the area of chi is off the deformed structure's area by more than this fraction
 
 Progress = Callable[[dict], None]
 
@@ -155,6 +155,7 @@ class _Run:
         mass = self.state["mass"]
         updater = coupling.make(cfg.settings())
         changes: list[float] = []
+        previous: list[np.ndarray] = [u]
         for iteration in range(1, cfg.max_iterations + 1):
             k = iteration - 1
             t_fluid = self.step("fluid", iteration)
@@ -216,6 +217,14 @@ class _Run:
             u = u_next
             if measure <= cfg.tolerance and iteration >= cfg.min_iterations:
                 return "converged"
+            if cfg.method == "none":
+                previous.append(u_next)
+                period = _cycle_period(previous)
+                if period:
+                    raise _Stop("cycling", iteration,
+                                f"the iterate of iteration {iteration} repeats the one of iteration {iteration - period}: "
+                                f"the plain iteration cycles among {period} states (the P0 indicator makes the map "
+                                "piecewise constant); try coupling.method = 'aitken' or a finer fluid mesh")
             if coupling.is_growing(changes, cfg.divergence_window):
                 raise _Stop("diverged_growing", iteration,
                             f"the change grew at each of the last {cfg.divergence_window} iterations "
@@ -291,6 +300,7 @@ class _Run:
         return {
             "status": status,
             "converged": status == "converged",
+            "diverged": status in DIVERGED,
             "iterations": st.get("iterations", 0),
             "diagnosis": None if self.stop is None else self.stop.diagnosis,
             "stopped_at_iteration": None if self.stop is None else self.stop.iteration,
@@ -336,6 +346,17 @@ class _Run:
             "velocity_png": "figures/velocity.png",
         }
         return {k: v for k, v in names.items() if (self.folder / v).exists()}
+
+
+def _cycle_period(iterates: list[np.ndarray], rel: float = 1e-12) -> int:
+    """k > 1 when the newest iterate equals (to rounding) the one k iterations back, else 0.
+    Period 1 would be the fixed point itself, which the stopping test handles."""
+    newest = iterates[-1]
+    scale = max(float(np.abs(newest).max()), 1e-300)
+    for back in range(2, len(iterates)):
+        if float(np.abs(newest - iterates[-1 - back]).max()) <= rel * scale:
+            return back
+    return 0
 
 
 def _max_norm(u: np.ndarray) -> float:

@@ -43,3 +43,15 @@ def test_default_case_runs_with_no_argument(tmp_path, monkeypatch):
     assert res.exit_code == 0, res.output
     assert "converged in" in res.stdout and "fsi-results/tall_building" in res.stdout
     assert (tmp_path / "fsi-results" / "tall_building" / "summary.json").is_file()
+
+
+def test_soft_building_aitken_needs_at_most_half_the_plain_iterations(tmp_path):
+    # NOTES.md: the plain iteration needs 12 iterations at tol 0.01 on this stress case
+    c = case_mod.with_overrides(case_mod.load(cases_dir() / "hard" / "soft_building.toml"),
+                                **{"output.pictures": False, "output.vtk_every_iteration": False})
+    aitken = pipeline.run(c, tmp_path / "aitken").summary
+    plain = pipeline.run(case_mod.with_overrides(c, **{"coupling.method": "none"}), tmp_path / "plain").summary
+    assert plain["converged"] and aitken["converged"]
+    assert aitken["iterations"] <= 6
+    assert aitken["iterations"] <= plain["iterations"] / 2
+    assert aitken["max_displacement"] == pytest.approx(plain["max_displacement"], rel=1e-3)

@@ -1,0 +1,149 @@
+"""The hard cases of cases/hard/, at a coarse size, and the stability diagnoses (real FreeFem++)."""
+
+import json
+import sys
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from fsi_cli import case as case_mod
+from fsi_cli import fields, norms, pipeline, sweep
+from fsi_cli.cli import main
+from fsi_cli.resources import cases_dir
+
+COARSE = {"geometry.fluid.mesh_size": 30.0, "geometry.structure.mesh_size": 15.0,
+          "output.pictures": False, "output.vtk_every_iteration": False}
+
+
+def hard(name: str, **changes):
+    c = case_mod.load(cases_dir() / "hard" / f"{name}.toml")
+    return case_mod.with_overrides(c, **{**COARSE, **changes})
+
+
+def final_u(result):
+    work = result.folder / "work"
+    return fields.read_array(work / f"u_{result.summary['iterations']}.txt"), fields.read_matrix(work / "mass.txt")
+
+
+def test_tiny_epsilon_converges_with_bounded_ratio(tmp_path):
+    c = hard("tiny_epsilon")
+    result = sweep.sweep_eps(c, [1e-6, 1e-7, 1e-8], tmp_path / "sweep", jobs=2)
+    ratios = [r["ratio"] for r in result.rows]
+    assert all(r["converged"] for r in result.rows)
+    assert all(np.isfinite(ratios)) and max(ratios) / min(ratios) < 1.1
+    for r in result.rows:
+        s = json.loads((tmp_path / "sweep" / r["folder"] / "summary.json").read_text())
+        assert s["max_linear_residual"]["fluid"] < 1e-8  # direct solver still accurate at 1/eps = 1e8
+
+
+def test_soft_building_converges_with_aitken(tmp_path):
+    result = pipeline.run(hard("soft_building"), tmp_path / "run")
+    s = result.summary
+    assert s["converged"] and s["coupling_method"] == "aitken"
+    relax = [r["relaxation"] for r in result.history]
+    assert relax[0] == 1.0 and any(w != 1.0 for w in relax[1:])  # the factor adapts
+    u = fields.split_vector(final_u(result)[0])
+    assert u[:, 0].max() > 1.0  # metres, downstream: the wind bends the soft building
+
+
+def test_near_incompressible_p2_differs_from_locking_p1(tmp_path):
+    p2 = pipeline.run(hard("near_incompressible"), tmp_path / "p2").summary
+    p1 = pipeline.run(hard("near_incompressible", **{"structure.element": "P1"}), tmp_path / "p1").summary
+    assert p1["converged"] and p2["converged"]
+    assert p2["mesh"]["structure_unknowns"] > p1["mesh"]["structure_unknowns"]
+    assert abs(p1["max_displacement"] - p2["max_displacement"]) / p2["max_displacement"] > 0.05
+
+
+def test_thin_structure_warns_and_reports_the_area_ratio(tmp_path):
+    c = hard("thin_structure", **{"geometry.structure.mesh_size": 2.0})
+    s = pipeline.run(c, tmp_path / "run").summary
+    assert s["converged"]
+    assert any("under-resolves" in w for w in s["warnings"])
+    assert s["chi_area_ratio"] is not None and abs(s["chi_area_ratio"] - 1) > 0.05
+
+
+def test_second_guess_reaches_the_same_answer(tmp_path):
+    a = pipeline.run(hard("second_guess"), tmp_path / "guess")
+    b = pipeline.run(hard("second_guess", **{"coupling.initial_displacement.x": "0"}), tmp_path / "zero")
+    assert a.converged and b.converged
+    ua, mass = final_u(a)
+    ub, _ = final_u(b)
+    assert norms.dof_norm(ua - ub, mass) <= a.summary["tolerance"]
+    assert a.history[0]["displacement_change"] > b.history[0]["displacement_change"]  # it starts further away
+
+
+def test_inverted_elements_stop_with_the_last_good_iterate(tmp_path):
+    # a building 23 000 times softer than the paper's collapses under its own weight in one step
+    c = hard("second_guess", **{"structure.young_modulus": 1e4, "coupling.initial_displacement.x": "0"})
+    result = pipeline.run(c, tmp_path / "run")
+    s = result.summary
+    assert s["status"] == "inverted_elements" and s["diverged"] and not s["converged"]
+    assert s["stopped_at_iteration"] == 1 and s["iterations"] == 0 and "inverts" in s["diagnosis"]
+    work = tmp_path / "run" / "work"
+    assert (work / "rejected_u_1.txt").is_file() and not (work / "u_1.txt").exists()
+    assert s["max_displacement"] == 0.0  # the last good iterate is u0 = 0
+    assert result.history[-1]["note"] == "rejected: inverted_elements"
+
+
+def test_leaving_the_fluid_box_is_diagnosed_before_any_solve(tmp_path):
+    c = hard("second_guess", **{"coupling.initial_displacement.x": "600"})
+    result = pipeline.run(c, tmp_path / "run")
+    assert result.status == "left_domain" and result.summary["stopped_at_iteration"] == 0
+    assert not list((tmp_path / "run" / "logs").glob("fluid_*.log"))
+
+
+def test_cycling_plain_iteration_is_diagnosed(tmp_path):
+    c = hard("soft_building", **{"structure.young_modulus": 2000.0, "coupling.method": "none"})
+    result = pipeline.run(c, tmp_path / "run")
+    assert result.status == "cycling" and "cycles among" in result.summary["diagnosis"]
+    assert result.summary["stopped_at_iteration"] < c.coupling.max_iterations
+
+
+def _fake_freefem(tmp_path, python_fix: str) -> str:
+    """A FreeFem++ stand-in: runs the real one, then edits the structure step's output."""
+    real = pipeline.freefem.find_executable()
+    fix = tmp_path / "fix.py"
+    fix.write_text("import sys, pathlib\nk = int(sys.argv[1])\np = pathlib.Path(f'utilde_{k + 1}.txt')\n" + python_fix)
+    fake = tmp_path / "FreeFem++"
+    fake.write_text(
+        "#!/bin/sh\n"
+        f'"{real}" "$@" || exit $?\n'
+        'case "$*" in *structure.edp*) k=$(echo "$*" | sed "s/.*-k //"); '
+        f'"{sys.executable}" "{fix}" "$k";; esac\n'
+    )
+    fake.chmod(0o755)
+    return str(fake)
+
+
+def test_nan_in_a_field_stops_the_run_and_keeps_the_last_good_iterate(tmp_path, monkeypatch):
+    fake = _fake_freefem(tmp_path, "if k == 1:\n    t = p.read_text().split()\n    t[5] = 'nan'\n    p.write_text(' '.join(t))\n")
+    monkeypatch.setenv("FREEFEM", fake)
+    path = tmp_path / "case.toml"
+    import tomli_w
+
+    path.write_text(tomli_w.dumps(hard("second_guess", **{"coupling.initial_displacement.x": "0",
+                                                           "output.folder": str(tmp_path / "run")}).model_dump(mode="json", exclude_none=True)))
+    res = CliRunner().invoke(main, ["run", str(path), "--quiet"])
+    assert res.exit_code == 3, res.output
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["status"] == "diverged_nan" and s["stopped_at_iteration"] == 2 and s["iterations"] == 1
+    assert "NaN" in s["diagnosis"]
+    assert not (tmp_path / "run" / "work" / "u_2.txt").exists()
+    # nothing written after the last good iterate holds NaN
+    for vtu in (tmp_path / "run" / "vtk").glob("*.vtu"):
+        assert "nan" not in vtu.read_text(errors="ignore").lower()
+
+
+def test_a_growing_change_is_diagnosed(tmp_path, monkeypatch):
+    # each structure step moves the whole structure 0.2 k^2 m further: the change grows
+    fake = _fake_freefem(tmp_path, "t = p.read_text().split()\n"
+                                   "v = [float(a) for a in t[1:]]\n"
+                                   "v = [a + (0.2 * k * k if i % 2 == 0 else 0.0) for i, a in enumerate(v)]\n"
+                                   "p.write_text(t[0] + '\\n' + '\\n'.join(repr(a) for a in v) + '\\n')\n")
+    monkeypatch.setenv("FREEFEM", fake)
+    c = hard("second_guess", **{"coupling.initial_displacement.x": "0", "coupling.divergence_window": 3,
+                                "coupling.tolerance": 1e-12})
+    result = pipeline.run(c, tmp_path / "run")
+    assert result.status == "diverged_growing", result.summary["diagnosis"]
+    assert "grew at each of the last 3 iterations" in result.summary["diagnosis"]
