@@ -1,0 +1,91 @@
+"""Generate tests/bad_cases/*.toml: the default case with one defect each (run once, files committed)."""
+import copy, pathlib, tomllib, tomli_w
+root = pathlib.Path(__file__).resolve().parents[2]
+base = tomllib.loads((root / 'cases/tall_building.toml').read_text())
+out = root / 'tests/bad_cases'
+DEL = object()
+
+def put(data, dotted, value):
+    parts = dotted.split('.')
+    node = data
+    for p in parts[:-1]:
+        node = node.setdefault(p, {})
+    if value is DEL:
+        del node[parts[-1]]
+    else:
+        node[parts[-1]] = value
+
+cases = {
+ # name: (changes, expected key, expected fragment)
+ "negative_viscosity": ({"fluid.viscosity": -1.0}, "fluid.viscosity", "greater than 0"),
+ "zero_fluid_density": ({"fluid.density": 0.0}, "fluid.density", "greater than 0"),
+ "zero_young": ({"structure.young_modulus": 0.0}, "structure.young_modulus", "greater than 0"),
+ "negative_structure_density": ({"structure.density": -160.0}, "structure.density", "greater than 0"),
+ "poisson_half": ({"structure.poisson_ratio": 0.5}, "structure.poisson_ratio", "less than 0.5"),
+ "poisson_negative": ({"structure.poisson_ratio": -0.2}, "structure.poisson_ratio", "greater than or equal to 0"),
+ "epsilon_zero": ({"penalization.epsilon": 0.0}, "penalization.epsilon", "greater than 0"),
+ "epsilon_string": ({"penalization.epsilon": "small"}, "penalization.epsilon", "valid number"),
+ "tolerance_negative": ({"coupling.tolerance": -0.01}, "coupling.tolerance", "greater than 0"),
+ "iterations_zero": ({"coupling.max_iterations": 0}, "coupling.max_iterations", "greater than or equal to 1"),
+ "iterations_float": ({"coupling.max_iterations": 2.5}, "coupling.max_iterations", "valid integer"),
+ "min_above_max": ({"coupling.min_iterations": 30}, "coupling", "min_iterations (30) is above max_iterations"),
+ "unknown_method": ({"coupling.method": "newton"}, "coupling.method", "'none', 'constant', 'aitken' or 'iqn-ils'"),
+ "relaxation_zero": ({"coupling.relaxation": 0.0}, "coupling.relaxation", "greater than 0"),
+ "bounds_reversed": ({"coupling.relaxation_bounds": [1.5, 0.1]}, "coupling", "lower < upper"),
+ "unknown_measure": ({"coupling.measure": "max"}, "coupling.measure", "'absolute', 'relative' or 'residual'"),
+ "typo_top_level": ({"penalisation": {"epsilon": 1e-3}}, "penalisation", "did you mean 'penalization'"),
+ "typo_fluid_key": ({"fluid.viscosty": 1.0}, "fluid.viscosty", "did you mean 'viscosity'"),
+ "typo_structure_key": ({"structure.youngs_modulus": 1.0}, "structure.youngs_modulus", "did you mean 'young_modulus'"),
+ "typo_coupling_key": ({"coupling.tolerence": 0.01}, "coupling.tolerence", "did you mean 'tolerance'"),
+ "missing_fluid": ({"fluid": DEL}, "fluid", "required key is missing"),
+ "missing_structure_E": ({"structure.young_modulus": DEL}, "structure.young_modulus", "required key is missing"),
+ "missing_tolerance": ({"coupling.tolerance": DEL}, "coupling.tolerance", "required key is missing"),
+ "missing_geometry_size": ({"geometry.fluid.size": DEL}, "geometry.fluid.size", "required key is missing"),
+ "missing_boundary_side": ({"fluid.boundary.right": DEL}, "fluid.boundary", "missing: right"),
+ "unknown_side": ({"fluid.boundary.front": {"type": "no_slip"}}, "fluid.boundary.front", "'bottom', 'right', 'top' or 'left'"),
+ "unknown_bc_type": ({"fluid.boundary.right": {"type": "periodic"}}, "fluid.boundary.right.type", "'velocity', 'no_slip' or 'outflow'"),
+ "velocity_missing_y": ({"fluid.boundary.left": {"type": "velocity", "x": "1"}}, "fluid.boundary.left", "missing: y"),
+ "no_slip_with_value": ({"fluid.boundary.bottom": {"type": "no_slip", "y": "1"}}, "fluid.boundary.bottom", "takes no x or y"),
+ "formula_exec": ({"fluid.boundary.left.x": 'exec("rm -rf ~")'}, "fluid.boundary.left.x", "unknown function 'exec'"),
+ "formula_system_call": ({"fluid.boundary.top.x": 'system("ls")'}, "fluid.boundary.top.x", "unknown function 'system'"),
+ "formula_semicolon": ({"fluid.boundary.left.y": '0; exec("ls")'}, "fluid.boundary.left.y", "unknown function 'exec'"),
+ "formula_string_literal": ({"fluid.boundary.left.x": '"100"'}, "fluid.boundary.left.x", "unexpected character '\"'"),
+ "formula_unknown_name": ({"fluid.boundary.left.x": "100*(z/180)"}, "fluid.boundary.left.x", "unknown name 'z'"),
+ "formula_freefem_comment": ({"coupling.initial_displacement.x": "0 // ;exec"}, "coupling.initial_displacement.x", "unexpected character"),
+ "formula_unbalanced": ({"coupling.initial_displacement.y": "(y + 1"}, "coupling.initial_displacement.y", "expected ')'"),
+ "formula_wrong_arity": ({"fluid.boundary.left.x": "pow(y)"}, "fluid.boundary.left.x", "takes 2 argument"),
+ "formula_array": ({"fluid.boundary.left.x": [1, 2]}, "fluid.boundary.left.x", "expected a formula string"),
+ "constant_bad_name": ({"constants": {"bad name": 1.0}}, "constants", "must be an identifier"),
+ "constant_shadows_function": ({"constants": {"sin": 1.0}}, "constants", "must be an identifier other than"),
+ "name_with_path": ({"case.name": "../../etc/passwd"}, "case.name", "must start with a letter"),
+ "name_with_quote": ({"case.name": 'a"; exec("ls")'}, "case.name", "must start with a letter"),
+ "structure_outside": ({"geometry.structure.origin": [740.0, 0.0]}, "geometry.structure", "not inside the fluid box"),
+ "structure_below": ({"geometry.structure.origin": [180.0, -10.0]}, "geometry.structure", "not inside the fluid box"),
+ "negative_size": ({"geometry.fluid.size": [-750.0, 540.0]}, "geometry.fluid.size.0", "greater than 0"),
+ "zero_mesh_size": ({"geometry.fluid.mesh_size": 0.0}, "geometry.fluid.mesh_size", "greater than 0"),
+ "mesh_size_too_big": ({"geometry.structure.mesh_size": 100.0}, "geometry.structure.mesh_size", "larger than the box"),
+ "mesh_absurdly_fine": ({"geometry.fluid.mesh_size": 0.05}, "geometry.fluid.mesh_size", "--force"),
+ "clamped_unknown_side": ({"geometry.structure.clamped": ["underneath"]}, "geometry.structure.clamped.0", "'bottom', 'right', 'top' or 'left'"),
+ "clamped_empty": ({"geometry.structure.clamped": []}, "geometry.structure.clamped", "at least 1"),
+ "clamped_twice": ({"geometry.structure.clamped": ["bottom", "bottom"]}, "geometry.structure.clamped", "listed twice"),
+ "origin_three_numbers": ({"geometry.fluid.origin": [0.0, 0.0, 0.0]}, "geometry.fluid.origin", "at most 2 items"),
+ "gravity_string": ({"gravity": "down"}, "gravity", "valid"),
+ "weight_unknown": ({"fluid.weight": "none"}, "fluid.weight", "'hydrostatic' or 'body'"),
+ "element_p3": ({"structure.element": "P3"}, "structure.element", "'P1' or 'P2'"),
+ "solver_unknown": ({"run.solver": "cholmod"}, "run.solver", "'mumps' or 'umfpack'"),
+ "timeout_zero": ({"run.step_timeout": 0}, "run.step_timeout", "greater than 0"),
+ "output_folder_empty": ({"output.folder": ""}, "output.folder", "at least 1 character"),
+}
+for old in out.glob('*.toml'):
+    old.unlink()
+for name, (changes, key, fragment) in cases.items():
+    data = copy.deepcopy(base)
+    for k, v in changes.items():
+        put(data, k, v)
+    header = f"# bad case: {name}\n# expect-key: {key}\n# expect-message: {fragment}\n"
+    (out / f"{name}.toml").write_text(header + tomli_w.dumps(data))
+# two defects that are not dictionaries
+(out / "toml_syntax.toml").write_text("# bad case: toml_syntax\n# expect-key: \n# expect-message: TOML syntax error\n[fluid]\nviscosity = = 1\n")
+(out / "empty_file.toml").write_text("# bad case: empty_file\n# expect-key: case\n# expect-message: required key is missing\n")
+(out / "binary_garbage.toml").write_bytes(b"# bad case: binary_garbage\n# expect-key: \n# expect-message: cannot read case file\n\xff\xfe\x00garbage")
+print(len(list(out.glob('*.toml'))), "bad cases")
