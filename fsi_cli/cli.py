@@ -4,8 +4,10 @@ prints progress, and maps the core's typed errors to exit codes."""
 from __future__ import annotations
 
 import json
+import signal
 import sys
 import tempfile
+import threading
 import traceback
 from pathlib import Path
 
@@ -34,9 +36,16 @@ class _Context:
         self.debug = debug
 
 
+def _terminate(signum, frame):
+    # a batch system's SIGTERM stops the run like Ctrl-C: child ended, summary says interrupted
+    raise KeyboardInterrupt
+
+
 def _guard(ctx: click.Context, func, *args, **kwargs):
     """Run a command body; turn the core's errors into a message and an exit code."""
     debug = ctx.find_object(_Context).debug if ctx.find_object(_Context) else False
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate)
     try:
         return func(*args, **kwargs)
     except FsiError as exc:
@@ -86,6 +95,8 @@ def _progress_printer(quiet: bool):
                 f"  {event['elapsed_seconds']:7.1f} s",
                 err=True,
             )
+        elif kind == "resumed":
+            click.echo(f"resuming after iteration {event['iteration']}", err=True)
         elif kind == "stopped":
             click.echo(f"stopped at iteration {event['iteration']}: {event['status']}: {event['diagnosis']}", err=True)
         elif kind == "point":
@@ -134,15 +145,23 @@ def main(ctx: click.Context, debug: bool) -> None:
 @click.option("--quiet", is_flag=True, help="Print only the final line.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
 @click.option("--set", "assignments", multiple=True, metavar="KEY=VALUE", help=_SET_HELP)
+@click.option("--resume", "resume_dir", type=click.Path(file_okay=False), metavar="DIR",
+              help="Continue the interrupted or failed run in DIR from its last complete iteration.")
 @click.pass_context
-def run(ctx, case_file, out, force, quiet, as_json, assignments):
+def run(ctx, case_file, out, force, quiet, as_json, assignments, resume_dir):
     """Run CASE_FILE (default: the paper's tall building) to convergence."""
 
     def body():
         from . import pipeline
 
-        case = _load(case_file, force, assignments)
-        result = pipeline.run(case, Path(out) if out else None, force=force, progress=_progress_printer(quiet or as_json))
+        progress = _progress_printer(quiet or as_json)
+        if resume_dir:
+            if case_file or out or assignments:
+                raise CaseError("--resume", "takes the case from the run folder: give no CASE_FILE, --out or --set")
+            result = pipeline.resume(Path(resume_dir), progress=progress)
+        else:
+            case = _load(case_file, force, assignments)
+            result = pipeline.run(case, Path(out) if out else None, force=force, progress=progress)
         s = result.summary
         for w in s["warnings"]:
             click.echo(f"fsi: warning: {w}", err=True)

@@ -30,6 +30,13 @@ class Update:
     def info(self) -> dict:
         return {}
 
+    # what a checkpoint needs to continue exactly where the rule stopped
+    def state(self) -> dict[str, np.ndarray]:
+        return {}
+
+    def restore(self, state: dict[str, np.ndarray]) -> None:
+        pass
+
 
 class Plain(Update):
     """u^(k+1) = u~^(k+1): the paper's Algorithm 1."""
@@ -85,6 +92,16 @@ class Aitken(Update):
     def info(self):
         return {"relaxation": self.omega}
 
+    def state(self):
+        out = {"omega": np.array([self.omega])}
+        if self.previous_residual is not None:
+            out["previous_residual"] = self.previous_residual
+        return out
+
+    def restore(self, state):
+        self.omega = float(state["omega"][0])
+        self.previous_residual = state.get("previous_residual")
+
 
 class IQNILS(Update):
     name = "iqn-ils"
@@ -124,6 +141,15 @@ class IQNILS(Update):
 
     def info(self):
         return {"relaxation": None, "iqn_columns": self.columns_used, "iqn_dropped": self.dropped}
+
+    def state(self):
+        if not self.residuals:
+            return {}
+        return {"residuals": np.array(self.residuals), "proposals": np.array(self.proposals)}
+
+    def restore(self, state):
+        self.residuals = list(state["residuals"]) if "residuals" in state else []
+        self.proposals = list(state["proposals"]) if "proposals" in state else []
 
 
 def qr_filter(V: np.ndarray, tol: float) -> list[int]:

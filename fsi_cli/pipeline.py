@@ -18,6 +18,8 @@ iterate is then the final state; the rejected one is kept only as
 
 from __future__ import annotations
 
+import json
+import os
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -28,9 +30,9 @@ import numpy as np
 
 from . import __version__, coupling, fields, freefem, geometry_checks, norms, output, templates
 from .case import Case
-from .errors import CaseError, FsiError, NonFiniteFieldError
+from .errors import CaseError, FreeFemError, FsiError, NonFiniteFieldError
 
-RUN_ENTRIES = ("summary.json", "history.csv", "scripts", "logs", "work", "vtk", "figures")
+RUN_ENTRIES = ("summary.json", "history.csv", "run.json", "scripts", "logs", "work", "vtk", "figures")
 HISTORY_COLUMNS = [
     "iteration", "displacement_change", "convergence_measure", "max_displacement", "v_structure_l2",
     "chi_area", "relaxation", "iqn_columns", "fluid_residual", "structure_residual",
@@ -97,14 +99,17 @@ class _Run:
         self.state: dict = {}
         self.warnings: list[str] = list(case.warnings())
         self.stop: _Stop | None = None
+        self.updater = coupling.make(case.coupling.settings())
+        self.last_step: tuple[str, Path] = ("setup", folder / "logs" / "mesh.log")
 
     # -------------------------------------------------------------- steps
     def step(self, name: str, iteration: int | None = None) -> float:
         suffix = "" if iteration is None else f"_{iteration:04d}"
         args = [] if iteration is None else ["-k", str(iteration - 1)]
         where = name if iteration is None else f"{name} step, iteration {iteration}"
+        self.last_step = (where, self.logs / f"{name}{suffix}.log")
         return freefem.run_script(
-            self.ff, self.scripts_dir / f"{name}.edp", self.work, self.logs / f"{name}{suffix}.log",
+            self.ff, self.scripts_dir / f"{name}.edp", self.work, self.last_step[1],
             args=args, timeout=self.case.run.step_timeout, step=where, threads=self.threads,
         )
 
@@ -113,24 +118,70 @@ class _Run:
             return reader(path, **kw)
         except NonFiniteFieldError as exc:
             raise _Stop("diverged_nan", iteration, f"{what} produced NaN or infinite values: {exc}") from None
+        except fields.FieldFileError as exc:
+            # FreeFem++ exited 0 but its output is missing or broken: a FreeFEM failure of that step
+            where, log = self.last_step
+            raise FreeFemError(f"{where}: {exc}", log, freefem.tail(log)) from None
 
-    def _setup(self) -> np.ndarray:
-        case = self.case
+    def _start_files(self) -> None:
         for d in (self.scripts_dir, self.logs, self.work, self.vtk, self.figures):
             d.mkdir(parents=True, exist_ok=True)
-        templates.write(templates.render(case), self.scripts_dir)
-        self.progress({"event": "start", "case": case.name, "folder": str(self.folder)})
-        self.step("mesh")
-        fmesh = fields.read_mesh(self.work / "fluid.msh")
-        smesh = fields.read_mesh(self.work / "structure.msh")
-        mass = fields.read_matrix(self.work / "mass.txt")
-        nodes = fields.split_vector(fields.read_array(self.work / "dofs.txt", expected=mass.shape[0]))
+        templates.write(templates.render(self.case), self.scripts_dir)
+        output.write_json(self.folder / "run.json", {"fsi_version": __version__, "case": self.case.model_dump(mode="json")})
+
+    def _read_geometry(self) -> None:
+        fmesh = self._read(fields.read_mesh, self.work / "fluid.msh", 0, "the mesh step")
+        smesh = self._read(fields.read_mesh, self.work / "structure.msh", 0, "the mesh step")
+        mass = self._read(fields.read_matrix, self.work / "mass.txt", 0, "the mesh step")
+        nodes = fields.split_vector(self._read(fields.read_array, self.work / "dofs.txt", 0, "the mesh step",
+                                               expected=mass.shape[0]))
         self.state.update(fluid_mesh=fmesh, structure_mesh=smesh, mass=mass, nodes=nodes,
                           vertex_dofs=geometry_checks.vertex_dofs(smesh, nodes))
-        u = self._read(fields.read_array, self.work / "u_0.txt", 0, "the initial displacement", expected=mass.shape[0])
+        self.progress({"event": "meshes", "fluid_triangles": fmesh.n_triangles, "structure_triangles": smesh.n_triangles})
+
+    # -------------------------------------------------------------- checkpoints
+    def save_checkpoint(self, iteration: int, changes: list[float]) -> None:
+        """What the next iteration needs, written atomically after each accepted iteration."""
+        arrays = {f"updater_{k}": v for k, v in self.updater.state().items()}
+        arrays["iteration"] = np.array([iteration])
+        tmp = self.work / f".checkpoint.tmp{os.getpid()}.npz"
+        np.savez(tmp, **arrays)
+        tmp.replace(self.work / "checkpoint.npz")
+        output.write_json(self.work / "checkpoint.json", {
+            "iteration": iteration, "changes": changes, "history": self.history,
+            "vtk_series": self.vtk_series, "warnings": self.warnings,
+        })
+
+    def restore(self) -> tuple[np.ndarray, int, list[float], list[np.ndarray]]:
+        """State after the last checkpointed iteration: (u, next iteration, changes, iterates)."""
+        meta = json.loads((self.work / "checkpoint.json").read_text())
+        n = int(meta["iteration"])
+        with np.load(self.work / "checkpoint.npz") as data:
+            if int(data["iteration"][0]) != n:
+                raise CaseError("--resume", "the checkpoint files disagree (a run killed while writing them?)")
+            self.updater.restore({k.removeprefix("updater_"): data[k] for k in data.files if k.startswith("updater_")})
+        self.history = meta["history"]
+        self.vtk_series = {k: [tuple(e) for e in v] for k, v in meta["vtk_series"].items()}
+        self.warnings = meta["warnings"]
+        n_u = self.state["mass"].shape[0]
+        iterates = [fields.read_array(self.work / f"u_{i}.txt", expected=n_u) for i in range(n + 1)]
+        fluid = fields.read_named_arrays(self.work / f"fluid_{n - 1}.txt")
+        scalars = fields.read_scalars(self.work / f"fluid_{n - 1}.scalars")
+        last = self.history[-1]
+        self.state.update(u=iterates[-1], iterations=n, fluid=fluid, scalars=scalars,
+                          change=last["displacement_change"], measure=last["convergence_measure"])
+        self.progress({"event": "resumed", "iteration": n})
+        return iterates[-1], n + 1, list(meta["changes"]), iterates
+
+    def _setup(self) -> np.ndarray:
+        self._start_files()
+        self.progress({"event": "start", "case": self.case.name, "folder": str(self.folder)})
+        self.step("mesh")
+        self._read_geometry()
+        u = self._read(fields.read_array, self.work / "u_0.txt", 0, "the initial displacement",
+                       expected=self.state["mass"].shape[0])
         self._check_displacement(u, 0, "the initial displacement")
         self.state["u"] = u
-        self.progress({"event": "meshes", "fluid_triangles": fmesh.n_triangles, "structure_triangles": smesh.n_triangles})
         return u
 
     def _vertex_displacement(self, u: np.ndarray) -> np.ndarray:
@@ -148,15 +199,22 @@ class _Run:
             raise _Stop("left_domain", iteration, f"{what} moves {outside} structure nodes outside the fluid box D")
 
     # -------------------------------------------------------------- the loop
-    def execute(self) -> str:
+    def execute(self, resume: bool = False) -> str:
         case = self.case
         cfg = case.coupling
-        u = self._setup()
+        updater = self.updater
+        if resume:
+            self._start_files()
+            self.progress({"event": "start", "case": case.name, "folder": str(self.folder)})
+            self._read_geometry()
+            u, first, changes, previous = self.restore()
+            if self.state["measure"] <= cfg.tolerance and first - 1 >= cfg.min_iterations:
+                return "converged"
+        else:
+            u = self._setup()
+            first, changes, previous = 1, [], [u]
         mass = self.state["mass"]
-        updater = coupling.make(cfg.settings())
-        changes: list[float] = []
-        previous: list[np.ndarray] = [u]
-        for iteration in range(1, cfg.max_iterations + 1):
+        for iteration in range(first, cfg.max_iterations + 1):
             k = iteration - 1
             t_fluid = self.step("fluid", iteration)
             fluid = self._read(fields.read_named_arrays, self.work / f"fluid_{k}.txt", iteration, "the fluid step")
@@ -213,6 +271,7 @@ class _Run:
             if case.output.vtk_every_iteration:
                 self._write_iteration_vtk(iteration, fluid, u_next)
             output.write_csv(self.folder / "history.csv", self.history, HISTORY_COLUMNS)
+            self.save_checkpoint(iteration, changes)
             self.progress({"event": "iteration", **row, "tolerance": cfg.tolerance})
             u = u_next
             if measure <= cfg.tolerance and iteration >= cfg.min_iterations:
@@ -374,10 +433,40 @@ def run(case: Case, folder: Path | None = None, *, force: bool = False, progress
     folder = Path(folder) if folder is not None else case.output_folder()
     ff = ff or freefem.locate()
     prepare_folder(folder, force)
-    r = _Run(case, folder, ff, progress, threads)
+    return _execute(_Run(case, folder, ff, progress, threads), resume=False)
+
+
+def resume(folder: Path, *, progress: Progress | None = None, ff: freefem.FreeFem | None = None,
+           threads: int | None = None) -> RunResult:
+    """Continue an interrupted or failed run from its last complete iteration.
+
+    The case is the one the run started with (run.json); the result is the one an
+    uninterrupted run gives: same iterations, same numbers.
+    """
+    folder = Path(folder)
+    meta_file = folder / "run.json"
+    if not meta_file.is_file():
+        raise CaseError("--resume", f"{folder} is not an fsi run folder (no run.json)")
+    summary_file = folder / "summary.json"
+    if summary_file.is_file():
+        status = json.loads(summary_file.read_text()).get("status")
+        if status not in ("interrupted", "freefem_failed"):
+            raise CaseError("--resume", f"the run in {folder} ended with status {status!r}: nothing to resume")
+    from .case import validate
+
+    case = validate(json.loads(meta_file.read_text())["case"], source=str(meta_file))
+    ff = ff or freefem.locate()
+    if not (folder / "work" / "checkpoint.json").is_file():
+        prepare_folder(folder, force=True)  # stopped before the first iteration ended: start again
+        return _execute(_Run(case, folder, ff, progress, threads), resume=False)
+    return _execute(_Run(case, folder, ff, progress, threads), resume=True)
+
+
+def _execute(r: _Run, resume: bool) -> RunResult:
+    folder = r.folder
     try:
         try:
-            status = r.execute()
+            status = r.execute(resume=resume)
         except _Stop as stop:
             r.stop = stop
             status = stop.status

@@ -48,3 +48,35 @@ def make_case(folder: Path, coarse: bool = True, name: str = "case.toml", **over
 @pytest.fixture
 def coarse_case(tmp_path) -> Path:
     return make_case(tmp_path)
+
+
+FAKE_TEMPLATE = '''#!{python}
+"""A FreeFem++ stand-in for fault injection: runs the real FreeFem++ and misbehaves at one step."""
+import os, pathlib, signal, subprocess, sys, time
+args = sys.argv[1:]
+script = next((a for a in args if a.endswith(".edp")), "")
+name = pathlib.Path(script).stem
+k = int(args[args.index("-k") + 1]) if "-k" in args else None
+hit = name == {step!r} and k == {k!r}
+if hit:
+{before}
+code = subprocess.call([{real!r}] + args)
+if hit and code == 0:
+{after}
+sys.exit(code)
+'''
+
+
+def make_fake_freefem(folder: Path, step: str, k: int | None, before: str = "pass", after: str = "pass") -> str:
+    """Write a fake FreeFem++ that runs the real one but runs `before`/`after` (Python, in the
+    step's work folder) around the given step ('mesh', 'fluid', 'structure') and iteration index k."""
+    from fsi_cli import freefem
+
+    indent = lambda code: "\n".join("    " + line for line in code.splitlines())  # noqa: E731
+    import sys
+
+    fake = folder / "FreeFem++"
+    fake.write_text(FAKE_TEMPLATE.format(python=sys.executable, step=step, k=k, real=freefem.find_executable(),
+                                         before=indent(before), after=indent(after)))
+    fake.chmod(0o755)
+    return str(fake)

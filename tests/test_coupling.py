@@ -136,3 +136,18 @@ def test_growth_detection():
     assert coupling.is_growing([1, 2, 3, 4], 3)
     assert not coupling.is_growing([1, 2, 1.5, 4], 3)
     assert not coupling.is_growing([1, 2], 3)
+
+
+@pytest.mark.parametrize("name", ["aitken", "iqn-ils"])
+def test_a_restored_rule_continues_exactly(name):
+    F, _ = linear_map([-1.5, 0.5, 0.2, 0.8])
+    a = RULES[name]()
+    u = np.zeros(4)
+    for _ in range(3):
+        u = a.update(u, F(u))
+    b = RULES[name]()
+    b.restore({k: np.array(v) for k, v in a.state().items()})
+    ua, ub = u.copy(), u.copy()
+    for _ in range(4):
+        ua, ub = a.update(ua, F(ua)), b.update(ub, F(ub))
+    assert np.array_equal(ua, ub)
