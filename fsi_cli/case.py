@@ -275,14 +275,35 @@ def _check_geometry(case: Case) -> None:
         raise CaseError("geometry.structure.clamped", "a side is listed twice")
 
 
+# Peak memory of one fluid step (FreeFem++ 4.9 with MUMPS, measured on the tall building:
+# 162 MB at 61 082 unknowns, 586 MB at 240 682): about 20 MB plus 2.35 kB per unknown.
+MEMORY_BASE_MB = 20.0
+MEMORY_PER_UNKNOWN_MB = 2.35e-3
+
+
+def estimate(case: Case) -> dict:
+    """Expected mesh sizes and memory of a case, before anything runs."""
+    fluid_t = case.geometry.fluid.estimated_triangles()
+    structure_t = case.geometry.structure.estimated_triangles()
+    # P1b/P1: 2 (vertices + triangles) + vertices, with about half as many vertices as triangles
+    unknowns = int(3.5 * fluid_t)
+    return {
+        "fluid_triangles": fluid_t,
+        "fluid_unknowns": unknowns,
+        "structure_triangles": structure_t,
+        "memory_mb": round(MEMORY_BASE_MB + MEMORY_PER_UNKNOWN_MB * unknowns),
+    }
+
+
 def check_size(case: Case, force: bool = False) -> None:
     """Refuse meshes too fine for this machine unless forced."""
     for key, box in (("geometry.fluid", case.geometry.fluid), ("geometry.structure", case.geometry.structure)):
         n = box.estimated_triangles()
         if n > MAX_TRIANGLES and not force:
+            mem = f", about {estimate(case)['memory_mb'] / 1024:.0f} GB" if key == "geometry.fluid" else ""
             raise CaseError(
                 f"{key}.mesh_size",
-                f"about {n:,} triangles (limit {MAX_TRIANGLES:,}); use --force to run it anyway",
+                f"about {n:,} triangles{mem} (limit {MAX_TRIANGLES:,} triangles); use --force to run it anyway",
             )
 
 

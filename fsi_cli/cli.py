@@ -204,14 +204,23 @@ def check(ctx, case_file, assignments):
     """Validate CASE_FILE and print the resolved case and the mesh sizes."""
 
     def body():
+        from . import case as case_mod
+
         case = _load(case_file, force=True, assignments=assignments)
         fb, sb = case.geometry.fluid, case.geometry.structure
-        click.echo(json.dumps(case.model_dump(mode="json"), indent=2))
+        est = case_mod.estimate(case)
+        click.echo(json.dumps({"case": case.model_dump(mode="json"), "estimate": est}, indent=2))
         nx, ny = fb.segments()
-        click.echo(f"fluid mesh: {nx} x {ny} boundary segments, about {fb.estimated_triangles():,} triangles", err=True)
-        click.echo(f"structure mesh: {sb.divisions()[0]} x {sb.divisions()[1]} squares, {sb.estimated_triangles()} triangles", err=True)
+        click.echo(f"fluid mesh: {nx} x {ny} boundary segments, about {est['fluid_triangles']:,} triangles, "
+                   f"{est['fluid_unknowns']:,} unknowns", err=True)
+        click.echo(f"structure mesh: {sb.divisions()[0]} x {sb.divisions()[1]} squares, {est['structure_triangles']} triangles", err=True)
+        click.echo(f"memory: about {est['memory_mb']:,} MB per FreeFem++ fluid step", err=True)
         for w in case.warnings():
             click.echo(f"fsi: warning: {w}", err=True)
+        try:
+            case_mod.check_size(case)
+        except CaseError as exc:
+            click.echo(f"fsi: warning: {exc} (fsi run refuses it without --force)", err=True)
         click.echo("case is valid", err=True)
 
     _guard(ctx, body)

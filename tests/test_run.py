@@ -204,3 +204,23 @@ def test_sweep_eps_rejects_bad_lists(tmp_path):
     res = CliRunner().invoke(main, ["sweep-eps", str(path), "--eps", "1e-3,-1", "--out", str(tmp_path / "s")])
     assert res.exit_code == 2 and "--eps" in res.stderr
     assert not (tmp_path / "s").exists()
+
+
+def test_check_prints_the_resolved_case_and_the_estimate(tmp_path):
+    path = make_case(tmp_path)
+    res = CliRunner().invoke(main, ["check", str(path), "--set", "penalization.epsilon=1e-4"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    assert out["case"]["penalization"]["epsilon"] == 1e-4
+    assert out["estimate"]["fluid_triangles"] > 0 and out["estimate"]["memory_mb"] > 0
+    assert "memory: about" in res.stderr and "case is valid" in res.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_set_rejects_bad_assignments(tmp_path):
+    path = make_case(tmp_path)
+    for bad, message in (("penalization.epsilon", "not key.path=value"), ("fluid.visc=1", "did you mean 'viscosity'"),
+                         ("../x=1", "not a dotted key path")):
+        res = CliRunner().invoke(main, ["run", str(path), "--set", bad])
+        assert res.exit_code == 2 and message in res.stderr, (bad, res.stderr)
+    assert not (tmp_path / "run").exists()

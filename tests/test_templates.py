@@ -1,0 +1,61 @@
+"""Rendering: only parsed numbers and formulas reach the scripts; undefined variables are errors."""
+
+import jinja2
+import pytest
+
+from conftest import default_case_dict, set_key
+from fsi_cli import case as case_mod
+from fsi_cli import templates
+
+
+def case_with(**changes):
+    data = default_case_dict()
+    for key, value in changes.items():
+        set_key(data, key.replace("__", "."), value)
+    return case_mod.validate(data)
+
+
+def test_undefined_variables_are_errors_not_empty_text():
+    ctx = templates.context(case_with())
+    del ctx["epsilon"]
+    env = templates._environment()
+    with pytest.raises(jinja2.UndefinedError, match="epsilon"):
+        env.get_template("fluid.edp.j2").render(script="fluid.edp", **ctx)
+
+
+def test_numbers_keep_full_precision_and_negatives_are_parenthesized():
+    assert templates.number(0.1) == "0.1"
+    assert templates.number(-9.81) == "(-9.81)"
+    assert templates.number(1e-8) == "1e-08"
+    with pytest.raises(ValueError):
+        templates.number(float("inf"))
+
+
+def test_fluid_weight_choice_is_visible_in_the_scripts():
+    hydro = templates.render(case_with())
+    assert "fFx" not in hydro["fluid"] and "p_total = p + p_h" in hydro["fluid"]
+    body = templates.render(case_with(fluid__weight="body"))
+    assert "real fFx = 0.0, fFy = (-12.262500000000001);" in body["fluid"]  # 1.25 * -9.81, every digit
+    assert "+ int2d(Th)(fFx * wx + fFy * wy)" in body["fluid"]
+
+
+def test_case_text_reaches_scripts_only_through_the_parser():
+    c = case_with(constants={"U": 100.0}, fluid__boundary__left__x="U * (y/180)^0.19 + sin(x)*0")
+    fluid = templates.render(c)["fluid"]
+    assert "vx = (((100.0 * pow((y / 180.0), 0.19)) + (sin(x) * 0.0)))" not in fluid  # spacing is the emitter's
+    assert "pow((y / 180.0), 0.19)" in fluid and "U *" not in fluid and "U*" not in fluid
+
+
+def test_structure_element_and_clamped_sides():
+    s = templates.render(case_with(structure__element="P2", geometry__structure__clamped=["bottom", "left"]))
+    assert "fespace Ws(Ts, [P2, P2]);" in s["structure"]
+    assert "on(1, sx = 0, sy = 0)" in s["structure"] and "on(4, sx = 0, sy = 0)" in s["structure"]
+
+
+def test_umfpack_choice_drops_mumps():
+    s = templates.render(case_with(run__solver="umfpack"))
+    assert all('load "MUMPS_seq"' not in text and "sparsesolver" not in text for text in s.values())
+
+
+def test_render_is_deterministic():
+    assert templates.render(case_with()) == templates.render(case_with())
