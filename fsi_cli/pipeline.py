@@ -29,14 +29,16 @@ from typing import Callable
 import numpy as np
 
 from . import __version__, coupling, fields, freefem, geometry_checks, norms, output, templates
+from .timing import Timer
 from .case import Case
 from .errors import CaseError, FreeFemError, FsiError, NonFiniteFieldError
 
 RUN_ENTRIES = ("summary.json", "history.csv", "run.json", "scripts", "logs", "work", "vtk", "figures")
 HISTORY_COLUMNS = [
     "iteration", "displacement_change", "convergence_measure", "max_displacement", "v_structure_l2",
-    "chi_area", "relaxation", "iqn_columns", "fluid_residual", "structure_residual",
-    "fluid_seconds", "structure_seconds", "fluid_assembly_seconds", "fluid_solve_seconds", "elapsed_seconds", "note",
+    "chi_area", "relaxation", "iqn_columns", "fluid_residual", "structure_residual", "fluid_reused",
+    "fluid_seconds", "structure_seconds", "fluid_assembly_seconds", "fluid_solve_seconds",
+    "read_seconds", "write_seconds", "iteration_seconds", "elapsed_seconds", "note",
 ]
 DIVERGED = ("diverged_nan", "diverged_growing", "inverted_elements", "left_domain", "cycling")
 CHI_AREA_WARNING = 0.05  # warn when the area of chi is off the deformed structure's area by more than this fraction
@@ -95,8 +97,10 @@ class _Run:
         self.vtk, self.figures = folder / "vtk", folder / "figures"
         self.history: list[dict] = []
         self.vtk_series: dict[str, list[tuple[float, str]]] = {"fluid": [], "structure": []}
-        self.start = time.perf_counter()
+        self.timer = Timer()
+        self.start = self.timer.start
         self.state: dict = {}
+        self.inside: dict[str, float] = {}  # seconds measured inside FreeFEM, by step and phase
         self.warnings: list[str] = list(case.warnings())
         self.stop: _Stop | None = None
         self.updater = coupling.make(case.coupling.settings())
@@ -108,14 +112,22 @@ class _Run:
         args = [] if iteration is None else ["-k", str(iteration - 1)]
         where = name if iteration is None else f"{name} step, iteration {iteration}"
         self.last_step = (where, self.logs / f"{name}{suffix}.log")
-        return freefem.run_script(
+        seconds = freefem.run_script(
             self.ff, self.scripts_dir / f"{name}.edp", self.work, self.last_step[1],
             args=args, timeout=self.case.run.step_timeout, step=where, threads=self.threads,
         )
+        self.timer.add(f"freefem_{name}", seconds)
+        return seconds
+
+    def _inside(self, step: str, scalars: dict) -> None:
+        for phase in ("mesh", "assembly", "solve", "export"):
+            key = f"{step}_{phase}"
+            self.inside[key] = self.inside.get(key, 0.0) + scalars.get(f"seconds_{phase}", 0.0)
 
     def _read(self, reader, path: Path, iteration: int, what: str, **kw):
         try:
-            return reader(path, **kw)
+            with self.timer.measure("read_fields"):
+                return reader(path, **kw)
         except NonFiniteFieldError as exc:
             raise _Stop("diverged_nan", iteration, f"{what} produced NaN or infinite values: {exc}") from None
         except fields.FieldFileError as exc:
@@ -126,7 +138,8 @@ class _Run:
     def _start_files(self) -> None:
         for d in (self.scripts_dir, self.logs, self.work, self.vtk, self.figures):
             d.mkdir(parents=True, exist_ok=True)
-        templates.write(templates.render(self.case), self.scripts_dir)
+        with self.timer.measure("render"):
+            templates.write(templates.render(self.case), self.scripts_dir)
         output.write_json(self.folder / "run.json", {"fsi_version": __version__, "case": self.case.model_dump(mode="json")})
 
     def _read_geometry(self) -> None:
@@ -142,6 +155,10 @@ class _Run:
     # -------------------------------------------------------------- checkpoints
     def save_checkpoint(self, iteration: int, changes: list[float]) -> None:
         """What the next iteration needs, written atomically after each accepted iteration."""
+        with self.timer.measure("write_checkpoint"):
+            self._save_checkpoint(iteration, changes)
+
+    def _save_checkpoint(self, iteration: int, changes: list[float]) -> None:
         arrays = {f"updater_{k}": v for k, v in self.updater.state().items()}
         arrays["iteration"] = np.array([iteration])
         tmp = self.work / f".checkpoint.tmp{os.getpid()}.npz"
@@ -216,23 +233,27 @@ class _Run:
         mass = self.state["mass"]
         for iteration in range(first, cfg.max_iterations + 1):
             k = iteration - 1
+            t_start, before = time.perf_counter(), self.timer.snapshot()
             t_fluid = self.step("fluid", iteration)
             fluid = self._read(fields.read_named_arrays, self.work / f"fluid_{k}.txt", iteration, "the fluid step")
             fscal = self._read(fields.read_scalars, self.work / f"fluid_{k}.scalars", iteration, "the fluid step")
             self._check_fluid(fluid, k)
             # the fluid state belongs with the current iterate u^k: both are valid from here on
             self.state.update(fluid=fluid, scalars=fscal)
+            self._inside("fluid", fscal)
             self._watch_indicator(fscal, iteration)
             t_struct = self.step("structure", iteration)
             proposed = self._read(fields.read_array, self.work / f"utilde_{k + 1}.txt", iteration, "the structure step",
                                   expected=mass.shape[0])
             sscal = self._read(fields.read_scalars, self.work / f"structure_{k + 1}.scalars", iteration, "the structure step")
-            change = norms.dof_norm(proposed - u, mass)
-            changes.append(change)
-            measure = coupling.convergence_measure(cfg.measure, change, norms.dof_norm(u, mass),
-                                                   norms.dof_norm(proposed, mass), changes[0])
-            u_next = updater.update(u, proposed)
-            info = updater.info()
+            self._inside("structure", sscal)
+            with self.timer.measure("coupling"):
+                change = norms.dof_norm(proposed - u, mass)
+                changes.append(change)
+                measure = coupling.convergence_measure(cfg.measure, change, norms.dof_norm(u, mass),
+                                                       norms.dof_norm(proposed, mass), changes[0])
+                u_next = updater.update(u, proposed)
+                info = updater.info()
             row = {
                 "iteration": iteration,
                 "displacement_change": change,
@@ -248,15 +269,20 @@ class _Run:
                 "structure_seconds": round(t_struct, 4),
                 "fluid_assembly_seconds": fscal.get("seconds_assembly"),
                 "fluid_solve_seconds": fscal.get("seconds_solve"),
-                "elapsed_seconds": round(time.perf_counter() - self.start, 4),
+                "fluid_reused": bool(fscal.get("reused", 0)),
+                "read_seconds": None,
+                "write_seconds": None,
+                "iteration_seconds": None,
+                "elapsed_seconds": None,
                 "note": "",
             }
             self.state["change"] = change
             self.state["measure"] = measure
             try:
-                if not np.all(np.isfinite(u_next)):
-                    raise _Stop("diverged_nan", iteration, "the coupling update produced NaN or infinite values")
-                self._check_displacement(u_next, iteration, f"the displacement of iteration {iteration}")
+                with self.timer.measure("coupling"):
+                    if not np.all(np.isfinite(u_next)):
+                        raise _Stop("diverged_nan", iteration, "the coupling update produced NaN or infinite values")
+                    self._check_displacement(u_next, iteration, f"the displacement of iteration {iteration}")
             except _Stop as stop:
                 row["note"] = f"rejected: {stop.status}"
                 self.history.append(row)
@@ -265,12 +291,16 @@ class _Run:
                 output.write_csv(self.folder / "history.csv", self.history, HISTORY_COLUMNS)
                 self.progress({"event": "iteration", **row, "tolerance": cfg.tolerance})
                 raise
-            fields.write_array(self.work / f"u_{k + 1}.txt", u_next)
+            with self.timer.measure("write_fields"):
+                fields.write_array(self.work / f"u_{k + 1}.txt", u_next)
             self.history.append(row)
             self.state.update(u=u_next, iterations=iteration)
             if case.output.vtk_every_iteration:
-                self._write_iteration_vtk(iteration, fluid, u_next)
-            output.write_csv(self.folder / "history.csv", self.history, HISTORY_COLUMNS)
+                with self.timer.measure("write_vtk"):
+                    self._write_iteration_vtk(iteration, fluid, u_next)
+            self._time_row(row, t_start, before)
+            with self.timer.measure("write_tables"):
+                output.write_csv(self.folder / "history.csv", self.history, HISTORY_COLUMNS)
             self.save_checkpoint(iteration, changes)
             self.progress({"event": "iteration", **row, "tolerance": cfg.tolerance})
             u = u_next
@@ -289,6 +319,39 @@ class _Run:
                             f"the change grew at each of the last {cfg.divergence_window} iterations "
                             f"(from {changes[-cfg.divergence_window - 1]:.3e} to {change:.3e})")
         return "not_converged"
+
+    def _time_row(self, row: dict, t_start: float, before: dict) -> None:
+        now = self.timer.snapshot()
+        delta = {k: v - before.get(k, 0.0) for k, v in now.items()}
+        row["read_seconds"] = round(delta.get("read_fields", 0.0), 4)
+        row["write_seconds"] = round(sum(delta.get(k, 0.0) for k in ("write_fields", "write_vtk", "write_checkpoint")), 4)
+        row["iteration_seconds"] = round(time.perf_counter() - t_start, 4)
+        row["elapsed_seconds"] = round(self.timer.elapsed(), 4)
+
+    def timings(self) -> dict:
+        """Seconds by category; `unaccounted` is the wall time no timer saw (a few per cent at most)."""
+        t = self.timer.snapshot()
+        wall = self.timer.elapsed()
+        freefem_steps = {k.removeprefix("freefem_"): v for k, v in t.items() if k.startswith("freefem_")}
+        measured = sum(t.values())
+        inside = {k: round(v, 4) for k, v in sorted(self.inside.items())}
+        for step in ("fluid", "structure"):
+            if step in freefem_steps:
+                inner = sum(v for k, v in self.inside.items() if k.startswith(step + "_"))
+                inside[f"{step}_startup_and_io"] = round(max(freefem_steps[step] - inner, 0.0), 4)
+        return {
+            "wall": round(wall, 4),
+            "render": round(t.get("render", 0.0), 4),
+            "freefem": {"total": round(sum(freefem_steps.values()), 4),
+                        **{k: round(v, 4) for k, v in freefem_steps.items()},
+                        "inside": inside},
+            "read_fields": round(t.get("read_fields", 0.0), 4),
+            "write_fields": round(t.get("write_fields", 0.0) + t.get("write_checkpoint", 0.0), 4),
+            "write_outputs": round(t.get("write_vtk", 0.0) + t.get("write_tables", 0.0), 4),
+            "pictures": round(t.get("pictures", 0.0), 4),
+            "python_coupling": round(t.get("coupling", 0.0), 4),
+            "unaccounted": round(wall - measured, 4),
+        }
 
     def _check_fluid(self, fluid: dict, k: int) -> None:
         fmesh = self.state["fluid_mesh"]
@@ -322,16 +385,22 @@ class _Run:
         if "fluid" not in st:
             return
         disp = self._vertex_displacement(st["u"])
-        output.fluid_vtu(self.vtk / "fluid_final.vtu", st["fluid_mesh"], st["fluid"])
-        output.structure_vtu(self.vtk / "structure_final.vtu", st["structure_mesh"], disp)
+        with self.timer.measure("write_vtk"):
+            output.fluid_vtu(self.vtk / "fluid_final.vtu", st["fluid_mesh"], st["fluid"])
+            output.structure_vtu(self.vtk / "structure_final.vtu", st["structure_mesh"], disp)
         if self.case.output.pictures:
-            from . import pictures
+            with self.timer.measure("pictures"):
+                self._pictures(disp)
 
-            velocity = np.column_stack([st["fluid"]["velocity_x"], st["fluid"]["velocity_y"]])
-            pictures.deformed_structure(self.figures / "deformed_structure.png", st["structure_mesh"], disp,
-                                        self.case.output.magnification)
-            pictures.velocity_around_structure(self.figures / "velocity.png", st["fluid_mesh"], velocity,
-                                               st["structure_mesh"], disp)
+    def _pictures(self, disp: np.ndarray) -> None:
+        from . import pictures
+
+        st = self.state
+        velocity = np.column_stack([st["fluid"]["velocity_x"], st["fluid"]["velocity_y"]])
+        pictures.deformed_structure(self.figures / "deformed_structure.png", st["structure_mesh"], disp,
+                                    self.case.output.magnification)
+        pictures.velocity_around_structure(self.figures / "velocity.png", st["fluid_mesh"], velocity,
+                                           st["structure_mesh"], disp)
 
     # -------------------------------------------------------------- summary
     def _residual_warnings(self) -> list[str]:
@@ -377,6 +446,7 @@ class _Run:
             "chi_area_ratio": None if not chi_area or not deformed_area else chi_area / deformed_area,
             "max_linear_residual": residuals,
             "seconds": round(time.perf_counter() - self.start, 3),
+            "timings": self.timings(),
             "mesh": None if fmesh is None else {
                 "fluid_triangles": fmesh.n_triangles,
                 "fluid_vertices": fmesh.n_vertices,

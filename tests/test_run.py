@@ -224,3 +224,30 @@ def test_set_rejects_bad_assignments(tmp_path):
         res = CliRunner().invoke(main, ["run", str(path), "--set", bad])
         assert res.exit_code == 2 and message in res.stderr, (bad, res.stderr)
     assert not (tmp_path / "run").exists()
+
+
+def test_timings_account_for_the_wall_time(coarse_run):
+    result, _ = coarse_run
+    t = result.summary["timings"]
+    parts = [t["render"], t["freefem"]["total"], t["read_fields"], t["write_fields"], t["write_outputs"],
+             t["pictures"], t["python_coupling"]]
+    assert all(p >= 0 for p in parts)
+    assert sum(parts) + t["unaccounted"] == pytest.approx(t["wall"], abs=1e-3)
+    assert abs(t["unaccounted"]) <= 0.05 * t["wall"] + 0.05
+    inside = t["freefem"]["inside"]
+    assert inside["fluid_solve"] > 0 and inside["fluid_assembly"] > 0
+    # what FreeFEM measured inside its fluid processes is part of their wall time
+    fluid_inside = sum(v for k, v in inside.items() if k.startswith("fluid_") and k != "fluid_startup_and_io")
+    assert fluid_inside <= t["freefem"]["fluid"] * 1.05 + 0.02
+    rows = result.history
+    assert all(r["iteration_seconds"] >= r["fluid_seconds"] + r["structure_seconds"] for r in rows)
+
+
+def test_an_unchanged_indicator_reuses_the_fluid_solution(coarse_run):
+    # the tall building barely moves: from iteration 2 on chi is the same, so (35) is not solved again
+    result, _ = coarse_run
+    rows = result.history
+    assert rows[0]["fluid_reused"] is False and rows[0]["fluid_residual"] is not None
+    assert all(r["fluid_reused"] for r in rows[1:]) and all(r["fluid_solve_seconds"] == 0 for r in rows[1:])
+    flows = [fields.read_array(result.folder / "work" / f"flow_{k}.txt") for k in range(len(rows))]
+    assert all(np.array_equal(flows[0], f) for f in flows[1:])
