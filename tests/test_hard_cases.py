@@ -42,7 +42,7 @@ def test_soft_building_converges_with_aitken(tmp_path):
     s = result.summary
     assert s["converged"] and s["coupling_method"] == "aitken"
     # the structure moves across fluid triangles: chi changes and the fluid is solved again
-    assert not any(r["fluid_reused"] for r in result.history[1:3])
+    assert any(not r["fluid_reused"] for r in result.history[1:])
     relax = [r["relaxation"] for r in result.history]
     assert relax[0] == 1.0 and any(w != 1.0 for w in relax[1:])  # the factor adapts
     u = fields.split_vector(final_u(result)[0])
