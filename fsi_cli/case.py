@@ -194,6 +194,7 @@ class Run(Strict):
     step_timeout: Positive = 600.0
     solver: Literal["mumps", "umfpack"] = "mumps"
     residual_warning: Positive = 1e-8
+    reuse_fluid: bool = True  # skip the fluid solve when chi is the same as at the previous iteration
 
 
 class CaseInfo(Strict):

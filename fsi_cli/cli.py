@@ -100,8 +100,10 @@ def _progress_printer(quiet: bool):
         elif kind == "stopped":
             click.echo(f"stopped at iteration {event['iteration']}: {event['status']}: {event['diagnosis']}", err=True)
         elif kind == "point":
-            state = "converged" if event["converged"] else event["status"]
-            click.echo(f"[{event['done']}/{event['total']}] eps={event['epsilon']:.2e}: {state}"
+            state = ("already done, " if event.get("skipped") else "") + event["status"]
+            done, total = event["done"], event["total"]
+            bar = "#" * round(20 * done / total) + "." * (20 - round(20 * done / total))
+            click.echo(f"[{bar}] {done}/{total} {event['label']}: {state}"
                        + (f", {event['seconds']:.1f} s" if event.get("seconds") is not None else ""), err=True)
     return show
 
@@ -254,6 +256,83 @@ def sweep_eps(ctx, case_file, eps, out, jobs, force, quiet, as_json, assignments
         if result.any_freefem_failure:
             ctx.exit(EXIT_FREEFEM)
         ctx.exit(EXIT_OK if result.all_converged else EXIT_NOT_CONVERGED)
+
+    _guard(ctx, body)
+
+
+@main.command(epilog=EXIT_CODES_HELP)
+@click.argument("case_file", required=False, type=click.Path(dir_okay=False))
+@click.option("--refine", default=0, show_default=True, type=click.IntRange(0, 8),
+              help="Mesh levels: each halves the fluid and structure mesh sizes (0: no mesh study).")
+@click.option("--vary", "varies", multiple=True, metavar="KEY=V1,V2,...",
+              help="Another accuracy knob, one run per value: --vary penalization.epsilon=1e-3,1e-4,1e-5 (repeatable).")
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Study folder.")
+@click.option("--jobs", default=1, show_default=True, type=click.IntRange(1, 64), help="Runs at once.")
+@click.option("--force", is_flag=True, help="Replace a previous study in the folder; lift the mesh-size limit.")
+@click.option("--quiet", is_flag=True, help="Print only the table.")
+@click.option("--set", "assignments", multiple=True, metavar="KEY=VALUE", help=_SET_HELP)
+@click.pass_context
+def study(ctx, case_file, refine, varies, out, jobs, force, quiet, assignments):
+    """What accuracy costs: run CASE_FILE on refined meshes (--refine N) and for other
+    accuracy knobs (--vary), with errors, observed orders and wall times."""
+
+    def body():
+        from . import freefem
+        from . import study as study_mod
+
+        knobs = ([study_mod.mesh_knob(refine)] if refine >= 2 else []) + [study_mod.parse_vary(v) for v in varies]
+        if refine == 1:
+            raise CaseError("--refine", "a mesh study needs at least 2 levels")
+        if not knobs:
+            raise CaseError("--refine", "give --refine N (N >= 2) or at least one --vary")
+        case = _load(case_file, force, assignments)
+        for knob in knobs:  # validate every level before anything runs
+            for value in knob.values:
+                from .case import check_size
+
+                check_size(study_mod.level_case(case, knob, value), force=force)
+        freefem.locate()
+        rows = study_mod.run_study(case, knobs, Path(out), jobs=jobs, force=force, progress=_progress_printer(quiet))
+        click.echo(study_mod.table(rows))
+        click.echo(f"results in {out}/ (study.csv, study.png)")
+        ctx.exit(EXIT_OK if all(r["converged"] for r in rows) else EXIT_NOT_CONVERGED)
+
+    _guard(ctx, body)
+
+
+@main.command(epilog=EXIT_CODES_HELP)
+@click.argument("case_file", required=False, type=click.Path(dir_okay=False))
+@click.option("--vary", "varies", multiple=True, required=True, metavar="KEY=V1,V2,...",
+              help="Values of one case key (repeatable: the sweep is the Cartesian product).")
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Sweep folder.")
+@click.option("--jobs", default=1, show_default=True, type=click.IntRange(1, 64), help="Points at once.")
+@click.option("--force", is_flag=True, help="Lift the mesh-size limit.")
+@click.option("--quiet", is_flag=True, help="Print only the final line.")
+@click.option("--set", "assignments", multiple=True, metavar="KEY=VALUE", help=_SET_HELP)
+@click.pass_context
+def sweep(ctx, case_file, varies, out, jobs, force, quiet, assignments):
+    """Run CASE_FILE on the Cartesian product of --vary values, one folder per point.
+    Re-running the same command skips finished points and retries failed ones."""
+
+    def body():
+        from . import batch, freefem
+        from . import sweep as sweep_mod
+        from .case import check_size
+
+        grid = [sweep_mod.parse_grid_vary(v) for v in varies]
+        case = _load(case_file, force, assignments)
+        points = sweep_mod.grid_points(case, grid, Path(out))  # validates every point before anything runs
+        for p in points:
+            check_size(p.case, force=force)
+        freefem.locate()
+        outcomes = sweep_mod.sweep_grid(case, grid, Path(out), jobs=jobs, progress=_progress_printer(quiet))
+        bad = [o for o in outcomes if o.status != "converged"]
+        skipped = sum(o.skipped for o in outcomes)
+        click.echo(f"{len(outcomes) - len(bad)}/{len(outcomes)} points converged ({skipped} already done); "
+                   f"results in {out}/ (manifest.json, sweep.csv)")
+        for o in bad:
+            click.echo(f"  not converged: {o.point.label}: {o.status}", err=True)
+        ctx.exit(batch.exit_code(outcomes))
 
     _guard(ctx, body)
 

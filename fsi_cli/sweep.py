@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import itertools
+import json
 import os
-from concurrent.futures import ThreadPoolExecutor, as_completed
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from . import output, pipeline
+from . import batch, output, pipeline
 from .case import Case, with_overrides
-from .errors import CaseError, FsiError
+from .errors import CaseError
 
 # Table 1 of the paper (section 8): epsilon -> (||v|| in L2 of the deformed structure, ||v||/epsilon)
 PAPER_TABLE_1 = {
@@ -68,27 +70,21 @@ def paper_value(eps: float) -> tuple[float, float] | None:
 
 def sweep_eps(case: Case, eps_values: list[float], out: Path, *, jobs: int = 1, force: bool = False,
               progress: Callable[[dict], None] | None = None) -> SweepResult:
-    progress = progress or (lambda event: None)
     if jobs < 1:
         raise CaseError("--jobs", "must be at least 1")
     out = Path(out)
-    cases = {eps: with_overrides(case, **{"penalization.epsilon": eps}) for eps in eps_values}
+    points = [batch.Point(f"eps={eps:.2e}", with_overrides(case, **{"penalization.epsilon": eps}), point_folder(out, eps))
+              for eps in eps_values]
     if (out / "sweep.csv").exists() and not force:
         raise CaseError("--out", f"{out} holds another sweep; choose another folder or use --force")
-    for eps in eps_values:
-        if pipeline.holds_run(point_folder(out, eps)) and not force:
-            raise CaseError("--out", f"{point_folder(out, eps)} holds another run; use --force")
+    for p in points:
+        if pipeline.holds_run(p.folder) and not force:
+            raise CaseError("--out", f"{p.folder} holds another run; use --force")
     out.mkdir(parents=True, exist_ok=True)
-    # with several runs at once, each FreeFem++ gets one thread so they do not fight for the cores
-    threads = 1 if jobs > 1 else None
-
-    def one(eps: float) -> dict:
-        folder = point_folder(out, eps)
-        try:
-            result = pipeline.run(cases[eps], folder, force=force, threads=threads)
-            s = result.summary
-        except FsiError as exc:
-            s = {"status": "freefem_failed", "converged": False, "error": str(exc).splitlines()[0]}
+    outcomes = batch.run_points(points, jobs=jobs, force=force, progress=progress)
+    rows = []
+    for eps, o in zip(eps_values, outcomes):
+        s = o.summary
         row = {
             "epsilon": eps,
             "v_structure_l2": s.get("v_structure_l2"),
@@ -97,26 +93,17 @@ def sweep_eps(case: Case, eps_values: list[float], out: Path, *, jobs: int = 1, 
             "max_displacement": s.get("max_displacement"),
             "seconds": s.get("seconds"),
             "converged": bool(s.get("converged")),
-            "status": s.get("status"),
-            "folder": os.path.relpath(folder, out),
+            "status": o.status,
+            "folder": os.path.relpath(o.point.folder, out),
         }
         if s.get("error"):
             row["error"] = s["error"]
-        return row
-
-    rows: dict[float, dict] = {}
-    with ThreadPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(one, eps): eps for eps in eps_values}
-        for fut in as_completed(futures):
-            row = fut.result()
-            rows[futures[fut]] = row
-            progress({"event": "point", "done": len(rows), "total": len(eps_values), **row})
-    ordered = [rows[eps] for eps in eps_values]
+        rows.append(row)
     reference = case.case.reference
-    output.write_csv(out / "sweep.csv", ordered, COLUMNS)
-    output.write_json(out / "sweep.json", {"case": case.name, "reference": reference, "rows": ordered})
-    plot(out / "sweep.png", ordered, reference == "paper-section-8")
-    return SweepResult(out, ordered, reference)
+    output.write_csv(out / "sweep.csv", rows, COLUMNS)
+    output.write_json(out / "sweep.json", {"case": case.name, "reference": reference, "rows": rows})
+    plot(out / "sweep.png", rows, reference == "paper-section-8")
+    return SweepResult(out, rows, reference)
 
 
 def plot(path: Path, rows: list[dict], with_paper: bool) -> None:
@@ -168,3 +155,92 @@ def table(result: SweepResult) -> str:
         spread = (max(ratios) - min(ratios)) / min(ratios)
         lines.append(f"||v||/eps varies by {100 * spread:.1f}% over the sweep")
     return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ fsi sweep
+GRID_COLUMNS = ["status", "converged", "iterations", "max_displacement", "v_structure_l2", "seconds", "folder"]
+
+
+def split_values(raw: str) -> list[str]:
+    """Split v1,v2,... at the commas outside brackets, so arrays can be values."""
+    parts, depth, current = [], 0, ""
+    for ch in raw:
+        if ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        if ch == "," and depth == 0:
+            parts.append(current)
+            current = ""
+        else:
+            current += ch
+    parts.append(current)
+    return [p.strip() for p in parts if p.strip()]
+
+
+def parse_grid_vary(text: str) -> tuple[str, list]:
+    """--vary key.path=v1,v2,... with TOML values (numbers, booleans, quoted or bare strings, arrays)."""
+    from .case import parse_assignment
+
+    key, sep, raw = text.partition("=")
+    if not sep:
+        raise CaseError("--vary", f"{text!r} is not key.path=v1,v2,...")
+    values = [parse_assignment(f"{key}={v}")[1] for v in split_values(raw)]
+    if not values:
+        raise CaseError("--vary", f"{key.strip()}: give at least one value")
+    return key.strip(), values
+
+
+def _slug(value) -> str:
+    text = value if isinstance(value, str) else json.dumps(value)
+    return re.sub(r"[^A-Za-z0-9.+-]+", "_", text).strip("_") or "x"
+
+
+def grid_points(case: Case, varies: list[tuple[str, list]], out: Path) -> list[batch.Point]:
+    keys = [k for k, _ in varies]
+    if len(set(keys)) != len(keys):
+        raise CaseError("--vary", "a key is varied twice")
+    points = []
+    for combo in itertools.product(*[values for _, values in varies]):
+        params = dict(zip(keys, combo))
+        name = "__".join(f"{k.split('.')[-1]}={_slug(v)}" for k, v in params.items())
+        label = ", ".join(f"{k}={v}" for k, v in params.items())
+        points.append(batch.Point(label, with_overrides(case, **params), out / name, params))
+    return points
+
+
+def sweep_grid(case: Case, varies: list[tuple[str, list]], out: Path, *, jobs: int = 1,
+               progress: Callable[[dict], None] | None = None) -> list[batch.Outcome]:
+    """The Cartesian product of the varied values, one folder per point, resumable:
+    points already finished with the same case are skipped, failed ones run again."""
+    if jobs < 1:
+        raise CaseError("--jobs", "must be at least 1")
+    out = Path(out)
+    points = grid_points(case, varies, out)
+    out.mkdir(parents=True, exist_ok=True)
+    outcomes = batch.run_points(points, jobs=jobs, skip_finished=True, progress=progress)
+    keys = [k for k, _ in varies]
+    manifest = {
+        "case": case.name,
+        "vary": {k: v for k, v in varies},
+        "exit_code": batch.exit_code(outcomes),
+        "not_converged": [o.point.label for o in outcomes if o.status != "converged"],
+        "points": [
+            {
+                "params": o.point.params,
+                "folder": os.path.relpath(o.point.folder, out),
+                "status": o.status,
+                "exit_code": o.exit_code,
+                "skipped": o.skipped,
+                "summary": {k: v for k, v in o.summary.items() if k not in ("case", "files", "freefem")},
+            }
+            for o in outcomes
+        ],
+    }
+    output.write_json(out / "manifest.json", manifest)
+    rows = [{**o.point.params, "status": o.status, "converged": o.status == "converged",
+             "iterations": o.summary.get("iterations"), "max_displacement": o.summary.get("max_displacement"),
+             "v_structure_l2": o.summary.get("v_structure_l2"), "seconds": o.summary.get("seconds"),
+             "folder": os.path.relpath(o.point.folder, out)} for o in outcomes]
+    output.write_csv(out / "sweep.csv", rows, keys + GRID_COLUMNS)
+    return outcomes

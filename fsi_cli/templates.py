@@ -66,6 +66,7 @@ def context(case: Case) -> dict:
         "version": __version__,
         "case_name": case.name,
         "solver": case.run.solver,
+        "reuse_fluid": case.run.reuse_fluid,
         "structure_element": case.structure.element,
         "fluid_box": {
             "x0": number(fb.origin[0]), "y0": number(fb.origin[1]),

@@ -1,0 +1,129 @@
+"""What fsi costs on top of FreeFEM: `fsi run` against Algorithm 1 in one FreeFem++ process.
+
+    .venv/bin/python benchmarks/overhead.py [--sizes 7.43,5.25,3.715] [--repeat 3]
+
+For each fluid mesh size it runs, side by side on the same meshes: the `fsi run`
+command (a fresh process, as a user types it) on the tall building, in several
+configurations, and benchmarks/algorithm1.edp (the whole Algorithm 1 in a single
+FreeFem++ process). It prints the wall times (best of --repeat), their ratios and
+the growth of wall time with the number of fluid unknowns (fitted exponent).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from fsi_cli import freefem  # noqa: E402
+
+CONFIGS = {
+    # name: --set assignments
+    "fsi, defaults (VTK per iteration, pictures)": [],
+    "fsi, no pictures, final VTK only": ["output.pictures=false", "output.vtk_every_iteration=false"],
+    "fsi, as above, no reuse of an unchanged fluid": ["output.pictures=false", "output.vtk_every_iteration=false",
+                                                      "run.reuse_fluid=false"],
+    "fsi, as above, UMFPACK instead of MUMPS": ["output.pictures=false", "output.vtk_every_iteration=false",
+                                                "run.reuse_fluid=false", "run.solver=umfpack"],
+}
+LEAN = "fsi, no pictures, final VTK only"
+
+
+def fsi_command() -> list[str]:
+    exe = shutil.which("fsi", path=os.path.dirname(sys.executable))
+    return [exe] if exe else [sys.executable, "-m", "fsi_cli"]
+
+
+def time_fsi(mesh_size: float, sets: list[str], folder: Path) -> tuple[float, dict]:
+    args = fsi_command() + ["run", "--out", str(folder), "--force", "--json",
+                            "--set", f"geometry.fluid.mesh_size={mesh_size}"]
+    for s in sets:
+        args += ["--set", s]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    t0 = time.perf_counter()
+    proc = subprocess.run(args, capture_output=True, text=True, env=env)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise SystemExit(f"fsi run failed:\n{proc.stderr}")
+    return wall, json.loads(proc.stdout)
+
+
+def time_script(ff: freefem.FreeFem, work: Path) -> tuple[float, dict]:
+    t0 = time.perf_counter()
+    proc = subprocess.run([ff.executable, "-nw", "-v", "0", str(ROOT / "benchmarks" / "algorithm1.edp")],
+                          cwd=work, capture_output=True, text=True, env=ff.environment())
+    wall = time.perf_counter() - t0
+    m = re.search(r"RESULT iterations (\d+) max_displacement (\S+)", proc.stdout)
+    if proc.returncode != 0 or not m:
+        raise SystemExit(f"algorithm1.edp failed:\n{proc.stdout}\n{proc.stderr}")
+    return wall, {"iterations": int(m.group(1)), "max_displacement": float(m.group(2))}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--sizes", default="7.43,5.25,3.715", help="fluid mesh sizes (m); 7.43 is the paper's")
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args()
+    ff = freefem.locate()
+    tmp = Path(tempfile.mkdtemp(prefix="fsi-bench-overhead-"))
+    rows = []
+    for h in (float(x) for x in args.sizes.split(",")):
+        best: dict[str, tuple[float, dict]] = {}
+        for name, sets in CONFIGS.items():
+            runs = [time_fsi(h, sets, tmp / f"h{h}-{len(best)}") for _ in range(args.repeat)]
+            best[name] = min(runs, key=lambda r: r[0])
+        # the script runs on the meshes fsi made
+        work = tmp / f"h{h}-script"
+        work.mkdir()
+        for f in ("fluid.msh", "structure.msh"):
+            shutil.copy(tmp / f"h{h}-1" / "work" / f, work / f)
+        script = min((time_script(ff, work) for _ in range(args.repeat)), key=lambda r: r[0])
+        summary = best[LEAN][1]
+        rows.append({"h": h, "triangles": summary["mesh"]["fluid_triangles"], "unknowns": summary["mesh"]["fluid_unknowns"],
+                     "script": script, "fsi": best})
+        print(f"h={h}: script {script[0]:.2f} s, fsi lean {best[LEAN][0]:.2f} s", file=sys.stderr, flush=True)
+
+    print(f"\nmachine: {os.cpu_count()} cores, {platform_line()}; best of {args.repeat}; wall time of whole commands\n")
+    print("| fluid triangles | unknowns | Algorithm 1 in one FreeFem++ (s) | " + " | ".join(CONFIGS) + " |")
+    print("|---|---|---|" + "---|" * len(CONFIGS))
+    for r in rows:
+        cells = [f"{r['fsi'][n][0]:.2f} ({r['fsi'][n][0] / r['script'][0]:.2f}x)" for n in CONFIGS]
+        print(f"| {r['triangles']:,} | {r['unknowns']:,} | {r['script'][0]:.2f} | " + " | ".join(cells) + " |")
+    print("\nsame answer:")
+    for r in rows:
+        s = r["fsi"][LEAN][1]
+        print(f"  {r['triangles']:,} triangles: script {r['script'][1]['iterations']} it, max|u| "
+              f"{r['script'][1]['max_displacement']:.8f} m; fsi {s['iterations']} it, max|u| {s['max_displacement']:.8f} m")
+    if len(rows) >= 2:
+        x = np.log([r["unknowns"] for r in rows])
+        print("\ngrowth of wall time with unknowns (fitted exponent of t ~ n^a):")
+        print(f"  Algorithm 1 in one FreeFem++: a = {np.polyfit(x, np.log([r['script'][0] for r in rows]), 1)[0]:.2f}")
+        for n in CONFIGS:
+            print(f"  {n}: a = {np.polyfit(x, np.log([r['fsi'][n][0] for r in rows]), 1)[0]:.2f}")
+    lean = rows[0]["fsi"][LEAN][1]["timings"]
+    print(f"\nwhere fsi's time goes ({rows[0]['triangles']:,} triangles, {LEAN}): " + json.dumps(lean))
+    print(f"\nresults in {tmp}", file=sys.stderr)
+
+
+def platform_line() -> str:
+    try:
+        model = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
+    except (OSError, StopIteration):
+        model = "unknown CPU"
+    return f"{model}, FreeFem++ 4.9 (Debian 12)"
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,207 @@
+"""`fsi study`: what each digit of accuracy costs.
+
+A study varies one accuracy knob at a time (the mesh, by halving both mesh sizes
+per level, or any case value given with --vary), runs each level, and compares
+the quantities of interest with a reference: Richardson extrapolation when the
+three finest levels converge monotonically with a constant ratio, else the
+finest level. The pure maths (extrapolation, observed orders) has no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from . import batch, output
+from .case import Case, with_overrides
+from .errors import CaseError
+
+QUANTITIES = ("max_displacement", "v_structure_l2")
+COLUMNS = ["knob", "level", "value", "fluid_triangles", "dofs", "iterations", "seconds", "converged"] + [
+    f"{q}{suffix}" for q in QUANTITIES for suffix in ("", "_error", "_order", "_reference")
+] + ["folder"]
+
+
+# ------------------------------------------------------------------ the maths
+def richardson(values: list[float], ratio: float) -> tuple[float, float] | None:
+    """Extrapolated limit and order from the last three values q1, q2, q3 of a sequence whose
+    parameter shrinks by `ratio` (> 1) per level; None unless they converge monotonically."""
+    if len(values) < 3 or not ratio > 1:
+        return None
+    q1, q2, q3 = values[-3:]
+    d1, d2 = q2 - q1, q3 - q2
+    if d1 == 0 or d2 == 0 or (d1 > 0) != (d2 > 0) or abs(d2) >= abs(d1):
+        return None
+    order = math.log(abs(d1) / abs(d2)) / math.log(ratio)
+    return q3 + d2 / (ratio**order - 1), order
+
+
+def constant_ratio(params: list[float], rel: float = 1e-6) -> float | None:
+    """The common ratio params[i] / params[i+1] of the last three parameters, if there is one."""
+    if len(params) < 3 or any(p <= 0 for p in params[-3:]):
+        return None
+    r1, r2 = params[-3] / params[-2], params[-2] / params[-1]
+    return r1 if abs(r1 - r2) <= rel * r1 and r1 > 1 else None
+
+
+def observed_orders(errors: list[float | None], params: list[float]) -> list[float | None]:
+    """Order between each level and the one before: log(e_(i-1)/e_i) / log(s_(i-1)/s_i)."""
+    out: list[float | None] = [None]
+    for i in range(1, len(errors)):
+        e0, e1, s0, s1 = errors[i - 1], errors[i], params[i - 1], params[i]
+        if e0 and e1 and e0 > 0 and e1 > 0 and s0 > 0 and s1 > 0 and s0 != s1:
+            out.append(math.log(e0 / e1) / math.log(s0 / s1))
+        else:
+            out.append(None)
+    return out
+
+
+def reference_for(values: list[float], params: list[float]) -> tuple[float, str]:
+    ratio = constant_ratio(params)
+    if ratio is not None:
+        rich = richardson(values, ratio)
+        if rich is not None:
+            return rich[0], f"richardson (order {rich[1]:.2f})"
+    return values[-1], "finest level"
+
+
+# ------------------------------------------------------------------ the study
+@dataclass
+class Knob:
+    name: str                 # "mesh" or a dotted case key
+    values: list              # what the case key takes at each level (mesh: scale factors)
+    params: list[float]       # the accuracy parameter that shrinks (h, epsilon, tolerance)
+
+
+def mesh_knob(levels: int) -> Knob:
+    scales = [0.5**i for i in range(levels)]
+    return Knob("mesh", scales, scales)
+
+
+def parse_vary(text: str) -> Knob:
+    """--vary key=v1,v2,... (numbers) for a study."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise CaseError("--vary", f"{text!r} is not key.path=v1,v2,...")
+    try:
+        values = [float(v) for v in raw.split(",") if v.strip()]
+    except ValueError:
+        raise CaseError("--vary", f"{text!r}: a study varies numbers") from None
+    if len(values) < 2:
+        raise CaseError("--vary", f"{key}: give at least two values")
+    return Knob(key.strip(), values, [abs(v) for v in values])
+
+
+def level_case(case: Case, knob: Knob, value) -> Case:
+    if knob.name == "mesh":
+        return with_overrides(case, **{
+            "geometry.fluid.mesh_size": case.geometry.fluid.mesh_size * value,
+            "geometry.structure.mesh_size": case.geometry.structure.mesh_size * value,
+        })
+    return with_overrides(case, **{knob.name: value})
+
+
+def run_study(case: Case, knobs: list[Knob], out: Path, *, jobs: int = 1, force: bool = False,
+              progress: Callable[[dict], None] | None = None) -> list[dict]:
+    out = Path(out)
+    if (out / "study.csv").exists() and not force:
+        raise CaseError("--out", f"{out} holds another study; choose another folder or use --force")
+    points = []
+    for knob in knobs:
+        for level, value in enumerate(knob.values):
+            label = f"{knob.name}={value:g}"
+            folder = out / knob.name.replace(".", "_") / f"level{level}_{value:g}"
+            points.append((knob, level, batch.Point(label, level_case(case, knob, value), folder)))
+    out.mkdir(parents=True, exist_ok=True)
+    outcomes = batch.run_points([p for _, _, p in points], jobs=jobs, force=force, progress=progress)
+    rows = []
+    for knob in knobs:
+        mine = [(lvl, p, o) for (k, lvl, p), o in zip(points, outcomes) if k is knob]
+        krows = [_row(knob, lvl, o, out) for lvl, p, o in mine]
+        for q in QUANTITIES:
+            good = [r for r in krows if r["converged"] and r[q] is not None]
+            if len(good) < 2:
+                continue
+            values = [r[q] for r in good]
+            ref, how = reference_for(values, [knob.params[r["level"]] for r in good])
+            # a quantity that tends to 0 (||v|| as eps -> 0) has no relative error: use the absolute one
+            relative = abs(ref) > 1e-6 * max(abs(v) for v in values)
+            for r in good:
+                err = abs(r[q] - ref) / abs(ref) if relative else abs(r[q] - ref)
+                r[f"{q}_error"] = err or None  # the reference level itself: no error to show
+                r[f"{q}_reference"] = f"{how}, {'relative' if relative else 'absolute'}: {ref:.6g}"
+            orders = observed_orders([r[f"{q}_error"] for r in good], [knob.params[r["level"]] for r in good])
+            for r, o in zip(good, orders):
+                r[f"{q}_order"] = o
+        rows += krows
+    output.write_csv(out / "study.csv", rows, COLUMNS)
+    output.write_json(out / "study.json", {"case": case.name, "rows": rows})
+    plot(out / "study.png", rows)
+    return rows
+
+
+def _row(knob: Knob, level: int, o: batch.Outcome, out: Path) -> dict:
+    s = o.summary
+    mesh = s.get("mesh") or {}
+    return {
+        "knob": knob.name, "level": level, "value": knob.values[level],
+        "fluid_triangles": mesh.get("fluid_triangles"),
+        "dofs": (mesh.get("fluid_unknowns") or 0) + (mesh.get("structure_unknowns") or 0) or None,
+        "iterations": s.get("iterations"), "seconds": s.get("seconds"), "converged": s.get("status") == "converged",
+        **{q: s.get(q) for q in QUANTITIES},
+        **{f"{q}_{x}": None for q in QUANTITIES for x in ("error", "order", "reference")},
+        "folder": os.path.relpath(o.point.folder, out),
+    }
+
+
+def table(rows: list[dict]) -> str:
+    def f(v, spec):
+        return "-" if v is None else format(v, spec)
+
+    head = (f"{'knob':22s} {'lvl':>3} {'value':>10} {'dofs':>9} {'it':>3} {'seconds':>8} {'max|u| (m)':>11} "
+            f"{'err':>9} {'order':>6} {'||v||_S':>11} {'err':>9} {'order':>6}")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(
+            f"{r['knob']:22s} {r['level']:>3d} {r['value']:>10.4g} {f(r['dofs'], 'd'):>9} {f(r['iterations'], 'd'):>3} "
+            f"{f(r['seconds'], '8.1f'):>8} {f(r['max_displacement'], '11.6f'):>11} {f(r['max_displacement_error'], '9.2e'):>9} "
+            f"{f(r['max_displacement_order'], '6.2f'):>6} {f(r['v_structure_l2'], '11.4e'):>11} "
+            f"{f(r['v_structure_l2_error'], '9.2e'):>9} {f(r['v_structure_l2_order'], '6.2f'):>6}"
+        )
+    refs = {}
+    for r in rows:
+        for q in QUANTITIES:
+            if r[f"{q}_reference"]:
+                refs[(r["knob"], q)] = r[f"{q}_reference"]
+    lines += ["", "references (errors are against these):"]
+    lines += [f"  {knob}, {q}: {how}" for (knob, q), how in refs.items()]
+    return "\n".join(lines)
+
+
+def plot(path: Path, rows: list[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4.8))
+    knobs = list(dict.fromkeys(r["knob"] for r in rows))
+    for knob in knobs:
+        for q, style in (("max_displacement", "o-"), ("v_structure_l2", "s--")):
+            pts = [(r["seconds"], r[f"{q}_error"]) for r in rows if r["knob"] == knob and r[f"{q}_error"]]
+            if pts:
+                ax.loglog(*zip(*pts), style, label=f"{knob}: {'max |u|' if q == 'max_displacement' else '||v|| in L2(S)'}")
+    ax.set_xlabel("wall time of the run (s)")
+    ax.set_ylabel("relative error against the reference")
+    ax.set_title("accuracy against cost")
+    ax.grid(True, which="both", alpha=0.3)
+    if ax.lines:
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    tmp = Path(path).with_name(f".{Path(path).stem}.tmp{os.getpid()}.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    tmp.replace(path)

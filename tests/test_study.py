@@ -1,0 +1,146 @@
+"""fsi study and fsi sweep: the bookkeeping, on a tiny case with the real FreeFem++,
+and the extrapolation maths on synthetic sequences."""
+
+import json
+import math
+
+import pytest
+from click.testing import CliRunner
+
+from conftest import make_case
+from fsi_cli import study
+from fsi_cli.cli import main
+
+TINY = {"geometry__fluid__mesh_size": 60.0, "geometry__structure__mesh_size": 15.0, "output__pictures": False,
+        "output__vtk_every_iteration": False}
+
+
+def test_richardson_recovers_limit_and_order_of_a_synthetic_sequence():
+    h = [1.0, 0.5, 0.25]
+    q = [1 + 0.5 * x**2 for x in h]
+    limit, order = study.richardson(q, 2.0)
+    assert limit == pytest.approx(1.0) and order == pytest.approx(2.0)
+    q = [3 - 0.2 * x**1.5 for x in (0.1, 0.01, 0.001)]
+    limit, order = study.richardson(q, 10.0)
+    assert limit == pytest.approx(3.0) and order == pytest.approx(1.5)
+
+
+def test_richardson_refuses_non_monotone_or_diverging_sequences():
+    assert study.richardson([1.0, 2.0, 1.5], 2.0) is None  # oscillates
+    assert study.richardson([1.0, 1.1, 1.3], 2.0) is None  # the gaps grow
+    assert study.richardson([1.0, 1.0, 1.0], 2.0) is None
+    assert study.richardson([1.0, 2.0], 2.0) is None
+
+
+def test_reference_and_orders():
+    h = [0.4, 0.2, 0.1, 0.05]
+    q = [2 + x for x in h]
+    ref, how = study.reference_for(q, h)
+    assert ref == pytest.approx(2.0) and how.startswith("richardson (order 1.00")
+    ref, how = study.reference_for([1.0, 3.0, 2.0], [1.0, 0.5, 0.25])
+    assert ref == 2.0 and how == "finest level"
+    assert study.constant_ratio([1e-3, 1e-4, 1e-5]) == pytest.approx(10.0)
+    assert study.constant_ratio([1e-3, 5e-4, 1e-4]) is None
+    errors = [abs(x - 2) / 2 for x in q]
+    orders = study.observed_orders(errors, h)
+    assert orders[0] is None and all(o == pytest.approx(1.0) for o in orders[1:])
+    assert study.observed_orders([0.1, None], [1.0, 0.5]) == [None, None]
+
+
+def test_parse_vary():
+    k = study.parse_vary("penalization.epsilon=1e-3,1e-4")
+    assert k.name == "penalization.epsilon" and k.values == [1e-3, 1e-4]
+    for bad in ("penalization.epsilon", "penalization.epsilon=1e-3", "coupling.method=none,aitken"):
+        with pytest.raises(Exception):
+            study.parse_vary(bad)
+
+
+def test_study_levels_rows_and_plot(tmp_path):
+    path = make_case(tmp_path, **TINY)
+    out = tmp_path / "study"
+    res = CliRunner().invoke(main, ["study", str(path), "--refine", "3", "--vary", "coupling.tolerance=1e-1,1e-2,1e-3",
+                                    "--out", str(out), "--jobs", "2", "--quiet"])
+    assert res.exit_code == 0, res.output
+    rows = json.loads((out / "study.json").read_text())["rows"]
+    mesh = [r for r in rows if r["knob"] == "mesh"]
+    assert [r["level"] for r in mesh] == [0, 1, 2] and [r["value"] for r in mesh] == [1, 0.5, 0.25]
+    # each level halves the mesh size: about four times the triangles
+    t = [r["fluid_triangles"] for r in mesh]
+    assert 3 < t[1] / t[0] < 5 and 3 < t[2] / t[1] < 5 and mesh[0]["dofs"] < mesh[1]["dofs"] < mesh[2]["dofs"]
+    assert all(r["seconds"] > 0 and r["iterations"] >= 1 for r in rows)
+    assert mesh[0]["max_displacement_reference"] is not None
+    tol = [r for r in rows if r["knob"] == "coupling.tolerance"]
+    assert len(tol) == 3 and tol[-1]["iterations"] >= tol[0]["iterations"]
+    header = (out / "study.csv").read_text().splitlines()[0].split(",")
+    assert {"knob", "level", "dofs", "max_displacement_error", "max_displacement_order", "seconds"} <= set(header)
+    assert (out / "study.png").read_bytes()[:4] == b"\x89PNG"
+    assert "references (errors are against these)" in res.stdout
+
+
+def test_study_refuses_no_knob_and_bad_levels(tmp_path):
+    path = make_case(tmp_path, **TINY)
+    res = CliRunner().invoke(main, ["study", str(path), "--out", str(tmp_path / "s")])
+    assert res.exit_code == 2 and "--refine" in res.stderr
+    res = CliRunner().invoke(main, ["study", str(path), "--vary", "penalization.epsilon=1e-3,-1", "--out", str(tmp_path / "s")])
+    assert res.exit_code == 2 and "penalization.epsilon" in res.stderr
+    assert not (tmp_path / "s").exists()
+
+
+def test_sweep_product_manifest_and_skipping_finished_points(tmp_path):
+    path = make_case(tmp_path, **TINY)
+    out = tmp_path / "grid"
+    args = ["sweep", str(path), "--vary", "penalization.epsilon=1e-3,1e-4", "--vary", "structure.element=P1,P2",
+            "--out", str(out), "--jobs", "2"]
+    res = CliRunner().invoke(main, args)
+    assert res.exit_code == 0, res.output
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert len(manifest["points"]) == 4 and manifest["exit_code"] == 0 and manifest["not_converged"] == []
+    folders = sorted(p["folder"] for p in manifest["points"])
+    assert folders == ["epsilon=0.0001__element=P1", "epsilon=0.0001__element=P2",
+                       "epsilon=0.001__element=P1", "epsilon=0.001__element=P2"]
+    assert {tuple(sorted(p["params"].items())) for p in manifest["points"]} == {
+        (("penalization.epsilon", e), ("structure.element", el)) for e in (1e-3, 1e-4) for el in ("P1", "P2")}
+    lines = (out / "sweep.csv").read_text().splitlines()
+    assert lines[0].startswith("penalization.epsilon,structure.element,status,converged") and len(lines) == 5
+    stamp = (out / folders[0] / "summary.json").stat().st_mtime_ns
+
+    # the same command again: nothing runs
+    again = CliRunner().invoke(main, args)
+    assert again.exit_code == 0 and "(4 already done)" in again.stdout
+    assert (out / folders[0] / "summary.json").stat().st_mtime_ns == stamp
+    assert all(p["skipped"] for p in json.loads((out / "manifest.json").read_text())["points"])
+
+    # a failed point is retried, the others are not
+    failed = out / folders[1] / "summary.json"
+    s = json.loads(failed.read_text())
+    s["status"] = "freefem_failed"
+    failed.write_text(json.dumps(s))
+    third = CliRunner().invoke(main, args)
+    assert third.exit_code == 0 and "(3 already done)" in third.stdout
+    assert json.loads(failed.read_text())["status"] == "converged"
+
+
+def test_sweep_exit_code_says_a_point_did_not_converge(tmp_path):
+    path = make_case(tmp_path, **TINY)
+    out = tmp_path / "grid"
+    res = CliRunner().invoke(main, ["sweep", str(path), "--vary", "coupling.max_iterations=1,10", "--out", str(out)])
+    assert res.exit_code == 3, res.output
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["not_converged"] == ["coupling.max_iterations=1"]
+    codes = {p["params"]["coupling.max_iterations"]: p["exit_code"] for p in manifest["points"]}
+    assert codes == {1: 3, 10: 0}
+
+
+def test_sweep_rejects_a_bad_value_before_running(tmp_path):
+    path = make_case(tmp_path, **TINY)
+    res = CliRunner().invoke(main, ["sweep", str(path), "--vary", "structure.element=P1,P9", "--out", str(tmp_path / "g")])
+    assert res.exit_code == 2 and "structure.element" in res.stderr
+    assert not (tmp_path / "g").exists()
+
+
+def test_split_values_keeps_arrays_whole():
+    from fsi_cli.sweep import split_values
+
+    assert split_values("[0, 0],[0, -9.81]") == ["[0, 0]", "[0, -9.81]"]
+    assert split_values("1e-3, 1e-4") == ["1e-3", "1e-4"]
+    assert math.isclose(float(split_values("1e-3")[0]), 1e-3)
