@@ -188,7 +188,7 @@ def read_mesh(path: Path) -> TriMesh:
 def read_matrix(path: Path):
     """A sparse matrix written by FreeFEM's ``f << M`` (COO: '# ...' comments, then
     ``n m nnz half fortran state``, then ``i j value`` lines)."""
-    import scipy.sparse as sp
+    from .norms import SparseMatrix
 
     path = Path(path)
     lines = [line for line in _read_text(path).splitlines() if line.strip() and not line.lstrip().startswith("#")]
@@ -208,10 +208,10 @@ def read_matrix(path: Path):
     vals = triples[:, 2]
     if nnz and (rows.min() < 0 or rows.max() >= n or cols.min() < 0 or cols.max() >= m):
         raise FieldFileError(f"matrix file {path}: an index is out of range")
-    mat = sp.coo_matrix((vals, (rows, cols)), shape=(n, m)).tocsr()
-    if half:  # only one triangle stored
-        mat = mat + mat.T - sp.diags(mat.diagonal())
-    return mat
+    if half:  # only one triangle stored: add the mirrored off-diagonal entries
+        off = rows != cols
+        rows, cols, vals = np.concatenate([rows, cols[off]]), np.concatenate([cols, rows[off]]), np.concatenate([vals, vals[off]])
+    return SparseMatrix(rows, cols, vals, (n, m))
 
 
 def split_vector(interleaved: np.ndarray) -> np.ndarray:

@@ -12,7 +12,6 @@ import os
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-import meshio
 import numpy as np
 
 from .fields import TriMesh, atomic_write_text
@@ -59,6 +58,8 @@ def _vector3d(vec2: np.ndarray) -> np.ndarray:
 
 
 def write_vtu(path: Path, mesh: TriMesh, point_data: dict, cell_data: dict | None = None) -> None:
+    import meshio  # imported here: it costs start-up time and only output needs it
+
     path = Path(path)
     point_data = {k: (_vector3d(v) if np.ndim(v) == 2 and np.shape(v)[1] == 2 else np.asarray(v)) for k, v in point_data.items()}
     cells = [("triangle", mesh.triangles)]

@@ -21,8 +21,9 @@ def test_mass_matrix_integrates_one_to_the_area():
     pts, tris = unit_square(4)
     pts = pts * [30.0, 180.0]
     m = p1_mass_matrix(pts, tris)
-    assert m.sum() == pytest.approx(30.0 * 180.0)
-    assert abs(m - m.T).max() == 0
+    dense = m.toarray()
+    assert dense.sum() == pytest.approx(30.0 * 180.0)
+    assert np.abs(dense - dense.T).max() == 0
 
 
 def test_norm_is_exact_for_p1_fields():
@@ -43,4 +44,4 @@ def test_norm_of_a_constant_and_of_zero():
 def test_orientation_of_triangles_does_not_matter():
     pts, tris = unit_square(2)
     flipped = tris[:, [0, 2, 1]]
-    assert abs(p1_mass_matrix(pts, tris) - p1_mass_matrix(pts, flipped)).max() == pytest.approx(0)
+    assert np.abs(p1_mass_matrix(pts, tris).toarray() - p1_mass_matrix(pts, flipped).toarray()).max() == pytest.approx(0)

@@ -251,3 +251,16 @@ def test_an_unchanged_indicator_reuses_the_fluid_solution(coarse_run):
     assert all(r["fluid_reused"] for r in rows[1:]) and all(r["fluid_solve_seconds"] == 0 for r in rows[1:])
     flows = [fields.read_array(result.folder / "work" / f"flow_{k}.txt") for k in range(len(rows))]
     assert all(np.array_equal(flows[0], f) for f in flows[1:])
+
+
+def test_freefem_mass_matrix_is_the_p1_mass_matrix(coarse_run):
+    from fsi_cli.norms import p1_mass_matrix
+
+    result, _ = coarse_run
+    work = result.folder / "work"
+    smesh = fields.read_mesh(work / "structure.msh")
+    exported = fields.read_matrix(work / "mass.txt").toarray()
+    scalar = p1_mass_matrix(smesh.points, smesh.triangles).toarray()
+    assert np.allclose(exported[0::2, 0::2], scalar, rtol=1e-12, atol=1e-12)
+    assert np.allclose(exported[1::2, 1::2], scalar, rtol=1e-12, atol=1e-12)
+    assert np.allclose(exported[0::2, 1::2], 0.0)
