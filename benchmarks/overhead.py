@@ -80,16 +80,20 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="fsi-bench-overhead-"))
     rows = []
     for h in (float(x) for x in args.sizes.split(",")):
-        best: dict[str, tuple[float, dict]] = {}
-        for name, sets in CONFIGS.items():
-            runs = [time_fsi(h, sets, tmp / f"h{h}-{len(best)}") for _ in range(args.repeat)]
-            best[name] = min(runs, key=lambda r: r[0])
-        # the script runs on the meshes fsi made
+        runs: dict[str, list[tuple[float, dict]]] = {name: [] for name in CONFIGS}
+        scripts = []
         work = tmp / f"h{h}-script"
-        work.mkdir()
-        for f in ("fluid.msh", "structure.msh"):
-            shutil.copy(tmp / f"h{h}-1" / "work" / f, work / f)
-        script = min((time_script(ff, work) for _ in range(args.repeat)), key=lambda r: r[0])
+        # repeats are interleaved, so that a drift in the machine's load hits every configuration alike
+        for _ in range(args.repeat):
+            for i, (name, sets) in enumerate(CONFIGS.items()):
+                runs[name].append(time_fsi(h, sets, tmp / f"h{h}-{i}"))
+            if not work.exists():  # the script runs on the meshes fsi made
+                work.mkdir()
+                for f in ("fluid.msh", "structure.msh"):
+                    shutil.copy(tmp / f"h{h}-1" / "work" / f, work / f)
+            scripts.append(time_script(ff, work))
+        best = {name: min(r, key=lambda x: x[0]) for name, r in runs.items()}
+        script = min(scripts, key=lambda r: r[0])
         summary = best[LEAN][1]
         rows.append({"h": h, "triangles": summary["mesh"]["fluid_triangles"], "unknowns": summary["mesh"]["fluid_unknowns"],
                      "script": script, "fsi": best})
