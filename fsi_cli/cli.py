@@ -268,7 +268,7 @@ def sweep_eps(ctx, case_file, eps, out, jobs, force, quiet, as_json, assignments
               help="Another accuracy knob, one run per value: --vary penalization.epsilon=1e-3,1e-4,1e-5 (repeatable).")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Study folder.")
 @click.option("--jobs", default=1, show_default=True, type=click.IntRange(1, 64), help="Runs at once.")
-@click.option("--force", is_flag=True, help="Replace a previous study in the folder; lift the mesh-size limit.")
+@click.option("--force", is_flag=True, help="Run every level again (by default levels already run are reused); lift the mesh-size limit.")
 @click.option("--quiet", is_flag=True, help="Print only the table.")
 @click.option("--set", "assignments", multiple=True, metavar="KEY=VALUE", help=_SET_HELP)
 @click.pass_context

@@ -59,12 +59,17 @@ def observed_orders(errors: list[float | None], params: list[float]) -> list[flo
     return out
 
 
+MIN_ORDER = 0.5  # below this the levels are not in the asymptotic range: do not extrapolate
+
+
 def reference_for(values: list[float], params: list[float]) -> tuple[float, str]:
     ratio = constant_ratio(params)
     if ratio is not None:
         rich = richardson(values, ratio)
-        if rich is not None:
+        if rich is not None and rich[1] >= MIN_ORDER:
             return rich[0], f"richardson (order {rich[1]:.2f})"
+        if rich is not None:
+            return values[-1], f"finest level (observed order {rich[1]:.2f} is too low to extrapolate)"
     return values[-1], "finest level"
 
 
@@ -107,8 +112,6 @@ def level_case(case: Case, knob: Knob, value) -> Case:
 def run_study(case: Case, knobs: list[Knob], out: Path, *, jobs: int = 1, force: bool = False,
               progress: Callable[[dict], None] | None = None) -> list[dict]:
     out = Path(out)
-    if (out / "study.csv").exists() and not force:
-        raise CaseError("--out", f"{out} holds another study; choose another folder or use --force")
     points = []
     for knob in knobs:
         for level, value in enumerate(knob.values):
@@ -116,7 +119,9 @@ def run_study(case: Case, knobs: list[Knob], out: Path, *, jobs: int = 1, force:
             folder = out / knob.name.replace(".", "_") / f"level{level}_{value:g}"
             points.append((knob, level, batch.Point(label, level_case(case, knob, value), folder)))
     out.mkdir(parents=True, exist_ok=True)
-    outcomes = batch.run_points([p for _, _, p in points], jobs=jobs, force=force, progress=progress)
+    # levels that already ran with the same case are taken as they are, unless forced
+    outcomes = batch.run_points([p for _, _, p in points], jobs=jobs, skip_finished=not force, force=force,
+                                progress=progress)
     rows = []
     for knob in knobs:
         mine = [(lvl, p, o) for (k, lvl, p), o in zip(points, outcomes) if k is knob]
@@ -128,7 +133,7 @@ def run_study(case: Case, knobs: list[Knob], out: Path, *, jobs: int = 1, force:
             values = [r[q] for r in good]
             ref, how = reference_for(values, [knob.params[r["level"]] for r in good])
             # a quantity that tends to 0 (||v|| as eps -> 0) has no relative error: use the absolute one
-            relative = abs(ref) > 1e-6 * max(abs(v) for v in values)
+            relative = abs(ref) > 1e-3 * max(abs(v) for v in values)
             for r in good:
                 err = abs(r[q] - ref) / abs(ref) if relative else abs(r[q] - ref)
                 r[f"{q}_error"] = err or None  # the reference level itself: no error to show
@@ -195,7 +200,7 @@ def plot(path: Path, rows: list[dict]) -> None:
             if pts:
                 ax.loglog(*zip(*pts), style, label=f"{knob}: {'max |u|' if q == 'max_displacement' else '||v|| in L2(S)'}")
     ax.set_xlabel("wall time of the run (s)")
-    ax.set_ylabel("relative error against the reference")
+    ax.set_ylabel("error against the reference\n(relative; absolute where the limit is 0)")
     ax.set_title("accuracy against cost")
     ax.grid(True, which="both", alpha=0.3)
     if ax.lines:

@@ -39,6 +39,9 @@ def test_reference_and_orders():
     assert ref == pytest.approx(2.0) and how.startswith("richardson (order 1.00")
     ref, how = study.reference_for([1.0, 3.0, 2.0], [1.0, 0.5, 0.25])
     assert ref == 2.0 and how == "finest level"
+    slow = [1 - x**0.2 for x in (0.4, 0.2, 0.1)]  # order 0.2: not asymptotic, no extrapolation
+    ref, how = study.reference_for(slow, [0.4, 0.2, 0.1])
+    assert ref == slow[-1] and "too low to extrapolate" in how
     assert study.constant_ratio([1e-3, 1e-4, 1e-5]) == pytest.approx(10.0)
     assert study.constant_ratio([1e-3, 5e-4, 1e-4]) is None
     errors = [abs(x - 2) / 2 for x in q]
@@ -75,6 +78,10 @@ def test_study_levels_rows_and_plot(tmp_path):
     assert {"knob", "level", "dofs", "max_displacement_error", "max_displacement_order", "seconds"} <= set(header)
     assert (out / "study.png").read_bytes()[:4] == b"\x89PNG"
     assert "references (errors are against these)" in res.stdout
+    # the same study again reuses every level
+    again = CliRunner().invoke(main, ["study", str(path), "--refine", "3", "--vary", "coupling.tolerance=1e-1,1e-2,1e-3",
+                                      "--out", str(out)])
+    assert again.exit_code == 0 and again.stderr.count("already done") == 6
 
 
 def test_study_refuses_no_knob_and_bad_levels(tmp_path):
