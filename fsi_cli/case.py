@@ -84,7 +84,8 @@ class Box(Strict):
 
 
 class StructureBox(Box):
-    clamped: list[Side] = Field(default_factory=lambda: ["bottom"], min_length=1)
+    clamped: list[Side] = Field(default_factory=lambda: ["bottom"])
+    rollers: list[Side] = Field(default_factory=list)  # sides held normally, free to slide along
 
     def divisions(self) -> tuple[int, int]:
         return self.segments()
@@ -96,7 +97,7 @@ class StructureBox(Box):
 
 class Geometry(Strict):
     fluid: Box
-    structure: StructureBox
+    structure: StructureBox | None = None  # none: a fluid-only scene
 
 
 class BoundaryCondition(Strict):
@@ -118,7 +119,6 @@ class BoundaryCondition(Strict):
 class Fluid(Strict):
     viscosity: Positive
     density: Positive
-    weight: Literal["hydrostatic", "body"] = "hydrostatic"
     hydrostatic_reference_y: Finite | None = None
     boundary: dict[Side, BoundaryCondition]
 
@@ -132,6 +132,7 @@ class Fluid(Strict):
 
 
 class Structure(Strict):
+    rigid: bool = False  # a fixed penalized body (u = 0): one fluid solve, no structure step
     young_modulus: Positive
     poisson_ratio: Annotated[float, Field(ge=0, lt=0.5)]
     density: Positive
@@ -210,17 +211,68 @@ class CaseInfo(Strict):
         return value
 
 
+class Effects(Strict):
+    """The physics a scene calls for; each is off unless asked."""
+
+    gravity: bool = False                 # the structure's weight (and the fluid's, see fluid_weight)
+    fluid_weight: Literal["off", "body", "hydrostatic"] = "off"
+    inflow: bool = False                  # given boundary velocities (type = "velocity")
+
+    def listed(self) -> list[str]:
+        out = ["gravity"] if self.gravity else []
+        if self.fluid_weight != "off":
+            out.append(f"fluid weight ({self.fluid_weight})")
+        if self.inflow:
+            out.append("inflow")
+        return out
+
+
+class Probe(Strict):
+    point: tuple[Finite, Finite]
+    field: Literal["displacement", "velocity", "pressure"]
+
+
 class Case(Strict):
     case: CaseInfo
     constants: dict[str, Finite] = Field(default_factory=dict)
     gravity: tuple[Finite, Finite] = (0.0, -9.81)
+    effects: Effects = Field(default_factory=Effects)
     geometry: Geometry
     fluid: Fluid
-    structure: Structure
-    penalization: Penalization
-    coupling: Coupling
+    structure: Structure | None = None
+    penalization: Penalization | None = None
+    coupling: Coupling | None = None
+    probes: dict[str, Probe] = Field(default_factory=dict)
     output: Output = Field(default_factory=Output)
     run: Run = Field(default_factory=Run)
+
+    @field_validator("probes")
+    @classmethod
+    def _probe_names(cls, value):
+        for name in value:
+            if not IDENTIFIER.match(name):
+                raise ValueError(f"probe name {name!r} must start with a letter and hold only letters, digits and _")
+        return value
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if (self.structure is None) != (self.geometry.structure is None):
+            raise ValueError("a structure needs both [structure] and [geometry.structure] (or neither, for a fluid-only scene)")
+        if self.structure is not None and self.penalization is None:
+            raise ValueError("a scene with a structure needs [penalization] (epsilon)")
+        if self.structure is not None and not self.structure.rigid and self.coupling is None:
+            raise ValueError("an elastic structure needs [coupling] (tolerance)")
+        if self.structure is not None and not self.geometry.structure.clamped and not self.structure.rigid:
+            raise ValueError("geometry.structure.clamped: an elastic structure needs at least one clamped side")
+        return self
+
+    @property
+    def has_structure(self) -> bool:
+        return self.structure is not None
+
+    @property
+    def elastic(self) -> bool:
+        return self.structure is not None and not self.structure.rigid
 
     @field_validator("constants")
     @classmethod
@@ -245,12 +297,12 @@ class Case(Strict):
     def warnings(self) -> list[str]:
         out = []
         has_outflow = any(bc.type == "outflow" for bc in self.fluid.boundary.values())
-        if self.fluid.weight == "body" and has_outflow and any(self.gravity):
+        if self.effects.fluid_weight == "body" and has_outflow and any(self.gravity):
             out.append(
-                "fluid.weight: 'body' with a stress-free outflow drives a spurious gravity current "
+                "effects.fluid_weight: 'body' with a stress-free outflow drives a spurious gravity current "
                 "(the outflow cannot hold a hydrostatic column); 'hydrostatic' absorbs the weight into the pressure"
             )
-        thinnest = min(self.geometry.structure.size)
+        thinnest = min(self.geometry.structure.size) if self.has_structure else math.inf
         if thinnest < 2 * self.geometry.fluid.mesh_size:
             out.append(
                 f"geometry: the structure is {thinnest:g} m thin, less than two fluid triangles "
@@ -259,7 +311,37 @@ class Case(Strict):
         return out
 
 
+def _check_effects(case: Case) -> None:
+    e = case.effects
+    for side, bc in case.fluid.boundary.items():
+        if bc.type == "velocity" and not e.inflow:
+            raise CaseError(f"fluid.boundary.{side}", "a velocity condition is the inflow effect: set effects.inflow = true")
+    if e.inflow and not any(bc.type == "velocity" for bc in case.fluid.boundary.values()):
+        raise CaseError("effects.inflow", "no side of the fluid box has a velocity condition")
+    if e.fluid_weight != "off" and not e.gravity:
+        raise CaseError("effects.fluid_weight", "the fluid's weight needs effects.gravity = true")
+    if e.gravity and not any(case.gravity):
+        raise CaseError("gravity", "effects.gravity is on but the gravity vector is zero")
+    if case.has_structure and case.structure.rigid:
+        init = case.coupling.initial_displacement if case.coupling else None
+        if init is not None and not (init.x.is_zero and init.y.is_zero):
+            raise CaseError("coupling.initial_displacement", "a rigid structure does not move: leave it at 0")
+    for name, probe in case.probes.items():
+        x0, x1, y0, y1 = (case.geometry.structure if probe.field == "displacement" and case.has_structure
+                          else case.geometry.fluid).bounds
+        if probe.field == "displacement" and not case.elastic:
+            raise CaseError(f"probes.{name}.field", "a displacement probe needs an elastic structure")
+        px, py = probe.point
+        tol = 1e-9 * max(x1 - x0, y1 - y0)
+        if not (x0 - tol <= px <= x1 + tol and y0 - tol <= py <= y1 + tol):
+            where = "the structure" if probe.field == "displacement" else "the fluid box"
+            raise CaseError(f"probes.{name}.point", f"({px:g}, {py:g}) is outside {where}")
+
+
 def _check_geometry(case: Case) -> None:
+    _check_effects(case)
+    if not case.has_structure:
+        return
     fx0, fx1, fy0, fy1 = case.geometry.fluid.bounds
     sx0, sx1, sy0, sy1 = case.geometry.structure.bounds
     tol = 1e-9 * max(abs(fx1 - fx0), abs(fy1 - fy0))
@@ -270,10 +352,16 @@ def _check_geometry(case: Case) -> None:
             f"[{fx0:g},{fx1:g}]x[{fy0:g},{fy1:g}]",
         )
     for key, box in (("geometry.fluid", case.geometry.fluid), ("geometry.structure", case.geometry.structure)):
-        if box.mesh_size > min(box.size):
+        if box is not None and box.mesh_size > min(box.size):
             raise CaseError(f"{key}.mesh_size", f"{box.mesh_size:g} is larger than the box's smaller side {min(box.size):g}")
-    if len(set(case.geometry.structure.clamped)) != len(case.geometry.structure.clamped):
-        raise CaseError("geometry.structure.clamped", "a side is listed twice")
+    sb = case.geometry.structure
+    for key in ("clamped", "rollers"):
+        sides = getattr(sb, key)
+        if len(set(sides)) != len(sides):
+            raise CaseError(f"geometry.structure.{key}", "a side is listed twice")
+    both = set(sb.clamped) & set(sb.rollers)
+    if both:
+        raise CaseError("geometry.structure.rollers", f"{', '.join(sorted(both))} is clamped already")
 
 
 # Peak memory of one fluid step (FreeFem++ 4.9 with MUMPS, measured on the tall building:
@@ -285,7 +373,7 @@ MEMORY_PER_UNKNOWN_MB = 2.35e-3
 def estimate(case: Case) -> dict:
     """Expected mesh sizes and memory of a case, before anything runs."""
     fluid_t = case.geometry.fluid.estimated_triangles()
-    structure_t = case.geometry.structure.estimated_triangles()
+    structure_t = case.geometry.structure.estimated_triangles() if case.has_structure else 0
     # P1b/P1: 2 (vertices + triangles) + vertices, with about half as many vertices as triangles
     unknowns = int(3.5 * fluid_t)
     return {
@@ -299,6 +387,8 @@ def estimate(case: Case) -> dict:
 def check_size(case: Case, force: bool = False) -> None:
     """Refuse meshes too fine for this machine unless forced."""
     for key, box in (("geometry.fluid", case.geometry.fluid), ("geometry.structure", case.geometry.structure)):
+        if box is None:
+            continue
         n = box.estimated_triangles()
         if n > MAX_TRIANGLES and not force:
             mem = f", about {estimate(case)['memory_mb'] / 1024:.0f} GB" if key == "geometry.fluid" else ""

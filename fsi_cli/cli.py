@@ -95,6 +95,8 @@ def _progress_printer(quiet: bool):
                 f"  {event['elapsed_seconds']:7.1f} s",
                 err=True,
             )
+        elif kind == "single":
+            click.echo(f"single pass ({event['note'].removeprefix('single pass: ')})", err=True)
         elif kind == "resumed":
             click.echo(f"resuming after iteration {event['iteration']}", err=True)
         elif kind == "stopped":
@@ -114,7 +116,9 @@ def _fmt(value, spec: str) -> str:
 
 def _final_line(result) -> str:
     s = result.summary
-    if s["converged"]:
+    if s["converged"] and s["scene"]["steps"]["coupling"] == "skipped":
+        state = "done in a single pass (" + ", ".join(f"{k} {v}" for k, v in s["scene"]["steps"].items()) + ")"
+    elif s["converged"]:
         state = f"converged in {s['iterations']} iterations"
     elif s["status"] == "not_converged":
         state = f"NOT converged after {s['iterations']} iterations"
@@ -211,11 +215,17 @@ def check(ctx, case_file, assignments):
         case = _load(case_file, force=True, assignments=assignments)
         fb, sb = case.geometry.fluid, case.geometry.structure
         est = case_mod.estimate(case)
+        from .scene import plan
+
+        est["scene"] = plan(case).as_dict()
         click.echo(json.dumps({"case": case.model_dump(mode="json"), "estimate": est}, indent=2))
         nx, ny = fb.segments()
         click.echo(f"fluid mesh: {nx} x {ny} boundary segments, about {est['fluid_triangles']:,} triangles, "
                    f"{est['fluid_unknowns']:,} unknowns", err=True)
-        click.echo(f"structure mesh: {sb.divisions()[0]} x {sb.divisions()[1]} squares, {est['structure_triangles']} triangles", err=True)
+        if sb is not None:
+            click.echo(f"structure mesh: {sb.divisions()[0]} x {sb.divisions()[1]} squares, {est['structure_triangles']} triangles", err=True)
+        click.echo("effects: " + (", ".join(est["scene"]["effects"]) or "none") + "; steps: "
+                   + ", ".join(f"{k} {v}" for k, v in est["scene"]["steps"].items()), err=True)
         click.echo(f"memory: about {est['memory_mb']:,} MB per FreeFem++ fluid step", err=True)
         for w in case.warnings():
             click.echo(f"fsi: warning: {w}", err=True)

@@ -35,3 +35,18 @@ def outside_box(points: np.ndarray, bounds: tuple[float, float, float, float]) -
     tol = 1e-9 * max(x1 - x0, y1 - y0)
     x, y = points[:, 0], points[:, 1]
     return int(np.count_nonzero((x < x0 - tol) | (x > x1 + tol) | (y < y0 - tol) | (y > y1 + tol)))
+
+
+def interpolate(mesh: TriMesh, vertex_values: np.ndarray, point) -> np.ndarray:
+    """P1 interpolation of vertex values at a point of the mesh (the nearest triangle's
+    barycentric formula when the point is on an edge or a hair outside)."""
+    p = np.asarray(point, dtype=float)
+    a, b, c = (mesh.points[mesh.triangles[:, i]] for i in range(3))
+    det = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    l1 = ((b[:, 0] - p[0]) * (c[:, 1] - p[1]) - (b[:, 1] - p[1]) * (c[:, 0] - p[0])) / det
+    l2 = ((c[:, 0] - p[0]) * (a[:, 1] - p[1]) - (c[:, 1] - p[1]) * (a[:, 0] - p[0])) / det
+    l3 = 1.0 - l1 - l2
+    lam = np.column_stack([l1, l2, l3])
+    best = int(np.argmax(lam.min(axis=1)))  # the triangle the point is most inside of
+    values = np.asarray(vertex_values, dtype=float)[mesh.triangles[best]]
+    return lam[best] @ values

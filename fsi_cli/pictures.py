@@ -80,26 +80,31 @@ def deformed_structure(path: Path, mesh: TriMesh, displacement: np.ndarray, magn
 
 @_one_at_a_time
 def velocity_around_structure(path: Path, fluid_mesh: TriMesh, velocity: np.ndarray,
-                              structure_mesh: TriMesh, displacement: np.ndarray) -> None:
+                              structure_mesh: TriMesh | None, displacement: np.ndarray | None) -> None:
     """Figure 5: the fluid velocity magnitude around the final position of the structure."""
     import pyvista as pv
 
     grid = _grid(fluid_mesh)
     grid["speed (m/s)"] = np.hypot(velocity[:, 0], velocity[:, 1])
-    final = _grid(structure_mesh, structure_mesh.points + displacement)
-    xs, ys = final.points[:, 0], final.points[:, 1]
-    sx, sy = xs.max() - xs.min(), ys.max() - ys.min()
-    pad = max(sx, sy)
     fb = fluid_mesh.points
-    window = (max(fb[:, 0].min(), xs.min() - pad), min(fb[:, 0].max(), xs.max() + pad),
-              max(fb[:, 1].min(), ys.min() - 0.5 * pad), min(fb[:, 1].max(), ys.max() + 0.5 * pad))
+    final = None
+    if structure_mesh is None:  # a fluid-only scene: all of D
+        window = (fb[:, 0].min(), fb[:, 0].max(), fb[:, 1].min(), fb[:, 1].max())
+    else:
+        moved = structure_mesh.points + (0.0 if displacement is None else displacement)
+        final = _grid(structure_mesh, moved)
+        xs, ys = final.points[:, 0], final.points[:, 1]
+        pad = max(xs.max() - xs.min(), ys.max() - ys.min())
+        window = (max(fb[:, 0].min(), xs.min() - pad), min(fb[:, 0].max(), xs.max() + pad),
+                  max(fb[:, 1].min(), ys.min() - 0.5 * pad), min(fb[:, 1].max(), ys.max() + 0.5 * pad))
     p = pv.Plotter(off_screen=True, window_size=(900, 800))
     p.set_background("white")
     p.add_mesh(grid, scalars="speed (m/s)", cmap="turbo",
                scalar_bar_args={"title": "speed (m/s)", "color": "black"})
-    p.add_mesh(final.extract_feature_edges(boundary_edges=True, feature_edges=False, manifold_edges=False,
-                                           non_manifold_edges=False),
-               color="white", line_width=2)
-    p.add_text("fluid velocity around the final structure", font_size=10, color="black")
+    if final is not None:
+        p.add_mesh(final.extract_feature_edges(boundary_edges=True, feature_edges=False, manifold_edges=False,
+                                               non_manifold_edges=False),
+                   color="white", line_width=2)
+    p.add_text("fluid velocity" + ("" if final is None else " around the final structure"), font_size=10, color="black")
     _view(p, window, margin=0.02)
     _save(p, path)

@@ -28,7 +28,7 @@ from typing import Callable
 
 import numpy as np
 
-from . import __version__, coupling, fields, freefem, geometry_checks, norms, output, templates
+from . import __version__, coupling, fields, freefem, geometry_checks, norms, output, scene, templates
 from .timing import Timer
 from .case import Case
 from .errors import CaseError, FreeFemError, FsiError, NonFiniteFieldError
@@ -103,7 +103,8 @@ class _Run:
         self.inside: dict[str, float] = {}  # seconds measured inside FreeFEM, by step and phase
         self.warnings: list[str] = list(case.warnings())
         self.stop: _Stop | None = None
-        self.updater = coupling.make(case.coupling.settings())
+        self.updater = coupling.make(case.coupling.settings() if case.coupling else "none")
+        self.plan = scene.plan(case)
         self.last_step: tuple[str, Path] = ("setup", folder / "logs" / "mesh.log")
 
     # -------------------------------------------------------------- steps
@@ -144,6 +145,10 @@ class _Run:
 
     def _read_geometry(self) -> None:
         fmesh = self._read(fields.read_mesh, self.work / "fluid.msh", 0, "the mesh step")
+        self.state["fluid_mesh"] = fmesh
+        if not self.case.has_structure:
+            self.progress({"event": "meshes", "fluid_triangles": fmesh.n_triangles, "structure_triangles": 0})
+            return
         smesh = self._read(fields.read_mesh, self.work / "structure.msh", 0, "the mesh step")
         mass = self._read(fields.read_matrix, self.work / "mass.txt", 0, "the mesh step")
         nodes = fields.split_vector(self._read(fields.read_array, self.work / "dofs.txt", 0, "the mesh step",
@@ -195,6 +200,8 @@ class _Run:
         self.progress({"event": "start", "case": self.case.name, "folder": str(self.folder)})
         self.step("mesh")
         self._read_geometry()
+        if not self.case.has_structure:
+            return None
         u = self._read(fields.read_array, self.work / "u_0.txt", 0, "the initial displacement",
                        expected=self.state["mass"].shape[0])
         self._check_displacement(u, 0, "the initial displacement")
@@ -230,6 +237,8 @@ class _Run:
         else:
             u = self._setup()
             first, changes, previous = 1, [], [u]
+            if not self.plan.iterate:
+                return self._single_pass(u)
         mass = self.state["mass"]
         for iteration in range(first, cfg.max_iterations + 1):
             k = iteration - 1
@@ -288,7 +297,7 @@ class _Run:
                 self.history.append(row)
                 if np.all(np.isfinite(u_next)):
                     fields.write_array(self.work / f"rejected_u_{k + 1}.txt", u_next)
-                output.write_csv(self.folder / "history.csv", self.history, HISTORY_COLUMNS)
+                output.write_csv(self.folder / "history.csv", self.history, self._columns())
                 self.progress({"event": "iteration", **row, "tolerance": cfg.tolerance})
                 raise
             with self.timer.measure("write_fields"):
@@ -298,9 +307,10 @@ class _Run:
             if case.output.vtk_every_iteration:
                 with self.timer.measure("write_vtk"):
                     self._write_iteration_vtk(iteration, fluid, u_next)
+            self._probe_row(row)
             self._time_row(row, t_start, before)
             with self.timer.measure("write_tables"):
-                output.write_csv(self.folder / "history.csv", self.history, HISTORY_COLUMNS)
+                output.write_csv(self.folder / "history.csv", self.history, self._columns())
             self.save_checkpoint(iteration, changes)
             self.progress({"event": "iteration", **row, "tolerance": cfg.tolerance})
             u = u_next
@@ -319,6 +329,82 @@ class _Run:
                             f"the change grew at each of the last {cfg.divergence_window} iterations "
                             f"(from {changes[-cfg.divergence_window - 1]:.3e} to {change:.3e})")
         return "not_converged"
+
+    def _single_pass(self, u: np.ndarray | None) -> str:
+        """A scene that needs no coupling: at most one fluid solve and one structure solve."""
+        t_start, before = time.perf_counter(), self.timer.snapshot()
+        row = {c: None for c in HISTORY_COLUMNS}
+        row.update(iteration=1, note="single pass: " + ", ".join(f"{k} {v}" for k, v in self.plan.as_dict()["steps"].items()))
+        if self.plan.fluid_solve:
+            row["fluid_seconds"] = round(self.step("fluid", 1), 4)
+            fluid = self._read(fields.read_named_arrays, self.work / "fluid_0.txt", 1, "the fluid step")
+            fscal = self._read(fields.read_scalars, self.work / "fluid_0.scalars", 1, "the fluid step")
+            self._check_fluid(fluid, 0)
+            self.state.update(fluid=fluid, scalars=fscal)
+            self._inside("fluid", fscal)
+            row.update(v_structure_l2=fscal.get("v_structure_l2"), chi_area=fscal.get("chi_area"),
+                       fluid_residual=fscal.get("residual"), fluid_assembly_seconds=fscal.get("seconds_assembly"),
+                       fluid_solve_seconds=fscal.get("seconds_solve"), fluid_reused=False)
+            if self.case.has_structure:
+                self._watch_indicator(fscal, 1)
+        if self.plan.structure_solve:
+            mass = self.state["mass"]
+            row["structure_seconds"] = round(self.step("structure", 1), 4)
+            proposed = self._read(fields.read_array, self.work / "utilde_1.txt", 1, "the structure step",
+                                  expected=mass.shape[0])
+            sscal = self._read(fields.read_scalars, self.work / "structure_1.scalars", 1, "the structure step")
+            self._inside("structure", sscal)
+            change = norms.dof_norm(proposed - u, mass)
+            row.update(displacement_change=change, convergence_measure=0.0, max_displacement=_max_norm(proposed),
+                       structure_residual=sscal.get("residual"))
+            self.state["change"] = change
+            try:
+                self._check_displacement(proposed, 1, "the displacement")
+            except _Stop as stop:
+                row["note"] = f"rejected: {stop.status}"
+                self.history.append(row)
+                fields.write_array(self.work / "rejected_u_1.txt", proposed)
+                raise
+            fields.write_array(self.work / "u_1.txt", proposed)
+            self.state["u"] = proposed
+        self.state["iterations"] = 1
+        self._probe_row(row)
+        self.history.append(row)
+        self._time_row(row, t_start, before)
+        output.write_csv(self.folder / "history.csv", self.history, self._columns())
+        self.progress({"event": "single", **row})
+        return "converged"
+
+    def _columns(self) -> list[str]:
+        probes = []
+        for name, probe in self.case.probes.items():
+            probes += [f"probe_{name}"] if probe.field == "pressure" else [f"probe_{name}_x", f"probe_{name}_y"]
+        return HISTORY_COLUMNS[:-1] + probes + ["note"]
+
+    def probe_values(self) -> dict:
+        """Probe values of the current state: fluid ones as FreeFEM evaluated them, displacements by
+        interpolating the current iterate on the structure mesh."""
+        out = {}
+        scalars = self.state.get("scalars", {})
+        for name, probe in self.case.probes.items():
+            if probe.field == "pressure":
+                value = scalars.get(f"probe_{name}")
+            elif probe.field == "velocity":
+                value = [scalars.get(f"probe_{name}_x"), scalars.get(f"probe_{name}_y")]
+                value = None if value[0] is None else value
+            else:
+                u = self.state.get("u")
+                value = None if u is None else geometry_checks.interpolate(
+                    self.state["structure_mesh"], self._vertex_displacement(u), probe.point).tolist()
+            out[name] = {"field": probe.field, "point": list(probe.point), "value": value}
+        return out
+
+    def _probe_row(self, row: dict) -> None:
+        for name, p in self.probe_values().items():
+            if p["field"] == "pressure":
+                row[f"probe_{name}"] = p["value"]
+            else:
+                row[f"probe_{name}_x"], row[f"probe_{name}_y"] = p["value"] if p["value"] else (None, None)
 
     def _time_row(self, row: dict, t_start: float, before: dict) -> None:
         now = self.timer.snapshot()
@@ -382,25 +468,30 @@ class _Run:
 
     def write_final(self) -> None:
         st = self.state
-        if "fluid" not in st:
-            return
-        disp = self._vertex_displacement(st["u"])
+        has_fluid = "fluid" in st
+        disp = self._vertex_displacement(st["u"]) if st.get("u") is not None else None
+        if not has_fluid and (disp is None or not st.get("iterations")):
+            return  # nothing valid was computed
         with self.timer.measure("write_vtk"):
-            output.fluid_vtu(self.vtk / "fluid_final.vtu", st["fluid_mesh"], st["fluid"])
-            output.structure_vtu(self.vtk / "structure_final.vtu", st["structure_mesh"], disp)
+            if has_fluid:
+                output.fluid_vtu(self.vtk / "fluid_final.vtu", st["fluid_mesh"], st["fluid"])
+            if disp is not None:
+                output.structure_vtu(self.vtk / "structure_final.vtu", st["structure_mesh"], disp)
         if self.case.output.pictures:
             with self.timer.measure("pictures"):
-                self._pictures(disp)
+                self._pictures(disp, has_fluid)
 
-    def _pictures(self, disp: np.ndarray) -> None:
+    def _pictures(self, disp: np.ndarray | None, has_fluid: bool) -> None:
         from . import pictures
 
         st = self.state
-        velocity = np.column_stack([st["fluid"]["velocity_x"], st["fluid"]["velocity_y"]])
-        pictures.deformed_structure(self.figures / "deformed_structure.png", st["structure_mesh"], disp,
-                                    self.case.output.magnification)
-        pictures.velocity_around_structure(self.figures / "velocity.png", st["fluid_mesh"], velocity,
-                                           st["structure_mesh"], disp)
+        if disp is not None and self.case.elastic:
+            pictures.deformed_structure(self.figures / "deformed_structure.png", st["structure_mesh"], disp,
+                                        self.case.output.magnification)
+        if has_fluid:
+            velocity = np.column_stack([st["fluid"]["velocity_x"], st["fluid"]["velocity_y"]])
+            pictures.velocity_around_structure(self.figures / "velocity.png", st["fluid_mesh"], velocity,
+                                               st.get("structure_mesh"), disp)
 
     # -------------------------------------------------------------- summary
     def _residual_warnings(self) -> list[str]:
@@ -432,10 +523,13 @@ class _Run:
             "iterations": st.get("iterations", 0),
             "diagnosis": None if self.stop is None else self.stop.diagnosis,
             "stopped_at_iteration": None if self.stop is None else self.stop.iteration,
-            "epsilon": case.penalization.epsilon,
-            "tolerance": case.coupling.tolerance,
-            "convergence_measure": case.coupling.measure,
-            "coupling_method": case.coupling.method,
+            "epsilon": case.penalization.epsilon if case.penalization else None,
+            "tolerance": case.coupling.tolerance if self.plan.iterate else None,
+            "convergence_measure": case.coupling.measure if self.plan.iterate else None,
+            "coupling_method": case.coupling.method if self.plan.iterate else None,
+            "scene": self.plan.as_dict(),
+            "forces": self._forces(scalars),
+            "probes": self.probe_values(),
             "max_displacement": None if u is None else _max_norm(u),
             "v_structure_l2": scalars.get("v_structure_l2"),
             "v_structure_l2_over_epsilon": (
@@ -451,10 +545,10 @@ class _Run:
                 "fluid_triangles": fmesh.n_triangles,
                 "fluid_vertices": fmesh.n_vertices,
                 "fluid_unknowns": int(scalars.get("unknowns", 2 * (fmesh.n_vertices + fmesh.n_triangles) + fmesh.n_vertices)),
-                "structure_triangles": smesh.n_triangles,
-                "structure_vertices": smesh.n_vertices,
-                "structure_unknowns": int(st["mass"].shape[0]),
-                "structure_element": case.structure.element,
+                "structure_triangles": smesh.n_triangles if smesh else 0,
+                "structure_vertices": smesh.n_vertices if smesh else 0,
+                "structure_unknowns": int(st["mass"].shape[0]) if smesh else 0,
+                "structure_element": case.structure.element if case.has_structure else None,
             },
             "warnings": self.warnings + self._residual_warnings(),
             "error": error,
@@ -463,6 +557,12 @@ class _Run:
             "freefem": {"executable": self.ff.executable, "plugin_dir": self.ff.plugin_dir},
             "case": case.model_dump(mode="json"),
         }
+
+    def _forces(self, scalars: dict) -> dict:
+        if not self.case.has_structure or "force_x" not in scalars:
+            return {}
+        return {"structure": {"drag": scalars["force_x"], "lift": scalars["force_y"],
+                              "method": "penalization volume integral (1/eps) int chi v"}}
 
     def _files(self) -> dict:
         names = {

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import jinja2
 
-from . import __version__
+from . import __version__, scene
 from .case import SIDE_LABELS, Case
 from .resources import templates_dir
 
@@ -43,11 +43,10 @@ def context(case: Case) -> dict:
     """Everything the templates need, as FreeFEM-ready strings."""
     fb, sb = case.geometry.fluid, case.geometry.structure
     fnx, fny = fb.segments()
-    snx, sny = sb.divisions()
     gx, gy = case.gravity
-    rho_f, rho_s = case.fluid.density, case.structure.density
-    lam, mu = case.structure.lame()
-    hydrostatic = case.fluid.weight == "hydrostatic"
+    e = case.effects
+    rho_f = case.fluid.density
+    hydrostatic = e.fluid_weight == "hydrostatic"
     x_ref, y_ref = fb.origin[0], case.hydrostatic_reference_y()
     velocity_bcs, outflow = [], []
     for side in ("bottom", "right", "top", "left"):
@@ -62,47 +61,69 @@ def context(case: Case) -> dict:
                 "side": side, "label": SIDE_LABELS[side], "kind": "given velocity",
                 "x": bc.x.to_freefem(), "y": bc.y.to_freefem(),
             })
-    return {
+    ctx = {
         "version": __version__,
         "case_name": case.name,
         "solver": case.run.solver,
         "reuse_fluid": case.run.reuse_fluid,
-        "structure_element": case.structure.element,
+        "has_structure": case.has_structure,
+        "fluid_flow": scene.plan(case).fluid_solve,
         "fluid_box": {
             "x0": number(fb.origin[0]), "y0": number(fb.origin[1]),
             "lx": number(fb.size[0]), "ly": number(fb.size[1]), "nx": fnx, "ny": fny,
         },
-        "structure_box": {
-            "x0": number(sb.origin[0]), "y0": number(sb.origin[1]),
-            "lx": number(sb.size[0]), "ly": number(sb.size[1]), "nx": snx, "ny": sny,
-        },
-        "initial_displacement": {
-            "x": case.coupling.initial_displacement.x.to_freefem(),
-            "y": case.coupling.initial_displacement.y.to_freefem(),
-        },
         "fluid": {"viscosity": number(case.fluid.viscosity)},
-        "structure": {"lame_lambda": number(lam), "lame_mu": number(mu)},
-        "epsilon": number(case.penalization.epsilon),
         "hydrostatic": hydrostatic,
         "hydrostatic_pressure": (
             f"{number(rho_f)} * ({number(gx)} * (x - {number(x_ref)}) + {number(gy)} * (y - {number(y_ref)}))"
         ),
         "fluid_body_force": (
-            None if hydrostatic or (gx == 0 and gy == 0)
-            else {"x": number(rho_f * gx), "y": number(rho_f * gy)}
+            {"x": number(rho_f * gx), "y": number(rho_f * gy)} if e.fluid_weight == "body" else None
         ),
-        "net_body_force": {"x": number((rho_s - rho_f) * gx), "y": number((rho_s - rho_f) * gy)},
         "velocity_bcs": velocity_bcs,
         "outflow_sides": outflow,
-        "clamped_labels": [SIDE_LABELS[s] for s in sb.clamped],
+        "fluid_probes": [
+            {"name": name, "x": number(p.point[0]), "y": number(p.point[1]), "field": p.field}
+            for name, p in case.probes.items() if p.field != "displacement"
+        ],
     }
+    if case.has_structure:
+        snx, sny = sb.divisions()
+        lam, mu = case.structure.lame()
+        # (37): f_S - f_F, each present only when its effect is on
+        rho_net = (case.structure.density if e.gravity else 0.0) - (rho_f if e.fluid_weight != "off" else 0.0)
+        init = case.coupling.initial_displacement if case.coupling else None
+        ctx.update({
+            "structure_element": case.structure.element,
+            "structure_box": {
+                "x0": number(sb.origin[0]), "y0": number(sb.origin[1]),
+                "lx": number(sb.size[0]), "ly": number(sb.size[1]), "nx": snx, "ny": sny,
+            },
+            "initial_displacement": {
+                "x": init.x.to_freefem() if init else "0", "y": init.y.to_freefem() if init else "0",
+            },
+            "structure": {"lame_lambda": number(lam), "lame_mu": number(mu)},
+            "epsilon": number(case.penalization.epsilon),
+            "net_body_force": {
+                "on": rho_net != 0.0, "x": number(rho_net * gx), "y": number(rho_net * gy),
+                "note": ("f_S - f_F = (rho_S - rho_F) g" if e.gravity and e.fluid_weight != "off"
+                         else "f_S = rho_S g" if e.gravity else "no body force (effects.gravity is off)"),
+            },
+            "clamped_labels": [SIDE_LABELS[s] for s in sb.clamped],
+            "roller_conditions": [
+                {"side": s, "label": SIDE_LABELS[s], "component": "sx" if s in ("left", "right") else "sy"}
+                for s in sb.rollers
+            ],
+        })
+    return ctx
 
 
 def render(case: Case) -> dict[str, str]:
-    """The three scripts of a case, name -> FreeFEM source."""
+    """The scripts of a case (no structure script for a fluid-only scene), name -> FreeFEM source."""
     env = _environment()
     ctx = context(case)
-    return {name: env.get_template(f"{name}.edp.j2").render(script=f"{name}.edp", **ctx) for name in SCRIPTS}
+    names = SCRIPTS if case.has_structure else ("mesh", "fluid")
+    return {name: env.get_template(f"{name}.edp.j2").render(script=f"{name}.edp", **ctx) for name in names}
 
 
 def write(scripts: dict[str, str], folder: Path) -> dict[str, Path]:

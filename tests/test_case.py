@@ -46,19 +46,19 @@ def test_default_case_is_the_papers_tall_building():
         ({"coupling__max_iterations": 0}, "coupling.max_iterations", "greater than or equal to 1"),
         ({"fluid__viscosityy": 1.0}, "fluid.viscosityy", "did you mean 'viscosity'"),
         ({"structure__modell": "plane_strain"}, "structure.modell", "did you mean 'model'"),
-        ({"fluid__weight": "heavy"}, "fluid.weight", "'hydrostatic' or 'body'"),
+        ({"effects__fluid_weight": "heavy"}, "effects.fluid_weight", "'off', 'body' or 'hydrostatic'"),
         ({"fluid__boundary__left__x": 'exec("ls")'}, "fluid.boundary.left.x", "unknown function 'exec'"),
         ({"fluid__boundary__left__x": "100*(z/180)"}, "fluid.boundary.left.x", "unknown name 'z'"),
         ({"fluid__boundary__left": {"type": "velocity", "x": "1"}}, "fluid.boundary.left", "missing: y"),
         ({"fluid__boundary__bottom": {"type": "no_slip", "x": "1"}}, "fluid.boundary.bottom", "takes no x or y"),
         ({"fluid__boundary__middle": {"type": "no_slip"}}, "fluid.boundary.middle", "Input should be"),
         ({"fluid__boundary__top": KeyError}, "fluid.boundary", "missing: top"),
-        ({"penalization": KeyError}, "penalization", "required key is missing"),
+        ({"penalization": KeyError}, "", "needs [penalization]"),
         ({"geometry__structure__origin": [740.0, 0.0]}, "geometry.structure", "not inside the fluid box"),
         ({"geometry__structure__size": [30.0, 0.0]}, "geometry.structure.size.1", "greater than 0"),
         ({"geometry__fluid__mesh_size": 600.0}, "geometry.fluid.mesh_size", "larger than the box"),
         ({"geometry__structure__clamped": ["front"]}, "geometry.structure.clamped.0", "Input should be"),
-        ({"geometry__structure__clamped": []}, "geometry.structure.clamped", "at least 1"),
+        ({"geometry__structure__clamped": []}, "", "needs at least one clamped side"),
         ({"case__name": "../../etc"}, "case.name", "must start with a letter"),
         ({"coupling__initial_displacement__x": "0.0003*y^2;"}, "coupling.initial_displacement.x", "unexpected character ';'"),
         ({"gravity": [0.0, float("nan")]}, "gravity.1", "finite number"),
@@ -93,7 +93,7 @@ def test_constants_feed_formulas():
 
 
 def test_body_weight_with_outflow_warns():
-    c = validate_with(fluid__weight="body")
+    c = validate_with(effects__fluid_weight="body")
     assert any("gravity current" in w for w in c.warnings())
 
 

@@ -176,7 +176,7 @@ def test_render_writes_scripts_a_freefem_user_can_run(tmp_path):
 
 
 def test_body_weight_mode_runs_and_warns(tmp_path):
-    path = make_case(tmp_path, fluid__weight="body", output__pictures=False, coupling__max_iterations=3)
+    path = make_case(tmp_path, effects__fluid_weight="body", output__pictures=False, coupling__max_iterations=3)
     res = CliRunner().invoke(main, ["run", str(path), "--quiet"])
     assert "gravity current" in res.stderr
     assert res.exit_code in (0, 3)
