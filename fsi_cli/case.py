@@ -260,8 +260,9 @@ class Case(Strict):
             raise ValueError("a structure needs both [structure] and [geometry.structure] (or neither, for a fluid-only scene)")
         if self.structure is not None and self.penalization is None:
             raise ValueError("a scene with a structure needs [penalization] (epsilon)")
-        if self.structure is not None and not self.structure.rigid and self.coupling is None:
-            raise ValueError("an elastic structure needs [coupling] (tolerance)")
+        forcing = self.effects.inflow or self.effects.fluid_weight == "body"
+        if self.structure is not None and not self.structure.rigid and forcing and self.coupling is None:
+            raise ValueError("an elastic structure in a flow needs [coupling] (tolerance)")
         if self.structure is not None and not self.geometry.structure.clamped and not self.structure.rigid:
             raise ValueError("geometry.structure.clamped: an elastic structure needs at least one clamped side")
         return self

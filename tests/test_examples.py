@@ -55,3 +55,63 @@ def test_soft_building_aitken_needs_at_most_half_the_plain_iterations(tmp_path):
     assert aitken["iterations"] <= 6
     assert aitken["iterations"] <= plain["iterations"] / 2
     assert aitken["max_displacement"] == pytest.approx(plain["max_displacement"], rel=1e-3)
+
+
+def _run(tmp_path, name, **changes):
+    c = case_mod.load(cases_dir() / f"{name}.toml")
+    c = case_mod.with_overrides(c, **{"output.pictures": False, **changes})
+    return pipeline.run(c, tmp_path / "run")
+
+
+def test_column_under_its_own_weight_matches_the_analytic_formula(tmp_path):
+    # BENCHMARKS.md, 2: u_y(Y) = -(1+nu)(1-2nu)/((1-nu)E) rho g Y^2/2 with rollers on the sides
+    result = _run(tmp_path, "validation/column_own_weight")
+    s = result.summary
+    nu, E, rho, g, Y = 0.3, 1e7, 1000.0, 9.81, 10.0
+    exact = -(1 + nu) * (1 - 2 * nu) / ((1 - nu) * E) * rho * g * Y**2 / 2
+    top = s["probes"]["top"]["value"][1]
+    assert top == pytest.approx(exact, rel=0.01)
+    middle = -(1 + nu) * (1 - 2 * nu) / ((1 - nu) * E) * rho * g * (Y * 5 - 5**2 / 2)
+    assert s["probes"]["middle"]["value"][1] == pytest.approx(middle, rel=0.01)
+    # structure only: no fluid solve was run, and the summary says why
+    assert s["scene"]["steps"] == {"fluid": "skipped", "structure": "solved", "coupling": "skipped"}
+    assert not list((tmp_path / "run" / "logs").glob("fluid_*.log"))
+    assert any(x["step"] == "fluid" and "no fluid forcing" in x["reason"] for x in s["scene"]["skipped"])
+    assert s["iterations"] == 1 and s["converged"]
+
+
+def test_plane_poiseuille_flow_matches_the_analytic_profile(tmp_path):
+    # BENCHMARKS.md, 4: u = 4 U y (H - y) / H^2, dp/dx = -8 mu U / H^2 (U = H = mu = 1)
+    s = _run(tmp_path, "validation/poiseuille").summary
+    for name, y in (("quarter", 0.25), ("centre", 0.5), ("three_quarters", 0.75)):
+        ux, uy = s["probes"][name]["value"]
+        assert ux == pytest.approx(4 * y * (1 - y), abs=0.01) and abs(uy) < 0.01
+    dpdx = (s["probes"]["p_downstream"]["value"] - s["probes"]["p_upstream"]["value"]) / 3.0
+    assert dpdx == pytest.approx(-8.0, rel=0.01)
+    assert s["scene"]["steps"] == {"fluid": "solved", "structure": "skipped", "coupling": "skipped"}
+    assert not (tmp_path / "run" / "scripts" / "structure.edp").exists()
+    assert s["forces"] == {} and s["max_displacement"] is None
+
+
+def test_a_rigid_building_is_one_fluid_solve_with_its_drag(tmp_path):
+    result = _run(tmp_path, "tall_building", **{"structure.rigid": True, "geometry.fluid.mesh_size": 30.0,
+                                                 "geometry.structure.mesh_size": 15.0})
+    s = result.summary
+    assert s["scene"]["steps"] == {"fluid": "solved", "structure": "skipped", "coupling": "skipped"}
+    assert not list((tmp_path / "run" / "logs").glob("structure_*.log"))
+    assert s["forces"]["structure"]["drag"] > 0  # the wind pushes downstream
+    assert s["max_displacement"] == 0.0
+
+
+def test_tall_building_scripts_hold_only_the_effects_it_calls_for(tmp_path):
+    from fsi_cli import templates
+
+    c = case_mod.load(cases_dir() / "tall_building.toml")
+    scripts = templates.render(c)
+    fluid, structure = scripts["fluid"], scripts["structure"]
+    # gravity and inflow on; the fluid weight absorbed into the pressure: no body force in the fluid step
+    assert "fFx" not in fluid and "pow((y / 180.0), 0.19)" in fluid
+    assert "f_S - f_F" in structure and "+ int2d(Ts)(fx * wx + fy * wy)" in structure
+    off = case_mod.with_overrides(c, **{"effects.gravity": False, "effects.fluid_weight": "off"})
+    s_off = templates.render(off)["structure"]
+    assert "fx * wx" not in s_off and "9.81" not in s_off
