@@ -95,9 +95,31 @@ class StructureBox(Box):
         return 2 * nx * ny
 
 
+class Hole(Strict):
+    """A rigid body cut out of the fluid mesh (body-fitted), with a condition on its boundary."""
+
+    name: str
+    shape: Literal["circle"] = "circle"
+    center: tuple[Finite, Finite]
+    radius: Positive
+    mesh_size: Positive
+    condition: Literal["no_slip"] = "no_slip"
+
+    @field_validator("name")
+    @classmethod
+    def _safe_name(cls, value):
+        if not IDENTIFIER.match(value):
+            raise ValueError("must start with a letter and hold only letters, digits and _ (at most 64)")
+        return value
+
+    def segments(self) -> int:
+        return max(8, math.ceil(2 * math.pi * self.radius / self.mesh_size))
+
+
 class Geometry(Strict):
     fluid: Box
     structure: StructureBox | None = None  # none: a fluid-only scene
+    holes: list[Hole] = Field(default_factory=list)
 
 
 class BoundaryCondition(Strict):
@@ -119,6 +141,10 @@ class BoundaryCondition(Strict):
 class Fluid(Strict):
     viscosity: Positive
     density: Positive
+    element: Literal["P1b", "P2"] = "P1b"  # velocity element (pressure P1): the paper's P1b, or Taylor-Hood
+    newton_tolerance: Positive = 1e-10     # convection: stop Newton when |dv| / |v| is below this
+    newton_max_iterations: Annotated[int, Field(ge=1, le=100)] = 20
+    reference_length: Positive | None = None  # for the Reynolds number (default: the first hole's diameter)
     hydrostatic_reference_y: Finite | None = None
     boundary: dict[Side, BoundaryCondition]
 
@@ -217,6 +243,7 @@ class Effects(Strict):
     gravity: bool = False                 # the structure's weight (and the fluid's, see fluid_weight)
     fluid_weight: Literal["off", "body", "hydrostatic"] = "off"
     inflow: bool = False                  # given boundary velocities (type = "velocity")
+    convection: bool = False              # steady Navier-Stokes (Newton from the Stokes solution)
 
     def listed(self) -> list[str]:
         out = ["gravity"] if self.gravity else []
@@ -224,6 +251,8 @@ class Effects(Strict):
             out.append(f"fluid weight ({self.fluid_weight})")
         if self.inflow:
             out.append("inflow")
+        if self.convection:
+            out.append("convection (Navier-Stokes)")
         return out
 
 
@@ -339,8 +368,39 @@ def _check_effects(case: Case) -> None:
             raise CaseError(f"probes.{name}.point", f"({px:g}, {py:g}) is outside {where}")
 
 
+def _circle_meets_box(cx, cy, r, bounds) -> bool:
+    x0, x1, y0, y1 = bounds
+    nx, ny = min(max(cx, x0), x1), min(max(cy, y0), y1)
+    return (cx - nx) ** 2 + (cy - ny) ** 2 <= r * r
+
+
+def _check_holes(case: Case) -> None:
+    fx0, fx1, fy0, fy1 = case.geometry.fluid.bounds
+    names = set()
+    for i, hole in enumerate(case.geometry.holes):
+        key = f"geometry.holes.{i}"
+        if hole.name in names:
+            raise CaseError(f"{key}.name", f"{hole.name!r} is used twice")
+        names.add(hole.name)
+        (cx, cy), r = hole.center, hole.radius
+        if cx - r <= fx0 or cx + r >= fx1 or cy - r <= fy0 or cy + r >= fy1:
+            raise CaseError(key, "the hole must lie strictly inside the fluid box")
+        if hole.mesh_size > r:
+            raise CaseError(f"{key}.mesh_size", f"{hole.mesh_size:g} is larger than the radius {r:g}")
+        for j, other in enumerate(case.geometry.holes[:i]):
+            d = math.dist(hole.center, other.center)
+            if d <= r + other.radius:
+                raise CaseError(key, f"the hole overlaps hole {other.name!r}")
+        if case.has_structure and _circle_meets_box(cx, cy, r, case.geometry.structure.bounds):
+            raise CaseError(key, "the hole overlaps the structure")
+        for name, probe in case.probes.items():
+            if probe.field != "displacement" and math.dist(probe.point, hole.center) < r * (1 - 1e-9):
+                raise CaseError(f"probes.{name}.point", f"is inside hole {hole.name!r}")
+
+
 def _check_geometry(case: Case) -> None:
     _check_effects(case)
+    _check_holes(case)
     if not case.has_structure:
         return
     fx0, fx1, fy0, fy1 = case.geometry.fluid.bounds

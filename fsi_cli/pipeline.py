@@ -40,7 +40,7 @@ HISTORY_COLUMNS = [
     "fluid_seconds", "structure_seconds", "fluid_assembly_seconds", "fluid_solve_seconds",
     "read_seconds", "write_seconds", "iteration_seconds", "elapsed_seconds", "note",
 ]
-DIVERGED = ("diverged_nan", "diverged_growing", "inverted_elements", "left_domain", "cycling")
+DIVERGED = ("diverged_nan", "diverged_growing", "inverted_elements", "left_domain", "cycling", "newton_not_converged")
 CHI_AREA_WARNING = 0.05  # warn when the area of chi is off the deformed structure's area by more than this fraction
 
 Progress = Callable[[dict], None]
@@ -247,6 +247,7 @@ class _Run:
             fluid = self._read(fields.read_named_arrays, self.work / f"fluid_{k}.txt", iteration, "the fluid step")
             fscal = self._read(fields.read_scalars, self.work / f"fluid_{k}.scalars", iteration, "the fluid step")
             self._check_fluid(fluid, k)
+            self._check_newton(fscal, iteration)
             # the fluid state belongs with the current iterate u^k: both are valid from here on
             self.state.update(fluid=fluid, scalars=fscal)
             self._inside("fluid", fscal)
@@ -340,6 +341,7 @@ class _Run:
             fluid = self._read(fields.read_named_arrays, self.work / "fluid_0.txt", 1, "the fluid step")
             fscal = self._read(fields.read_scalars, self.work / "fluid_0.scalars", 1, "the fluid step")
             self._check_fluid(fluid, 0)
+            self._check_newton(fscal, 1)
             self.state.update(fluid=fluid, scalars=fscal)
             self._inside("fluid", fscal)
             row.update(v_structure_l2=fscal.get("v_structure_l2"), chi_area=fscal.get("chi_area"),
@@ -529,6 +531,8 @@ class _Run:
             "coupling_method": case.coupling.method if self.plan.iterate else None,
             "scene": self.plan.as_dict(),
             "forces": self._forces(scalars),
+            "reynolds": self._reynolds(scalars),
+            "newton_iterations": int(scalars["newton_iterations"]) if "newton_iterations" in scalars else None,
             "probes": self.probe_values(),
             "max_displacement": None if u is None else _max_norm(u),
             "v_structure_l2": scalars.get("v_structure_l2"),
@@ -559,10 +563,41 @@ class _Run:
         }
 
     def _forces(self, scalars: dict) -> dict:
-        if not self.case.has_structure or "force_x" not in scalars:
-            return {}
-        return {"structure": {"drag": scalars["force_x"], "lift": scalars["force_y"],
-                              "method": "penalization volume integral (1/eps) int chi v"}}
+        out = {}
+        if self.case.has_structure and "force_x" in scalars:
+            out["structure"] = {"drag": scalars["force_x"], "lift": scalars["force_y"],
+                                "method": "penalization volume integral (1/eps) int chi v"}
+        for hole in self.case.geometry.holes:
+            if f"force_{hole.name}_x" in scalars:
+                out[hole.name] = {"drag": scalars[f"force_{hole.name}_x"], "lift": scalars[f"force_{hole.name}_y"],
+                                  "method": "stress on the hole (volume form of the momentum residual)"}
+        return out
+
+    def _reynolds(self, scalars: dict) -> dict | None:
+        case = self.case
+        if "inflow_mean_speed" not in scalars:
+            return None
+        if case.fluid.reference_length:
+            length, what = case.fluid.reference_length, "fluid.reference_length"
+        elif case.geometry.holes:
+            length, what = 2 * case.geometry.holes[0].radius, f"diameter of hole {case.geometry.holes[0].name!r}"
+        elif case.has_structure:
+            length, what = min(case.geometry.structure.size), "the structure's smaller side"
+        else:
+            length, what = case.geometry.fluid.size[1], "the height of the fluid box"
+        speed = scalars["inflow_mean_speed"]
+        return {"value": case.fluid.density * speed * length / case.fluid.viscosity,
+                "speed": speed, "speed_is": "mean normal inflow speed", "length": length, "length_is": what}
+
+    def _check_newton(self, scalars: dict, iteration: int) -> None:
+        if not self.case.effects.convection or scalars.get("reused"):
+            return
+        change = scalars.get("newton_change", 0.0)
+        if change > self.case.fluid.newton_tolerance:
+            raise _Stop("newton_not_converged", iteration,
+                        f"Newton's method for the Navier-Stokes step stopped after {int(scalars.get('newton_iterations', 0))} "
+                        f"iterations with a relative update {change:.2e} above fluid.newton_tolerance "
+                        f"{self.case.fluid.newton_tolerance:.0e}")
 
     def _files(self) -> dict:
         names = {

@@ -61,8 +61,20 @@ def context(case: Case) -> dict:
                 "side": side, "label": SIDE_LABELS[side], "kind": "given velocity",
                 "x": bc.x.to_freefem(), "y": bc.y.to_freefem(),
             })
+    holes = []
+    for i, hole in enumerate(case.geometry.holes):
+        label = 5 + i
+        holes.append({"name": hole.name, "label": label, "cx": number(hole.center[0]), "cy": number(hole.center[1]),
+                      "r": number(hole.radius), "n": hole.segments()})
+        velocity_bcs.append({"side": f"hole {hole.name}", "label": label, "x": "0", "y": "0", "kind": "no-slip"})
     ctx = {
         "version": __version__,
+        "holes": holes,
+        "fluid_element": case.fluid.element,
+        "convection": case.effects.convection,
+        "newton": {"tolerance": number(case.fluid.newton_tolerance), "max_iterations": case.fluid.newton_max_iterations},
+        "dirichlet_labels": [bc["label"] for bc in velocity_bcs],
+        "inflow_labels": [SIDE_LABELS[side] for side, bc in case.fluid.boundary.items() if bc.type == "velocity"],
         "case_name": case.name,
         "solver": case.run.solver,
         "reuse_fluid": case.run.reuse_fluid,
@@ -72,7 +84,7 @@ def context(case: Case) -> dict:
             "x0": number(fb.origin[0]), "y0": number(fb.origin[1]),
             "lx": number(fb.size[0]), "ly": number(fb.size[1]), "nx": fnx, "ny": fny,
         },
-        "fluid": {"viscosity": number(case.fluid.viscosity)},
+        "fluid": {"viscosity": number(case.fluid.viscosity), "density": number(case.fluid.density)},
         "hydrostatic": hydrostatic,
         "hydrostatic_pressure": (
             f"{number(rho_f)} * ({number(gx)} * (x - {number(x_ref)}) + {number(gy)} * (y - {number(y_ref)}))"

@@ -115,3 +115,17 @@ def test_tall_building_scripts_hold_only_the_effects_it_calls_for(tmp_path):
     off = case_mod.with_overrides(c, **{"effects.gravity": False, "effects.fluid_weight": "off"})
     s_off = templates.render(off)["structure"]
     assert "fx * wx" not in s_off and "9.81" not in s_off
+
+
+def test_schaefer_turek_2d1_with_the_cylinder_as_a_hole(tmp_path):
+    # BENCHMARKS.md, 5: accepted bounds of Schaefer & Turek (1996), case 2D-1, Re = 20
+    s = _run(tmp_path, "validation/schaefer_turek_2d1").summary
+    f = s["forces"]["cylinder"]
+    c_d, c_l = 2 * f["drag"] / (1.0 * 0.2**2 * 0.1), 2 * f["lift"] / (1.0 * 0.2**2 * 0.1)
+    dp = s["probes"]["front"]["value"] - s["probes"]["back"]["value"]
+    assert 5.57 <= c_d <= 5.59
+    assert 0.0104 <= c_l <= 0.0110
+    assert 0.1172 <= dp <= 0.1176
+    assert s["reynolds"]["value"] == pytest.approx(20.0, rel=1e-6)
+    assert 1 <= s["newton_iterations"] <= 10
+    assert "convection (Navier-Stokes)" in s["scene"]["effects"]
