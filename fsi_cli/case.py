@@ -84,15 +84,55 @@ class Box(Strict):
 
 
 class StructureBox(Box):
+    """The structure: a rectangle (origin, size) or a circle (center, radius)."""
+
+    shape: Literal["rectangle", "circle"] = "rectangle"
+    center: tuple[Finite, Finite] | None = None
+    radius: Positive | None = None
     clamped: list[Side] = Field(default_factory=lambda: ["bottom"])
     rollers: list[Side] = Field(default_factory=list)  # sides held normally, free to slide along
+
+    @model_validator(mode="before")
+    @classmethod
+    def _circle(cls, data):
+        if isinstance(data, dict) and data.get("shape") == "circle":
+            data = dict(data)
+            if data.get("center") is None or data.get("radius") is None:
+                raise ValueError("a circle needs center and radius")
+            (cx, cy), r = data["center"], data["radius"]
+            if isinstance(r, (int, float)) and r > 0:
+                data["origin"], data["size"] = [cx - r, cy - r], [2 * r, 2 * r]  # its bounding box
+            data.setdefault("clamped", [])
+        return data
+
+    @model_validator(mode="after")
+    def _sides(self):
+        if self.shape == "circle" and (self.clamped or self.rollers):
+            raise ValueError("a circle has no sides to clamp: make it rigid (structure.rigid = true)")
+        return self
 
     def divisions(self) -> tuple[int, int]:
         return self.segments()
 
+    def circle_segments(self) -> int:
+        return max(8, math.ceil(2 * math.pi * self.radius / self.mesh_size))
+
     def estimated_triangles(self) -> int:
+        if self.shape == "circle":
+            return int(math.ceil(math.pi * self.radius**2 / (math.sqrt(3) / 4 * self.mesh_size**2)))
         nx, ny = self.divisions()
         return 2 * nx * ny
+
+
+class Refinement(Strict):
+    """A band around the structure with its own fluid mesh size."""
+
+    margin: Positive
+    mesh_size: Positive
+
+
+class FluidBox(Box):
+    refinement: Refinement | None = None
 
 
 class Hole(Strict):
@@ -117,7 +157,7 @@ class Hole(Strict):
 
 
 class Geometry(Strict):
-    fluid: Box
+    fluid: FluidBox
     structure: StructureBox | None = None  # none: a fluid-only scene
     holes: list[Hole] = Field(default_factory=list)
 
@@ -294,6 +334,8 @@ class Case(Strict):
             raise ValueError("an elastic structure in a flow needs [coupling] (tolerance)")
         if self.structure is not None and not self.geometry.structure.clamped and not self.structure.rigid:
             raise ValueError("geometry.structure.clamped: an elastic structure needs at least one clamped side")
+        if self.geometry.fluid.refinement is not None and self.structure is None:
+            raise ValueError("geometry.fluid.refinement: a refinement band surrounds the structure, and there is none")
         return self
 
     @property
@@ -416,6 +458,15 @@ def _check_geometry(case: Case) -> None:
         if box is not None and box.mesh_size > min(box.size):
             raise CaseError(f"{key}.mesh_size", f"{box.mesh_size:g} is larger than the box's smaller side {min(box.size):g}")
     sb = case.geometry.structure
+    band = case.geometry.fluid.refinement
+    if band is not None:
+        m = band.margin
+        if sx0 - m <= fx0 + tol or sx1 + m >= fx1 - tol or sy0 - m <= fy0 + tol or sy1 + m >= fy1 - tol:
+            raise CaseError("geometry.fluid.refinement.margin",
+                            f"the band of {m:g} around the structure must lie strictly inside the fluid box")
+        for hole in case.geometry.holes:
+            if _circle_meets_box(*hole.center, hole.radius, (sx0 - m, sx1 + m, sy0 - m, sy1 + m)):
+                raise CaseError("geometry.fluid.refinement.margin", f"the band meets hole {hole.name!r}")
     for key in ("clamped", "rollers"):
         sides = getattr(sb, key)
         if len(set(sides)) != len(sides):

@@ -150,6 +150,10 @@ class _Run:
             self.progress({"event": "meshes", "fluid_triangles": fmesh.n_triangles, "structure_triangles": 0})
             return
         smesh = self._read(fields.read_mesh, self.work / "structure.msh", 0, "the mesh step")
+        exact = self._read(fields.read_array, self.work / "structure_vertices.txt", 0, "the mesh step",
+                           expected=2 * smesh.n_vertices)
+        smesh = fields.TriMesh(fields.split_vector(exact), smesh.triangles, smesh.triangle_labels,
+                               smesh.edges, smesh.edge_labels)
         mass = self._read(fields.read_matrix, self.work / "mass.txt", 0, "the mesh step")
         nodes = fields.split_vector(self._read(fields.read_array, self.work / "dofs.txt", 0, "the mesh step",
                                                expected=mass.shape[0]))
@@ -553,6 +557,7 @@ class _Run:
                 "structure_vertices": smesh.n_vertices if smesh else 0,
                 "structure_unknowns": int(st["mass"].shape[0]) if smesh else 0,
                 "structure_element": case.structure.element if case.has_structure else None,
+                **self._band_counts(fmesh),
             },
             "warnings": self.warnings + self._residual_warnings(),
             "error": error,
@@ -561,6 +566,17 @@ class _Run:
             "freefem": {"executable": self.ff.executable, "plugin_dir": self.ff.plugin_dir},
             "case": case.model_dump(mode="json"),
         }
+
+    def _band_counts(self, fmesh: fields.TriMesh) -> dict:
+        """Fluid triangles inside the refinement band (its region holds the structure's centre) and outside."""
+        if self.case.geometry.fluid.refinement is None:
+            return {}
+        x0, x1, y0, y1 = self.case.geometry.structure.bounds
+        centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+        bary = fmesh.points[fmesh.triangles].mean(axis=1)
+        region = fmesh.triangle_labels[int(np.argmin(np.linalg.norm(bary - centre, axis=1)))]
+        inside = int(np.count_nonzero(fmesh.triangle_labels == region))
+        return {"fluid_triangles_in_band": inside, "fluid_triangles_outside_band": fmesh.n_triangles - inside}
 
     def _forces(self, scalars: dict) -> dict:
         out = {}
@@ -582,7 +598,7 @@ class _Run:
         elif case.geometry.holes:
             length, what = 2 * case.geometry.holes[0].radius, f"diameter of hole {case.geometry.holes[0].name!r}"
         elif case.has_structure:
-            length, what = min(case.geometry.structure.size), "the structure's smaller side"
+            length, what = min(case.geometry.structure.size), "the structure's smaller side (or diameter)"
         else:
             length, what = case.geometry.fluid.size[1], "the height of the fluid box"
         speed = scalars["inflow_mean_speed"]

@@ -70,6 +70,7 @@ def context(case: Case) -> dict:
     ctx = {
         "version": __version__,
         "holes": holes,
+        "band": None,
         "fluid_element": case.fluid.element,
         "convection": case.effects.convection,
         "newton": {"tolerance": number(case.fluid.newton_tolerance), "max_iterations": case.fluid.newton_max_iterations},
@@ -108,9 +109,14 @@ def context(case: Case) -> dict:
         ctx.update({
             "structure_element": case.structure.element,
             "structure_box": {
+                "shape": sb.shape,
                 "x0": number(sb.origin[0]), "y0": number(sb.origin[1]),
                 "lx": number(sb.size[0]), "ly": number(sb.size[1]), "nx": snx, "ny": sny,
+                "cx": number(sb.center[0]) if sb.center else None, "cy": number(sb.center[1]) if sb.center else None,
+                "r": number(sb.radius) if sb.radius else None,
+                "n": sb.circle_segments() if sb.shape == "circle" else None,
             },
+            "band": _band(case),
             "initial_displacement": {
                 "x": init.x.to_freefem() if init else "0", "y": init.y.to_freefem() if init else "0",
             },
@@ -128,6 +134,22 @@ def context(case: Case) -> dict:
             ],
         })
     return ctx
+
+
+def _band(case: Case) -> dict | None:
+    """The refinement band around the structure: a circle around a circle, a rectangle around a rectangle."""
+    band, sb = case.geometry.fluid.refinement, case.geometry.structure
+    if band is None:
+        return None
+    m, h = band.margin, band.mesh_size
+    if sb.shape == "circle":
+        r = sb.radius + m
+        return {"shape": "circle", "cx": number(sb.center[0]), "cy": number(sb.center[1]), "r": number(r),
+                "n": max(8, math.ceil(2 * math.pi * r / h))}
+    x0, y0 = sb.origin[0] - m, sb.origin[1] - m
+    lx, ly = sb.size[0] + 2 * m, sb.size[1] + 2 * m
+    return {"shape": "rectangle", "x0": number(x0), "y0": number(y0), "lx": number(lx), "ly": number(ly),
+            "nx": max(1, math.ceil(lx / h)), "ny": max(1, math.ceil(ly / h))}
 
 
 def render(case: Case) -> dict[str, str]:

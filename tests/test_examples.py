@@ -1,5 +1,7 @@
 """Each case under cases/ is a regression test: it runs and a number from it is checked."""
 
+import math
+
 import pytest
 from click.testing import CliRunner
 
@@ -129,3 +131,18 @@ def test_schaefer_turek_2d1_with_the_cylinder_as_a_hole(tmp_path):
     assert s["reynolds"]["value"] == pytest.approx(20.0, rel=1e-6)
     assert 1 <= s["newton_iterations"] <= 10
     assert "convection (Navier-Stokes)" in s["scene"]["effects"]
+
+
+def test_schaefer_turek_drag_with_the_cylinder_as_a_penalized_region(tmp_path):
+    # BENCHMARKS.md, 5: the drag within 2% of the accepted value, from (1/eps) int chi v;
+    # a coarser band than the case file's (0.0025 against 0.0015) keeps the test short
+    s = _run(tmp_path, "validation/schaefer_turek_2d1_penalized",
+             **{"geometry.fluid.refinement": {"margin": 0.03, "mesh_size": 0.0025}}).summary
+    c_d = 2 * s["forces"]["structure"]["drag"] / (1.0 * 0.2**2 * 0.1)
+    assert c_d == pytest.approx(5.57953523384, rel=0.02)
+    assert s["scene"]["steps"] == {"fluid": "solved", "structure": "skipped", "coupling": "skipped"}
+    m = s["mesh"]
+    # the band holds the small triangles: denser than the rest of the box by far
+    band_area = math.pi * 0.08**2
+    assert m["fluid_triangles_in_band"] / band_area > 20 * m["fluid_triangles_outside_band"] / (2.2 * 0.41 - band_area)
+    assert abs(s["chi_area_ratio"] - 1) < 0.02
