@@ -216,6 +216,12 @@ class Structure(Strict):
 
 class Penalization(Strict):
     epsilon: Positive
+    # the paper's power law P(v)_i = |v_i|^(alpha-1) sgn(v_i) (effects.penalty_law = "power"),
+    # regularized near 0 as v_i (v_i^2 + delta^2)^((alpha-2)/2) and solved by Picard iterations
+    alpha: Annotated[float, Field(gt=1, le=2, allow_inf_nan=False)] = 2.0
+    delta: Positive = 1e-6
+    picard_tolerance: Positive = 1e-8
+    picard_max_iterations: Annotated[int, Field(ge=1, le=500)] = 50
 
 
 class Displacement(Strict):
@@ -284,6 +290,7 @@ class Effects(Strict):
     fluid_weight: Literal["off", "body", "hydrostatic"] = "off"
     inflow: bool = False                  # given boundary velocities (type = "velocity")
     convection: bool = False              # steady Navier-Stokes (Newton from the Stokes solution)
+    penalty_law: Literal["linear", "power"] = "linear"  # (1/eps) chi v, or the paper's P(v) with 1 < alpha < 2
 
     def listed(self) -> list[str]:
         out = ["gravity"] if self.gravity else []
@@ -293,6 +300,8 @@ class Effects(Strict):
             out.append("inflow")
         if self.convection:
             out.append("convection (Navier-Stokes)")
+        if self.penalty_law == "power":
+            out.append("power-law penalization")
         return out
 
 
@@ -392,6 +401,13 @@ def _check_effects(case: Case) -> None:
         raise CaseError("effects.inflow", "no side of the fluid box has a velocity condition")
     if e.fluid_weight != "off" and not e.gravity:
         raise CaseError("effects.fluid_weight", "the fluid's weight needs effects.gravity = true")
+    if e.penalty_law == "power":
+        if not case.has_structure:
+            raise CaseError("effects.penalty_law", "a penalty law needs a penalized structure")
+        if e.convection:
+            raise CaseError("effects.penalty_law", "the power law is solved with Stokes flow only: switch effects.convection off")
+        if case.penalization.alpha == 2.0:
+            raise CaseError("penalization.alpha", "the power law needs 1 < alpha < 2 (alpha = 2 is the linear law)")
     if e.gravity and not any(case.gravity):
         raise CaseError("gravity", "effects.gravity is on but the gravity vector is zero")
     if case.has_structure and case.structure.rigid:

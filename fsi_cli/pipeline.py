@@ -37,10 +37,12 @@ RUN_ENTRIES = ("summary.json", "history.csv", "run.json", "scripts", "logs", "wo
 HISTORY_COLUMNS = [
     "iteration", "displacement_change", "convergence_measure", "max_displacement", "v_structure_l2",
     "chi_area", "relaxation", "iqn_columns", "fluid_residual", "structure_residual", "fluid_reused",
+    "newton_iterations", "picard_iterations",
     "fluid_seconds", "structure_seconds", "fluid_assembly_seconds", "fluid_solve_seconds",
     "read_seconds", "write_seconds", "iteration_seconds", "elapsed_seconds", "note",
 ]
-DIVERGED = ("diverged_nan", "diverged_growing", "inverted_elements", "left_domain", "cycling", "newton_not_converged")
+DIVERGED = ("diverged_nan", "diverged_growing", "inverted_elements", "left_domain", "cycling", "newton_not_converged",
+            "picard_not_converged")
 CHI_AREA_WARNING = 0.05  # warn when the area of chi is off the deformed structure's area by more than this fraction
 
 Progress = Callable[[dict], None]
@@ -284,6 +286,8 @@ class _Run:
                 "fluid_assembly_seconds": fscal.get("seconds_assembly"),
                 "fluid_solve_seconds": fscal.get("seconds_solve"),
                 "fluid_reused": bool(fscal.get("reused", 0)),
+                "newton_iterations": _int_or_none(fscal.get("newton_iterations")),
+                "picard_iterations": _int_or_none(fscal.get("picard_iterations")),
                 "read_seconds": None,
                 "write_seconds": None,
                 "iteration_seconds": None,
@@ -350,7 +354,9 @@ class _Run:
             self._inside("fluid", fscal)
             row.update(v_structure_l2=fscal.get("v_structure_l2"), chi_area=fscal.get("chi_area"),
                        fluid_residual=fscal.get("residual"), fluid_assembly_seconds=fscal.get("seconds_assembly"),
-                       fluid_solve_seconds=fscal.get("seconds_solve"), fluid_reused=False)
+                       fluid_solve_seconds=fscal.get("seconds_solve"), fluid_reused=False,
+                       newton_iterations=_int_or_none(fscal.get("newton_iterations")),
+                       picard_iterations=_int_or_none(fscal.get("picard_iterations")))
             if self.case.has_structure:
                 self._watch_indicator(fscal, 1)
         if self.plan.structure_solve:
@@ -536,7 +542,8 @@ class _Run:
             "scene": self.plan.as_dict(),
             "forces": self._forces(scalars),
             "reynolds": self._reynolds(scalars),
-            "newton_iterations": int(scalars["newton_iterations"]) if "newton_iterations" in scalars else None,
+            "newton_iterations": _most(self.history, "newton_iterations"),
+            "picard_iterations": _most(self.history, "picard_iterations"),
             "probes": self.probe_values(),
             "max_displacement": None if u is None else _max_norm(u),
             "v_structure_l2": scalars.get("v_structure_l2"),
@@ -606,6 +613,13 @@ class _Run:
                 "speed": speed, "speed_is": "mean normal inflow speed", "length": length, "length_is": what}
 
     def _check_newton(self, scalars: dict, iteration: int) -> None:
+        pen = self.case.penalization
+        if self.case.effects.penalty_law == "power" and not scalars.get("reused"):
+            if scalars.get("picard_change", 0.0) > pen.picard_tolerance:
+                raise _Stop("picard_not_converged", iteration,
+                            f"the Picard iterations of the power-law penalization stopped after "
+                            f"{int(scalars.get('picard_iterations', 0))} with a relative change "
+                            f"{scalars['picard_change']:.2e} above penalization.picard_tolerance {pen.picard_tolerance:.0e}")
         if not self.case.effects.convection or scalars.get("reused"):
             return
         change = scalars.get("newton_change", 0.0)
@@ -626,6 +640,16 @@ class _Run:
             "velocity_png": "figures/velocity.png",
         }
         return {k: v for k, v in names.items() if (self.folder / v).exists()}
+
+
+def _int_or_none(value) -> int | None:
+    return None if value is None else int(value)
+
+
+def _most(rows: list[dict], key: str) -> int | None:
+    """The largest count of inner iterations over the run (None when no step had any)."""
+    values = [r.get(key) for r in rows if r.get(key)]
+    return max(values) if values else None
 
 
 def _cycle_period(iterates: list[np.ndarray], rel: float = 1e-12) -> int:

@@ -71,6 +71,7 @@ def context(case: Case) -> dict:
         "version": __version__,
         "holes": holes,
         "band": None,
+        "power_law": None,
         "fluid_element": case.fluid.element,
         "convection": case.effects.convection,
         "newton": {"tolerance": number(case.fluid.newton_tolerance), "max_iterations": case.fluid.newton_max_iterations},
@@ -122,6 +123,11 @@ def context(case: Case) -> dict:
             },
             "structure": {"lame_lambda": number(lam), "lame_mu": number(mu)},
             "epsilon": number(case.penalization.epsilon),
+            "power_law": None if case.effects.penalty_law != "power" else {
+                "alpha": number(case.penalization.alpha), "delta": number(case.penalization.delta),
+                "tolerance": number(case.penalization.picard_tolerance),
+                "max_iterations": case.penalization.picard_max_iterations,
+            },
             "net_body_force": {
                 "on": rho_net != 0.0, "x": number(rho_net * gx), "y": number(rho_net * gy),
                 "note": ("f_S - f_F = (rho_S - rho_F) g" if e.gravity and e.fluid_weight != "off"

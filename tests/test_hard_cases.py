@@ -149,3 +149,17 @@ def test_a_growing_change_is_diagnosed(tmp_path, monkeypatch):
     result = pipeline.run(c, tmp_path / "run")
     assert result.status == "diverged_growing", result.summary["diagnosis"]
     assert "grew at each of the last 3 iterations" in result.summary["diagnosis"]
+
+
+def test_power_law_penalization_is_solved_by_picard(tmp_path):
+    linear = pipeline.run(hard("second_guess", **{"coupling.initial_displacement.x": "0"}), tmp_path / "lin").summary
+    power = pipeline.run(hard("second_guess", **{"coupling.initial_displacement.x": "0", "effects.penalty_law": "power",
+                                                 "penalization.alpha": 1.5}), tmp_path / "pow").summary
+    assert power["converged"] and power["picard_iterations"] >= 2
+    assert "power-law penalization" in power["scene"]["effects"]
+    # |v|^(alpha-1) > |v| for small v: the power law holds the fluid inside the structure far more still
+    assert power["v_structure_l2"] < 0.1 * linear["v_structure_l2"]
+    # the self-weight dominates the displacement either way
+    assert power["max_displacement"] == pytest.approx(linear["max_displacement"], rel=1e-2)
+    scripts = (tmp_path / "pow" / "scripts" / "fluid.edp").read_text()
+    assert "picardStep" in scripts and "picardStep" not in (tmp_path / "lin" / "scripts" / "fluid.edp").read_text()
