@@ -222,6 +222,7 @@ class Penalization(Strict):
     delta: Positive = 1e-6
     picard_tolerance: Positive = 1e-8
     picard_max_iterations: Annotated[int, Field(ge=1, le=500)] = 50
+    regularization: Positive | None = None  # mu_eps of H(j_u) (m); default: the fluid mesh size at the structure
 
 
 class Displacement(Strict):
@@ -291,6 +292,9 @@ class Effects(Strict):
     inflow: bool = False                  # given boundary velocities (type = "velocity")
     convection: bool = False              # steady Navier-Stokes (Newton from the Stokes solution)
     penalty_law: Literal["linear", "power"] = "linear"  # (1/eps) chi v, or the paper's P(v) with 1 < alpha < 2
+    # the indicator of the deformed structure: the paper's P0 chi, chi evaluated at the points of a
+    # 9-point quadrature rule, or the regularized H(j_u) of section 5 (Yosida, width penalization.regularization)
+    indicator: Literal["p0", "quadrature", "regularized"] = "p0"
 
     def listed(self) -> list[str]:
         out = ["gravity"] if self.gravity else []
@@ -302,6 +306,8 @@ class Effects(Strict):
             out.append("convection (Navier-Stokes)")
         if self.penalty_law == "power":
             out.append("power-law penalization")
+        if self.indicator != "p0":
+            out.append(f"{self.indicator} indicator")
         return out
 
 

@@ -460,7 +460,8 @@ class _Run:
             raise fields.FieldFileError(f"fluid step {k + 1}: field 'chi' missing or of the wrong size in fluid_{k}.txt")
 
     def _watch_indicator(self, scalars: dict, iteration: int) -> None:
-        if iteration != 1:
+        # the regularized indicator ramps up over mu inside the boundary: its area is smaller by design
+        if iteration != 1 or self.case.effects.indicator == "regularized":
             return
         ratio = scalars["chi_area"] / scalars["deformed_area"]
         if abs(ratio - 1.0) > CHI_AREA_WARNING:

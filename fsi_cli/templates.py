@@ -72,6 +72,7 @@ def context(case: Case) -> dict:
         "holes": holes,
         "band": None,
         "power_law": None,
+        "indicator": "p0", "ind": "chiS", "qf": "", "sind": "chiS(x + ux, y + uy)",
         "fluid_element": case.fluid.element,
         "convection": case.effects.convection,
         "newton": {"tolerance": number(case.fluid.newton_tolerance), "max_iterations": case.fluid.newton_max_iterations},
@@ -118,6 +119,7 @@ def context(case: Case) -> dict:
                 "n": sb.circle_segments() if sb.shape == "circle" else None,
             },
             "band": _band(case),
+            **_indicator(case),
             "initial_displacement": {
                 "x": init.x.to_freefem() if init else "0", "y": init.y.to_freefem() if init else "0",
             },
@@ -140,6 +142,28 @@ def context(case: Case) -> dict:
             ],
         })
     return ctx
+
+
+def _indicator(case: Case) -> dict:
+    """How the fluid sees the deformed structure: the expression in the fluid integrals (`ind`, with
+    the quadrature `qf`), and the weight of the penalization load in the structure step (`sind`)."""
+    kind = case.effects.indicator
+    sb = case.geometry.structure
+    if kind == "p0":
+        return {"indicator": kind, "ind": "chiS", "qf": "", "sind": "chiS(x + ux, y + uy)"}
+    out = {"indicator": kind, "qf": ", qft = qf9pT"}
+    if kind == "quadrature":
+        # every structure point is penalized: the structure load needs no indicator factor (NOTES.md)
+        return {**out, "ind": "chi(Td)", "sind": "1."}
+    band = case.geometry.fluid.refinement
+    mu = case.penalization.regularization or (band.mesh_size if band else case.geometry.fluid.mesh_size)
+    if sb.shape == "circle":
+        dist = f"({number(sb.radius)} - sqrt((x - {number(sb.center[0])})^2 + (y - {number(sb.center[1])})^2))"
+    else:
+        x0, x1, y0, y1 = sb.bounds
+        dist = f"min(min(x - {number(x0)}, {number(x1)} - x), min(y - {number(y0)}, {number(y1)} - y))"
+    return {**out, "distance": dist, "mu_reg": number(mu),
+            "ind": "(chi(Td) * min(1., max(0., jD / muReg)))", "sind": "min(1., max(0., js / muReg))"}
 
 
 def _band(case: Case) -> dict | None:

@@ -163,3 +163,19 @@ def test_power_law_penalization_is_solved_by_picard(tmp_path):
     assert power["max_displacement"] == pytest.approx(linear["max_displacement"], rel=1e-2)
     scripts = (tmp_path / "pow" / "scripts" / "fluid.edp").read_text()
     assert "picardStep" in scripts and "picardStep" not in (tmp_path / "lin" / "scripts" / "fluid.edp").read_text()
+
+
+@pytest.mark.parametrize("indicator", ["quadrature", "regularized"])
+def test_other_indicators_run_and_render_only_their_terms(tmp_path, indicator):
+    result = pipeline.run(hard("second_guess", **{"coupling.initial_displacement.x": "0", "effects.indicator": indicator}),
+                          tmp_path / "run")
+    s = result.summary
+    assert s["converged"] and f"{indicator} indicator" in s["scene"]["effects"]
+    fluid = (tmp_path / "run" / "scripts" / "fluid.edp").read_text()
+    structure = (tmp_path / "run" / "scripts" / "structure.edp").read_text()
+    assert "qft = qf9pT" in fluid and "chi(Td) * " in fluid.replace("(chi(Td)", "chi(Td)")
+    assert ("jD / muReg" in fluid) == (indicator == "regularized")
+    assert "chiS(x + ux, y + uy)" not in structure
+    # the quadrature and regularized indicators see displacements below the P0 resolution: no reuse
+    assert not any(r["fluid_reused"] for r in result.history)
+    assert 0.05 < s["max_displacement"] < 0.2

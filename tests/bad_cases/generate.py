@@ -96,6 +96,8 @@ cases = {
  "alpha_above_two": ({"penalization.alpha": 2.5}, "penalization.alpha", "less than or equal to 2"),
  "power_law_alpha_two": ({"effects.penalty_law": "power"}, "penalization.alpha", "needs 1 < alpha < 2"),
  "penalty_law_unknown": ({"effects.penalty_law": "cubic"}, "effects.penalty_law", "'linear' or 'power'"),
+ "indicator_unknown": ({"effects.indicator": "smooth"}, "effects.indicator", "'p0', 'quadrature' or 'regularized'"),
+ "regularization_negative": ({"penalization.regularization": -1.0}, "penalization.regularization", "greater than 0"),
  "structure_without_geometry": ({"geometry.structure": DEL}, "", "needs both [structure] and [geometry.structure]"),
  "element_p3": ({"structure.element": "P3"}, "structure.element", "'P1' or 'P2'"),
  "solver_unknown": ({"run.solver": "cholmod"}, "run.solver", "'mumps' or 'umfpack'"),
