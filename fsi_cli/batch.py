@@ -85,7 +85,7 @@ def run_points(points: list[Point], *, jobs: int = 1, skip_finished: bool = Fals
             outcomes[futures[fut]] = out
             progress({"event": "point", "done": len(outcomes), "total": total, "label": out.point.label,
                       "status": out.status, "converged": out.status == "converged", "skipped": out.skipped,
-                      "seconds": out.summary.get("seconds"), "epsilon": out.point.case.penalization.epsilon})
+                      "seconds": out.summary.get("seconds")})
     return [outcomes[i] for i in range(total)]
 
 

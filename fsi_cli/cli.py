@@ -195,9 +195,13 @@ def render(ctx, case_file, out, assignments):
         paths = templates.write(templates.render(case), Path(out))
         for p in paths.values():
             click.echo(str(p))
-        click.echo(f"run them by hand from a work folder: FreeFem++ {paths['mesh']}; then, for k = 0, 1, ...: "
-                   f"FreeFem++ fluid.edp -k K; FreeFem++ structure.edp -k K; copy utilde_<K+1>.txt to u_<K+1>.txt",
-                   err=True)
+        if "structure" in paths:
+            click.echo(f"run them by hand from a work folder: FreeFem++ {paths['mesh']}; then, for k = 0, 1, ...: "
+                       f"FreeFem++ fluid.edp -k K; FreeFem++ structure.edp -k K; copy utilde_<K+1>.txt to u_<K+1>.txt",
+                       err=True)
+        else:
+            click.echo(f"run them by hand from a work folder: FreeFem++ {paths['mesh']}; FreeFem++ {paths['fluid']} -k 0",
+                       err=True)
 
     _guard(ctx, body)
 

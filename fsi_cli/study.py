@@ -19,10 +19,22 @@ from . import batch, output
 from .case import Case, with_overrides
 from .errors import CaseError
 
-QUANTITIES = ("max_displacement", "v_structure_l2")
-COLUMNS = ["knob", "level", "value", "fluid_triangles", "dofs", "iterations", "seconds", "converged"] + [
-    f"{q}{suffix}" for q in QUANTITIES for suffix in ("", "_error", "_order", "_reference")
-] + ["folder"]
+QUANTITIES = ("max_displacement", "v_structure_l2")  # the table's columns; forces and probes join them in the CSV
+BASE_COLUMNS = ["knob", "level", "value", "fluid_triangles", "dofs", "iterations", "seconds", "converged"]
+
+
+def quantities(summary: dict) -> dict[str, float | None]:
+    """The quantities of interest of a run: max displacement, ||v||, forces and probes, flattened."""
+    out = {q: summary.get(q) for q in QUANTITIES}
+    for body, f in (summary.get("forces") or {}).items():
+        out[f"{body}_drag"], out[f"{body}_lift"] = f.get("drag"), f.get("lift")
+    for name, probe in (summary.get("probes") or {}).items():
+        value = probe.get("value")
+        if isinstance(value, list):
+            out[f"probe_{name}_x"], out[f"probe_{name}_y"] = value
+        else:
+            out[f"probe_{name}"] = value
+    return out
 
 
 # ------------------------------------------------------------------ the maths
@@ -102,10 +114,17 @@ def parse_vary(text: str) -> Knob:
 
 def level_case(case: Case, knob: Knob, value) -> Case:
     if knob.name == "mesh":
-        return with_overrides(case, **{
-            "geometry.fluid.mesh_size": case.geometry.fluid.mesh_size * value,
-            "geometry.structure.mesh_size": case.geometry.structure.mesh_size * value,
-        })
+        # every mesh size of the scene shrinks together: fluid box, structure, band and holes
+        g = case.geometry
+        changes = {"geometry.fluid.mesh_size": g.fluid.mesh_size * value}
+        if g.structure is not None:
+            changes["geometry.structure.mesh_size"] = g.structure.mesh_size * value
+        if g.fluid.refinement is not None:
+            changes["geometry.fluid.refinement"] = {"margin": g.fluid.refinement.margin,
+                                                    "mesh_size": g.fluid.refinement.mesh_size * value}
+        if g.holes:
+            changes["geometry.holes"] = [{**h.model_dump(mode="json"), "mesh_size": h.mesh_size * value} for h in g.holes]
+        return with_overrides(case, **changes)
     return with_overrides(case, **{knob.name: value})
 
 
@@ -123,11 +142,14 @@ def run_study(case: Case, knobs: list[Knob], out: Path, *, jobs: int = 1, force:
     outcomes = batch.run_points([p for _, _, p in points], jobs=jobs, skip_finished=not force, force=force,
                                 progress=progress)
     rows = []
+    names: list[str] = []
     for knob in knobs:
         mine = [(lvl, p, o) for (k, lvl, p), o in zip(points, outcomes) if k is knob]
         krows = [_row(knob, lvl, o, out) for lvl, p, o in mine]
-        for q in QUANTITIES:
-            good = [r for r in krows if r["converged"] and r[q] is not None]
+        for r in krows:
+            names += [q for q in r["_quantities"] if q not in names]
+        for q in names:
+            good = [r for r in krows if r["converged"] and r.get(q) is not None]
             if len(good) < 2:
                 continue
             values = [r[q] for r in good]
@@ -142,7 +164,10 @@ def run_study(case: Case, knobs: list[Knob], out: Path, *, jobs: int = 1, force:
             for r, o in zip(good, orders):
                 r[f"{q}_order"] = o
         rows += krows
-    output.write_csv(out / "study.csv", rows, COLUMNS)
+    columns = BASE_COLUMNS + [f"{q}{x}" for q in names for x in ("", "_error", "_order", "_reference")] + ["folder"]
+    for r in rows:
+        r.pop("_quantities", None)
+    output.write_csv(out / "study.csv", rows, columns)
     output.write_json(out / "study.json", {"case": case.name, "rows": rows})
     plot(out / "study.png", rows)
     return rows
@@ -156,8 +181,9 @@ def _row(knob: Knob, level: int, o: batch.Outcome, out: Path) -> dict:
         "fluid_triangles": mesh.get("fluid_triangles"),
         "dofs": (mesh.get("fluid_unknowns") or 0) + (mesh.get("structure_unknowns") or 0) or None,
         "iterations": s.get("iterations"), "seconds": s.get("seconds"), "converged": s.get("status") == "converged",
-        **{q: s.get(q) for q in QUANTITIES},
-        **{f"{q}_{x}": None for q in QUANTITIES for x in ("error", "order", "reference")},
+        **(values := quantities(s)),
+        **{f"{q}_{x}": None for q in values for x in ("error", "order", "reference")},
+        "_quantities": list(values),
         "folder": os.path.relpath(o.point.folder, out),
     }
 
@@ -178,9 +204,9 @@ def table(rows: list[dict]) -> str:
         )
     refs = {}
     for r in rows:
-        for q in QUANTITIES:
-            if r[f"{q}_reference"]:
-                refs[(r["knob"], q)] = r[f"{q}_reference"]
+        for key, value in r.items():
+            if key.endswith("_reference") and value:
+                refs[(r["knob"], key.removesuffix("_reference"))] = value
     lines += ["", "references (errors are against these):"]
     lines += [f"  {knob}, {q}: {how}" for (knob, q), how in refs.items()]
     return "\n".join(lines)
@@ -194,11 +220,14 @@ def plot(path: Path, rows: list[dict]) -> None:
 
     fig, ax = plt.subplots(figsize=(6.5, 4.8))
     knobs = list(dict.fromkeys(r["knob"] for r in rows))
+    drags = sorted({k.removesuffix("_drag") for r in rows for k in r if k.endswith("_drag") and not k.endswith("_error")})
+    shown = [("max_displacement", "o-", "max |u|"), ("v_structure_l2", "s--", "||v|| in L2(S)")]
+    shown += [(f"{body}_drag", "^:", f"drag on {body}") for body in drags]
     for knob in knobs:
-        for q, style in (("max_displacement", "o-"), ("v_structure_l2", "s--")):
-            pts = [(r["seconds"], r[f"{q}_error"]) for r in rows if r["knob"] == knob and r[f"{q}_error"]]
+        for q, style, what in shown:
+            pts = [(r["seconds"], r.get(f"{q}_error")) for r in rows if r["knob"] == knob and r.get(f"{q}_error")]
             if pts:
-                ax.loglog(*zip(*pts), style, label=f"{knob}: {'max |u|' if q == 'max_displacement' else '||v|| in L2(S)'}")
+                ax.loglog(*zip(*pts), style, label=f"{knob}: {what}")
     ax.set_xlabel("wall time of the run (s)")
     ax.set_ylabel("error against the reference\n(relative; absolute where the limit is 0)")
     ax.set_title("accuracy against cost")

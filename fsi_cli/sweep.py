@@ -73,6 +73,8 @@ def sweep_eps(case: Case, eps_values: list[float], out: Path, *, jobs: int = 1, 
     if jobs < 1:
         raise CaseError("--jobs", "must be at least 1")
     out = Path(out)
+    if not case.has_structure:
+        raise CaseError("case", "a fluid-only scene has no penalization to sweep")
     points = [batch.Point(f"eps={eps:.2e}", with_overrides(case, **{"penalization.epsilon": eps}), point_folder(out, eps))
               for eps in eps_values]
     if (out / "sweep.csv").exists() and not force:
