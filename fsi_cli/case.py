@@ -295,6 +295,8 @@ class Effects(Strict):
     # the indicator of the deformed structure: the paper's P0 chi, chi evaluated at the points of a
     # 9-point quadrature rule, or the regularized H(j_u) of section 5 (Yosida, width penalization.regularization)
     indicator: Literal["p0", "quadrature", "regularized"] = "p0"
+    # the structure step: small displacements (J = 1, F = I, the paper's (37)) or the full (22)
+    transport: Literal["small", "full"] = "small"
 
     def listed(self) -> list[str]:
         out = ["gravity"] if self.gravity else []
@@ -308,6 +310,8 @@ class Effects(Strict):
             out.append("power-law penalization")
         if self.indicator != "p0":
             out.append(f"{self.indicator} indicator")
+        if self.transport == "full":
+            out.append("full transport terms (22)")
         return out
 
 

@@ -119,6 +119,10 @@ def context(case: Case) -> dict:
                 "n": sb.circle_segments() if sb.shape == "circle" else None,
             },
             "band": _band(case),
+            "transport": case.effects.transport,
+            "jacobian": "((1 + dx(ux)) * (1 + dy(uy)) - dy(ux) * dx(uy))",
+            "fluid_weight_force": (None if e.fluid_weight == "off"
+                                   else {"x": number(rho_f * gx), "y": number(rho_f * gy)}),
             **_indicator(case),
             "initial_displacement": {
                 "x": init.x.to_freefem() if init else "0", "y": init.y.to_freefem() if init else "0",

@@ -179,3 +179,16 @@ def test_other_indicators_run_and_render_only_their_terms(tmp_path, indicator):
     # the quadrature and regularized indicators see displacements below the P0 resolution: no reuse
     assert not any(r["fluid_reused"] for r in result.history)
     assert 0.05 < s["max_displacement"] < 0.2
+
+
+def test_full_transport_terms_of_22(tmp_path):
+    small = pipeline.run(hard("soft_building"), tmp_path / "small").summary
+    full = pipeline.run(hard("soft_building", **{"effects.transport": "full"}), tmp_path / "full").summary
+    assert small["converged"] and full["converged"]
+    assert "full transport terms (22)" in full["scene"]["effects"]
+    # metres of displacement but small strains: J and F change the answer by a little, not nothing
+    rel = abs(full["max_displacement"] - small["max_displacement"]) / small["max_displacement"]
+    assert 1e-6 < rel < 0.05
+    script = (tmp_path / "full" / "scripts" / "structure.edp").read_text()
+    assert "cof(F) = J F^-T" in script and "sxx(x + ux, y + uy)" in script
+    assert "sxx" not in (tmp_path / "small" / "scripts" / "structure.edp").read_text()

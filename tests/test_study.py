@@ -76,6 +76,7 @@ def test_study_levels_rows_and_plot(tmp_path):
     assert len(tol) == 3 and tol[-1]["iterations"] >= tol[0]["iterations"]
     header = (out / "study.csv").read_text().splitlines()[0].split(",")
     assert {"knob", "level", "dofs", "max_displacement_error", "max_displacement_order", "seconds"} <= set(header)
+    assert {"structure_drag", "structure_drag_error", "structure_lift"} <= set(header)  # forces are quantities too
     assert (out / "study.png").read_bytes()[:4] == b"\x89PNG"
     assert "references (errors are against these)" in res.stdout
     # the same study again reuses every level

@@ -98,6 +98,7 @@ cases = {
  "penalty_law_unknown": ({"effects.penalty_law": "cubic"}, "effects.penalty_law", "'linear' or 'power'"),
  "indicator_unknown": ({"effects.indicator": "smooth"}, "effects.indicator", "'p0', 'quadrature' or 'regularized'"),
  "regularization_negative": ({"penalization.regularization": -1.0}, "penalization.regularization", "greater than 0"),
+ "transport_unknown": ({"effects.transport": "large"}, "effects.transport", "'small' or 'full'"),
  "structure_without_geometry": ({"geometry.structure": DEL}, "", "needs both [structure] and [geometry.structure]"),
  "element_p3": ({"structure.element": "P3"}, "structure.element", "'P1' or 'P2'"),
  "solver_unknown": ({"run.solver": "cholmod"}, "run.solver", "'mumps' or 'umfpack'"),
