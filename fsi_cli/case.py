@@ -84,13 +84,19 @@ class Box(Strict):
 
 
 class StructureBox(Box):
-    """The structure: a rectangle (origin, size) or a circle (center, radius)."""
+    """The structure: a rectangle (origin, size), a circle (center, radius) or a gmsh mesh (mesh_file)."""
 
     shape: Literal["rectangle", "circle"] = "rectangle"
     center: tuple[Finite, Finite] | None = None
     radius: Positive | None = None
-    clamped: list[Side] = Field(default_factory=lambda: ["bottom"])
+    mesh_file: str | None = None  # a gmsh .msh, relative to the case file; clamped names its boundary lines
+    clamped: list[str] = Field(default_factory=lambda: ["bottom"])
     rollers: list[Side] = Field(default_factory=list)  # sides held normally, free to slide along
+
+    @model_validator(mode="before")
+    @classmethod
+    def _mesh_file(cls, data, info: ValidationInfo):
+        return _from_mesh_file(data, info, "structure")
 
     @model_validator(mode="before")
     @classmethod
@@ -109,7 +115,25 @@ class StructureBox(Box):
     def _sides(self):
         if self.shape == "circle" and (self.clamped or self.rollers):
             raise ValueError("a circle has no sides to clamp: make it rigid (structure.rigid = true)")
+        if self.mesh_file is not None:
+            if self.rollers:
+                raise ValueError("rollers are for the sides of a rectangle, not for a mesh file's boundaries")
+            names = self.boundary_names()
+            unknown = [c for c in self.clamped if c not in names]
+            if unknown:
+                raise ValueError(f"clamped: {', '.join(unknown)} is not a boundary of the mesh (it has: {', '.join(names)})")
+        elif self.shape == "rectangle":
+            bad = [c for c in self.clamped if c not in SIDES]
+            if bad:
+                raise ValueError(f"clamped: {', '.join(bad)} is not a side (bottom, right, top, left)")
         return self
+
+    def boundary_names(self) -> dict[str, int]:
+        if self.mesh_file is None:
+            return dict(SIDE_LABELS)
+        from . import meshfiles
+
+        return meshfiles.load(Path(self.mesh_file)).boundaries
 
     def divisions(self) -> tuple[int, int]:
         return self.segments()
@@ -118,10 +142,34 @@ class StructureBox(Box):
         return max(8, math.ceil(2 * math.pi * self.radius / self.mesh_size))
 
     def estimated_triangles(self) -> int:
+        if self.mesh_file is not None:
+            from . import meshfiles
+
+            return meshfiles.load(Path(self.mesh_file)).mesh.n_triangles
         if self.shape == "circle":
             return int(math.ceil(math.pi * self.radius**2 / (math.sqrt(3) / 4 * self.mesh_size**2)))
         nx, ny = self.divisions()
         return 2 * nx * ny
+
+
+def _from_mesh_file(data, info: ValidationInfo, kind: str):
+    """With mesh_file, the box is the mesh's bounding box and mesh_size its mean edge."""
+    if not isinstance(data, dict) or not data.get("mesh_file"):
+        return data
+    from . import meshfiles
+
+    base = (info.context or {}).get("base_dir")
+    try:
+        path = meshfiles.resolve(str(data["mesh_file"]), base)
+        named = meshfiles.load(path)
+    except meshfiles.MeshFileError as exc:
+        raise ValueError(f"mesh_file: {exc}") from None
+    x0, x1, y0, y1 = named.bounds
+    data = dict(data)
+    data.update(mesh_file=str(path), origin=[x0, y0], size=[x1 - x0, y1 - y0], mesh_size=named.mean_edge())
+    if kind == "structure":
+        data.setdefault("clamped", [])
+    return data
 
 
 class Refinement(Strict):
@@ -133,6 +181,26 @@ class Refinement(Strict):
 
 class FluidBox(Box):
     refinement: Refinement | None = None
+    mesh_file: str | None = None  # a gmsh .msh for D, relative to the case file; boundaries by physical name
+
+    @model_validator(mode="before")
+    @classmethod
+    def _mesh_file(cls, data, info: ValidationInfo):
+        return _from_mesh_file(data, info, "fluid")
+
+    def boundary_names(self) -> dict[str, int]:
+        if self.mesh_file is None:
+            return dict(SIDE_LABELS)
+        from . import meshfiles
+
+        return meshfiles.load(Path(self.mesh_file)).boundaries
+
+    def estimated_triangles(self) -> int:
+        if self.mesh_file is not None:
+            from . import meshfiles
+
+            return meshfiles.load(Path(self.mesh_file)).mesh.n_triangles
+        return super().estimated_triangles()
 
 
 class Hole(Strict):
@@ -186,15 +254,7 @@ class Fluid(Strict):
     newton_max_iterations: Annotated[int, Field(ge=1, le=100)] = 20
     reference_length: Positive | None = None  # for the Reynolds number (default: the first hole's diameter)
     hydrostatic_reference_y: Finite | None = None
-    boundary: dict[Side, BoundaryCondition]
-
-    @field_validator("boundary")
-    @classmethod
-    def _all_sides(cls, value):
-        missing = [s for s in SIDES if s not in value]
-        if missing:
-            raise ValueError(f"every side of the fluid box needs a condition (missing: {', '.join(missing)})")
-        return value
+    boundary: dict[str, BoundaryCondition]
 
 
 class Structure(Strict):
@@ -402,7 +462,26 @@ class Case(Strict):
         return out
 
 
+def _check_boundaries(case: Case) -> None:
+    names = case.geometry.fluid.boundary_names()
+    what = "side of the fluid box" if case.geometry.fluid.mesh_file is None else "boundary of the fluid mesh"
+    for key in case.fluid.boundary:
+        if key not in names:
+            close = difflib.get_close_matches(key, list(names), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else f" (the {what}s: {', '.join(names)})"
+            raise CaseError(f"fluid.boundary.{key}", f"not a {what}{hint}")
+    missing = [n for n in names if n not in case.fluid.boundary]
+    if missing:
+        raise CaseError("fluid.boundary", f"every {what} needs a condition (missing: {', '.join(missing)})")
+    if case.geometry.fluid.mesh_file is not None:
+        if case.geometry.holes:
+            raise CaseError("geometry.holes", "holes are cut from the built-in box; draw them in the fluid mesh file instead")
+        if case.geometry.fluid.refinement is not None:
+            raise CaseError("geometry.fluid.refinement", "refine the fluid mesh file itself (the band is for the built-in box)")
+
+
 def _check_effects(case: Case) -> None:
+    _check_boundaries(case)
     e = case.effects
     for side, bc in case.fluid.boundary.items():
         if bc.type == "velocity" and not e.inflow:
@@ -577,14 +656,14 @@ def _describe(error: dict) -> tuple[str, str]:
     return key, message
 
 
-def validate(data: dict, source: str | None = None) -> Case:
+def validate(data: dict, source: str | None = None, base_dir: Path | None = None) -> Case:
     """Validate a parsed TOML document (a dict) into a Case."""
     constants = data.get("constants", {}) if isinstance(data, dict) else {}
     if not isinstance(constants, dict):
         constants = {}
     constants = {k: v for k, v in constants.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
     try:
-        case = Case.model_validate(data, context={"constants": constants})
+        case = Case.model_validate(data, context={"constants": constants, "base_dir": base_dir})
     except ValidationError as exc:
         errors = exc.errors()
         key, reason = _describe(errors[0])
@@ -614,7 +693,7 @@ def load(path: str | Path) -> Case:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise CaseError("", f"cannot read case file {path}: {exc}") from None
-    return validate(parse_toml(text, str(path)), str(path))
+    return validate(parse_toml(text, str(path)), str(path), base_dir=path.resolve().parent)
 
 
 def parse_assignment(text: str) -> tuple[str, Any]:

@@ -193,6 +193,7 @@ def render(ctx, case_file, out, assignments):
 
         case = _load(case_file, assignments=assignments)
         paths = templates.write(templates.render(case), Path(out))
+        templates.write_input_meshes(case, Path(out))
         for p in paths.values():
             click.echo(str(p))
         if "structure" in paths:

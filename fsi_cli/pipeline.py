@@ -143,6 +143,7 @@ class _Run:
             d.mkdir(parents=True, exist_ok=True)
         with self.timer.measure("render"):
             templates.write(templates.render(self.case), self.scripts_dir)
+            templates.write_input_meshes(self.case, self.work)
         output.write_json(self.folder / "run.json", {"fsi_version": __version__, "case": self.case.model_dump(mode="json")})
 
     def _read_geometry(self) -> None:

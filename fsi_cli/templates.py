@@ -13,7 +13,7 @@ from pathlib import Path
 import jinja2
 
 from . import __version__, scene
-from .case import SIDE_LABELS, Case
+from .case import SIDE_LABELS, Case  # noqa: F401
 from .resources import templates_dir
 
 SCRIPTS = ("mesh", "fluid", "structure")
@@ -48,17 +48,18 @@ def context(case: Case) -> dict:
     rho_f = case.fluid.density
     hydrostatic = e.fluid_weight == "hydrostatic"
     x_ref, y_ref = fb.origin[0], case.hydrostatic_reference_y()
+    labels = fb.boundary_names()
     velocity_bcs, outflow = [], []
-    for side in ("bottom", "right", "top", "left"):
+    for side in sorted(case.fluid.boundary, key=lambda name: labels[name]):
         bc = case.fluid.boundary[side]
         if bc.type == "outflow":
             outflow.append(side)
             continue
         if bc.type == "no_slip":
-            velocity_bcs.append({"side": side, "label": SIDE_LABELS[side], "x": "0", "y": "0", "kind": "no-slip"})
+            velocity_bcs.append({"side": side, "label": labels[side], "x": "0", "y": "0", "kind": "no-slip"})
         else:
             velocity_bcs.append({
-                "side": side, "label": SIDE_LABELS[side], "kind": "given velocity",
+                "side": side, "label": labels[side], "kind": "given velocity",
                 "x": bc.x.to_freefem(), "y": bc.y.to_freefem(),
             })
     holes = []
@@ -77,7 +78,8 @@ def context(case: Case) -> dict:
         "convection": case.effects.convection,
         "newton": {"tolerance": number(case.fluid.newton_tolerance), "max_iterations": case.fluid.newton_max_iterations},
         "dirichlet_labels": [bc["label"] for bc in velocity_bcs],
-        "inflow_labels": [SIDE_LABELS[side] for side, bc in case.fluid.boundary.items() if bc.type == "velocity"],
+        "inflow_labels": [labels[side] for side, bc in case.fluid.boundary.items() if bc.type == "velocity"],
+        "fluid_mesh_file": fb.mesh_file is not None,
         "case_name": case.name,
         "solver": case.run.solver,
         "reuse_fluid": case.run.reuse_fluid,
@@ -139,7 +141,8 @@ def context(case: Case) -> dict:
                 "note": ("f_S - f_F = (rho_S - rho_F) g" if e.gravity and e.fluid_weight != "off"
                          else "f_S = rho_S g" if e.gravity else "no body force (effects.gravity is off)"),
             },
-            "clamped_labels": [SIDE_LABELS[s] for s in sb.clamped],
+            "clamped_labels": [sb.boundary_names()[s] for s in sb.clamped],
+            "structure_mesh_file": sb.mesh_file is not None,
             "roller_conditions": [
                 {"side": s, "label": SIDE_LABELS[s], "component": "sx" if s in ("left", "right") else "sy"}
                 for s in sb.rollers
@@ -192,6 +195,16 @@ def render(case: Case) -> dict[str, str]:
     ctx = context(case)
     names = SCRIPTS if case.has_structure else ("mesh", "fluid")
     return {name: env.get_template(f"{name}.edp.j2").render(script=f"{name}.edp", **ctx) for name in names}
+
+
+def write_input_meshes(case: Case, folder: Path) -> None:
+    """The gmsh meshes of a case, converted to FreeFEM's format beside the scripts that read them."""
+    from . import meshfiles
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, box in (("fluid_input.msh", case.geometry.fluid), ("structure_input.msh", case.geometry.structure)):
+        if box is not None and box.mesh_file is not None:
+            meshfiles.write_freefem_mesh(folder / name, meshfiles.load(Path(box.mesh_file)).mesh)
 
 
 def write(scripts: dict[str, str], folder: Path) -> dict[str, Path]:
