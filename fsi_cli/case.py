@@ -521,6 +521,22 @@ def _circle_meets_box(cx, cy, r, bounds) -> bool:
     return (cx - nx) ** 2 + (cy - ny) ** 2 <= r * r
 
 
+def _side_points(box, side: str) -> list[tuple[float, float]]:
+    x0, x1, y0, y1 = box.bounds
+    return {"bottom": [(x0, y0), (x1, y0)], "right": [(x1, y0), (x1, y1)],
+            "top": [(x0, y1), (x1, y1)], "left": [(x0, y0), (x0, y1)]}[side]
+
+
+def _clamped_inside(case: Case, hole) -> bool:
+    """True when an elastic rectangle has a clamped side with both ends inside the hole."""
+    sb = case.geometry.structure
+    if not case.elastic or sb.shape != "rectangle" or sb.mesh_file is not None:
+        return False
+    r = hole.radius * (1 + 1e-9)
+    return any(all(math.dist(pt, hole.center) <= r for pt in _side_points(sb, side))
+               for side in sb.clamped if side in SIDES)
+
+
 def _check_holes(case: Case) -> None:
     fx0, fx1, fy0, fy1 = case.geometry.fluid.bounds
     names = set()
@@ -539,7 +555,9 @@ def _check_holes(case: Case) -> None:
             if d <= r + other.radius:
                 raise CaseError(key, f"the hole overlaps hole {other.name!r}")
         if case.has_structure and _circle_meets_box(cx, cy, r, case.geometry.structure.bounds):
-            raise CaseError(key, "the hole overlaps the structure")
+            # a flap fixed to a rigid cylinder: the structure may reach into the hole with its clamped side
+            if not _clamped_inside(case, hole):
+                raise CaseError(key, "the hole overlaps the structure (only a clamped side may lie inside a hole)")
         for name, probe in case.probes.items():
             if probe.field != "displacement" and math.dist(probe.point, hole.center) < r * (1 - 1e-9):
                 raise CaseError(f"probes.{name}.point", f"is inside hole {hole.name!r}")

@@ -146,3 +146,15 @@ def test_schaefer_turek_drag_with_the_cylinder_as_a_penalized_region(tmp_path):
     band_area = math.pi * 0.08**2
     assert m["fluid_triangles_in_band"] / band_area > 20 * m["fluid_triangles_outside_band"] / (2.2 * 0.41 - band_area)
     assert abs(s["chi_area_ratio"] - 1) < 0.02
+
+
+def test_flap_clamped_on_a_cylinder_fsi1(tmp_path):
+    # Turek & Hron FSI1: total drag 14.295; tip displacement (2.27e-5, 8.21e-4). On a fluid mesh twice
+    # as coarse (0.02, the flap one triangle thick) the P0 indicator makes Aitken wander: 30 iterations, no
+    # convergence (NOTES.md saw the same on a thin flap); the case file's 0.01 converges.
+    s = _run(tmp_path, "validation/flap_fsi1").summary
+    assert s["converged"] and s["iterations"] <= 10
+    drag = s["forces"]["cylinder"]["drag"] + s["forces"]["structure"]["drag"]
+    assert drag == pytest.approx(14.295, rel=0.05)
+    ux, uy = s["probes"]["tip"]["value"]
+    assert 0.3 * 8.21e-4 < uy < 2 * 8.21e-4 and abs(ux) < 1e-4
