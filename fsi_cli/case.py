@@ -86,9 +86,10 @@ class Box(Strict):
 class StructureBox(Box):
     """The structure: a rectangle (origin, size), a circle (center, radius) or a gmsh mesh (mesh_file)."""
 
-    shape: Literal["rectangle", "circle"] = "rectangle"
+    shape: Literal["rectangle", "circle", "polygon"] = "rectangle"
     center: tuple[Finite, Finite] | None = None
     radius: Positive | None = None
+    points: list[tuple[Finite, Finite]] | None = None  # a polygon's vertices; its sides are edge0, edge1, ...
     mesh_file: str | None = None  # a gmsh .msh, relative to the case file; clamped names its boundary lines
     clamped: list[str] = Field(default_factory=lambda: ["bottom"])
     rollers: list[Side] = Field(default_factory=list)  # sides held normally, free to slide along
@@ -97,6 +98,21 @@ class StructureBox(Box):
     @classmethod
     def _mesh_file(cls, data, info: ValidationInfo):
         return _from_mesh_file(data, info, "structure")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _polygon_box(cls, data):
+        if isinstance(data, dict) and data.get("shape") == "polygon":
+            data = dict(data)
+            try:
+                pts = _polygon(data.get("points") or [])
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"points: {exc}") from None
+            xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+            data["points"] = [list(p) for p in pts]
+            data["origin"], data["size"] = [min(xs), min(ys)], [max(xs) - min(xs), max(ys) - min(ys)]
+            data.setdefault("clamped", [])
+        return data
 
     @model_validator(mode="before")
     @classmethod
@@ -126,9 +142,18 @@ class StructureBox(Box):
             bad = [c for c in self.clamped if c not in SIDES]
             if bad:
                 raise ValueError(f"clamped: {', '.join(bad)} is not a side (bottom, right, top, left)")
+        elif self.shape == "polygon":
+            if self.rollers:
+                raise ValueError("rollers are for the sides of a rectangle")
+            names = self.boundary_names()
+            bad = [c for c in self.clamped if c not in names]
+            if bad:
+                raise ValueError(f"clamped: {', '.join(bad)} is not an edge of the polygon ({', '.join(names)})")
         return self
 
     def boundary_names(self) -> dict[str, int]:
+        if self.shape == "polygon" and self.points:
+            return {f"edge{i}": i + 1 for i in range(len(self.points))}
         if self.mesh_file is None:
             return dict(SIDE_LABELS)
         from . import meshfiles
@@ -148,6 +173,10 @@ class StructureBox(Box):
             return meshfiles.load(Path(self.mesh_file)).mesh.n_triangles
         if self.shape == "circle":
             return int(math.ceil(math.pi * self.radius**2 / (math.sqrt(3) / 4 * self.mesh_size**2)))
+        if self.shape == "polygon":
+            pts = self.points
+            area = 0.5 * abs(sum(x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in zip(pts, pts[1:] + pts[:1])))
+            return int(math.ceil(area / (math.sqrt(3) / 4 * self.mesh_size**2)))
         nx, ny = self.divisions()
         return 2 * nx * ny
 
@@ -203,15 +232,82 @@ class FluidBox(Box):
         return super().estimated_triangles()
 
 
+def _polygon(points) -> list[tuple[float, float]]:
+    """A simple polygon's vertices, counter-clockwise; ValueError when it is not one."""
+    pts = [tuple(map(float, p)) for p in points]
+    if len(pts) < 3:
+        raise ValueError("a polygon needs at least 3 points")
+    area = 0.5 * sum(x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in zip(pts, pts[1:] + pts[:1]))
+    if area == 0:
+        raise ValueError("the polygon has no area")
+    if area < 0:
+        pts.reverse()
+    n = len(pts)
+    for i in range(n):
+        a, b = pts[i], pts[(i + 1) % n]
+        for j in range(i + 2, n):
+            if i == 0 and j == n - 1:
+                continue
+            c, d = pts[j], pts[(j + 1) % n]
+            if _segments_cross(a, b, c, d):
+                raise ValueError(f"the polygon crosses itself (edges {i} and {j})")
+    return pts
+
+
+def _segments_cross(a, b, c, d) -> bool:
+    def orient(p, q, r):
+        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+    return (orient(a, b, c) * orient(a, b, d) < 0) and (orient(c, d, a) * orient(c, d, b) < 0)
+
+
+def point_in_polygon(pt, pts) -> bool:
+    x, y = pt
+    inside = False
+    for (x0, y0), (x1, y1) in zip(pts, pts[1:] + pts[:1]):
+        if (y0 > y) != (y1 > y) and x < x0 + (y - y0) * (x1 - x0) / (y1 - y0):
+            inside = not inside
+    return inside
+
+
 class Hole(Strict):
-    """A rigid body cut out of the fluid mesh (body-fitted), with a condition on its boundary."""
+    """A rigid body cut out of the fluid mesh (body-fitted), with a condition on its boundary:
+    a circle (center, radius) or a polygon (points)."""
 
     name: str
-    shape: Literal["circle"] = "circle"
-    center: tuple[Finite, Finite]
-    radius: Positive
+    shape: Literal["circle", "polygon"] = "circle"
+    center: tuple[Finite, Finite] | None = None
+    radius: Positive | None = None
+    points: list[tuple[Finite, Finite]] | None = None
     mesh_size: Positive
     condition: Literal["no_slip"] = "no_slip"
+
+    @model_validator(mode="after")
+    def _shape(self):
+        if self.shape == "circle":
+            if self.center is None or self.radius is None or self.points is not None:
+                raise ValueError("a circle hole takes center and radius (no points)")
+        else:
+            if self.points is None or self.center is not None or self.radius is not None:
+                raise ValueError("a polygon hole takes points (no center or radius)")
+            self.points = _polygon(self.points)
+        return self
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        if self.shape == "circle":
+            (cx, cy), r = self.center, self.radius
+            return cx - r, cx + r, cy - r, cy + r
+        xs, ys = [p[0] for p in self.points], [p[1] for p in self.points]
+        return min(xs), max(xs), min(ys), max(ys)
+
+    def contains(self, pt, strict: bool = True) -> bool:
+        if self.shape == "circle":
+            return math.dist(pt, self.center) < self.radius * (1 - 1e-9)
+        return point_in_polygon(pt, self.points)
+
+    def edges(self) -> list[tuple[tuple[float, float], tuple[float, float], int]]:
+        pts = self.points
+        return [(a, b, max(1, math.ceil(math.dist(a, b) / self.mesh_size))) for a, b in zip(pts, pts[1:] + pts[:1])]
 
     @field_validator("name")
     @classmethod
@@ -532,9 +628,16 @@ def _clamped_inside(case: Case, hole) -> bool:
     sb = case.geometry.structure
     if not case.elastic or sb.shape != "rectangle" or sb.mesh_file is not None:
         return False
-    r = hole.radius * (1 + 1e-9)
-    return any(all(math.dist(pt, hole.center) <= r for pt in _side_points(sb, side))
-               for side in sb.clamped if side in SIDES)
+    if hole.shape == "circle":
+        r = hole.radius * (1 + 1e-9)
+        inside = lambda pt: math.dist(pt, hole.center) <= r  # noqa: E731
+    else:
+        inside = lambda pt: point_in_polygon(pt, hole.points)  # noqa: E731
+    return any(all(inside(pt) for pt in _side_points(sb, side)) for side in sb.clamped if side in SIDES)
+
+
+def _boxes_meet(a, b) -> bool:
+    return not (a[1] < b[0] or b[1] < a[0] or a[3] < b[2] or b[3] < a[2])
 
 
 def _check_holes(case: Case) -> None:
@@ -545,21 +648,27 @@ def _check_holes(case: Case) -> None:
         if hole.name in names:
             raise CaseError(f"{key}.name", f"{hole.name!r} is used twice")
         names.add(hole.name)
-        (cx, cy), r = hole.center, hole.radius
-        if cx - r <= fx0 or cx + r >= fx1 or cy - r <= fy0 or cy + r >= fy1:
+        hx0, hx1, hy0, hy1 = hole.bounds
+        if hx0 <= fx0 or hx1 >= fx1 or hy0 <= fy0 or hy1 >= fy1:
             raise CaseError(key, "the hole must lie strictly inside the fluid box")
-        if hole.mesh_size > r:
-            raise CaseError(f"{key}.mesh_size", f"{hole.mesh_size:g} is larger than the radius {r:g}")
-        for j, other in enumerate(case.geometry.holes[:i]):
-            d = math.dist(hole.center, other.center)
-            if d <= r + other.radius:
+        if hole.shape == "circle" and hole.mesh_size > hole.radius:
+            raise CaseError(f"{key}.mesh_size", f"{hole.mesh_size:g} is larger than the radius {hole.radius:g}")
+        for other in case.geometry.holes[:i]:
+            if hole.shape == other.shape == "circle":
+                meet = math.dist(hole.center, other.center) <= hole.radius + other.radius
+            else:  # polygons: their bounding boxes may not meet
+                meet = _boxes_meet(hole.bounds, other.bounds)
+            if meet:
                 raise CaseError(key, f"the hole overlaps hole {other.name!r}")
-        if case.has_structure and _circle_meets_box(cx, cy, r, case.geometry.structure.bounds):
+        if case.has_structure:
+            sb = case.geometry.structure.bounds
+            meets = (_circle_meets_box(*hole.center, hole.radius, sb) if hole.shape == "circle"
+                     else _boxes_meet(hole.bounds, sb))
             # a flap fixed to a rigid cylinder: the structure may reach into the hole with its clamped side
-            if not _clamped_inside(case, hole):
+            if meets and not _clamped_inside(case, hole):
                 raise CaseError(key, "the hole overlaps the structure (only a clamped side may lie inside a hole)")
         for name, probe in case.probes.items():
-            if probe.field != "displacement" and math.dist(probe.point, hole.center) < r * (1 - 1e-9):
+            if probe.field != "displacement" and hole.contains(probe.point):
                 raise CaseError(f"probes.{name}.point", f"is inside hole {hole.name!r}")
 
 

@@ -228,7 +228,7 @@ def check(ctx, case_file, assignments):
         click.echo(f"fluid mesh: {nx} x {ny} boundary segments, about {est['fluid_triangles']:,} triangles, "
                    f"{est['fluid_unknowns']:,} unknowns", err=True)
         if sb is not None:
-            shape = "a circle" if sb.shape == "circle" else f"{sb.divisions()[0]} x {sb.divisions()[1]} squares"
+            shape = f"a {sb.shape}" if sb.shape != "rectangle" else f"{sb.divisions()[0]} x {sb.divisions()[1]} squares"
             click.echo(f"structure mesh: {shape}, about {est['structure_triangles']} triangles", err=True)
         click.echo("effects: " + (", ".join(est["scene"]["effects"]) or "none") + "; steps: "
                    + ", ".join(f"{k} {v}" for k, v in est["scene"]["steps"].items()), err=True)

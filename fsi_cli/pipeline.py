@@ -605,7 +605,10 @@ class _Run:
         if case.fluid.reference_length:
             length, what = case.fluid.reference_length, "fluid.reference_length"
         elif case.geometry.holes:
-            length, what = 2 * case.geometry.holes[0].radius, f"diameter of hole {case.geometry.holes[0].name!r}"
+            hole = case.geometry.holes[0]
+            x0, x1, y0, y1 = hole.bounds
+            length = 2 * hole.radius if hole.shape == "circle" else y1 - y0
+            what = f"{'diameter' if hole.shape == 'circle' else 'height'} of hole {hole.name!r}"
         elif case.has_structure:
             length, what = min(case.geometry.structure.size), "the structure's smaller side (or diameter)"
         else:

@@ -65,8 +65,13 @@ def context(case: Case) -> dict:
     holes = []
     for i, hole in enumerate(case.geometry.holes):
         label = 5 + i
-        holes.append({"name": hole.name, "label": label, "cx": number(hole.center[0]), "cy": number(hole.center[1]),
-                      "r": number(hole.radius), "n": hole.segments()})
+        if hole.shape == "circle":
+            holes.append({"name": hole.name, "label": label, "shape": "circle", "cx": number(hole.center[0]),
+                          "cy": number(hole.center[1]), "r": number(hole.radius), "n": hole.segments()})
+        else:
+            holes.append({"name": hole.name, "label": label, "shape": "polygon", "edges": [
+                {"x0": number(a[0]), "y0": number(a[1]), "dx": number(b[0] - a[0]), "dy": number(b[1] - a[1]), "n": n}
+                for a, b, n in hole.edges()]})
         velocity_bcs.append({"side": f"hole {hole.name}", "label": label, "x": "0", "y": "0", "kind": "no-slip"})
     ctx = {
         "version": __version__,
@@ -119,6 +124,10 @@ def context(case: Case) -> dict:
                 "cx": number(sb.center[0]) if sb.center else None, "cy": number(sb.center[1]) if sb.center else None,
                 "r": number(sb.radius) if sb.radius else None,
                 "n": sb.circle_segments() if sb.shape == "circle" else None,
+                "edges": [] if sb.shape != "polygon" else [
+                    {"x0": number(a[0]), "y0": number(a[1]), "dx": number(b[0] - a[0]), "dy": number(b[1] - a[1]),
+                     "n": max(1, math.ceil(math.dist(a, b) / sb.mesh_size)), "label": i + 1}
+                    for i, (a, b) in enumerate(zip(sb.points, sb.points[1:] + sb.points[:1]))],
             },
             "band": _band(case),
             "transport": case.effects.transport,

@@ -158,3 +158,20 @@ def test_flap_clamped_on_a_cylinder_fsi1(tmp_path):
     assert drag == pytest.approx(14.295, rel=0.05)
     ux, uy = s["probes"]["tip"]["value"]
     assert 0.3 * 8.21e-4 < uy < 2 * 8.21e-4 and abs(ux) < 1e-4
+
+
+def test_polygons_as_a_hole_and_as_a_structure(tmp_path):
+    # a square cylinder in the Schaefer-Turek channel (a polygon hole), Re = 20
+    square = [[0.15, 0.15], [0.25, 0.15], [0.25, 0.25], [0.15, 0.25]]
+    s = _run(tmp_path / "hole", "validation/schaefer_turek_2d1", **{
+        "geometry.holes": [{"name": "square", "shape": "polygon", "points": square, "mesh_size": 0.004}],
+        "probes": {}}).summary
+    c_d = 2 * s["forces"]["square"]["drag"] / (0.2**2 * 0.1)
+    assert s["converged"] and 6.0 < c_d < 8.0  # a square, blockage 0.24: more drag than the circle's 5.58
+    assert s["reynolds"]["length_is"] == "height of hole 'square'"
+    # a tapered building (a polygon structure clamped on its base edge) sags less than the straight one
+    tapered = {"shape": "polygon", "points": [[180, 0], [210, 0], [200, 180], [190, 180]], "mesh_size": 7.5,
+               "clamped": ["edge0"]}
+    t = _run(tmp_path / "tapered", "tall_building", **{"geometry.structure": tapered, "geometry.fluid.mesh_size": 15.0}).summary
+    straight = _run(tmp_path / "straight", "tall_building", **{"geometry.fluid.mesh_size": 15.0}).summary
+    assert t["converged"] and 0.5 * straight["max_displacement"] < t["max_displacement"] < straight["max_displacement"]
