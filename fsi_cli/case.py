@@ -279,10 +279,13 @@ class Hole(Strict):
     radius: Positive | None = None
     points: list[tuple[Finite, Finite]] | None = None
     mesh_size: Positive
-    condition: Literal["no_slip"] = "no_slip"
+    condition: Literal["no_slip", "velocity"] = "no_slip"
+    velocity: "Displacement | None" = None  # with condition = "velocity": formulas x, y (a rotating cylinder...)
 
     @model_validator(mode="after")
     def _shape(self):
+        if (self.condition == "velocity") != (self.velocity is not None):
+            raise ValueError("a hole with condition 'velocity' needs velocity = { x = ..., y = ... } (and only then)")
         if self.shape == "circle":
             if self.center is None or self.radius is None or self.points is not None:
                 raise ValueError("a circle hole takes center and radius (no points)")
@@ -582,7 +585,11 @@ def _check_effects(case: Case) -> None:
     for side, bc in case.fluid.boundary.items():
         if bc.type == "velocity" and not e.inflow:
             raise CaseError(f"fluid.boundary.{side}", "a velocity condition is the inflow effect: set effects.inflow = true")
-    if e.inflow and not any(bc.type == "velocity" for bc in case.fluid.boundary.values()):
+    for i, hole in enumerate(case.geometry.holes):
+        if hole.condition == "velocity" and not e.inflow:
+            raise CaseError(f"geometry.holes.{i}.condition", "a velocity condition is the inflow effect: set effects.inflow = true")
+    if e.inflow and not any(bc.type == "velocity" for bc in case.fluid.boundary.values()) \
+            and not any(h.condition == "velocity" for h in case.geometry.holes):
         raise CaseError("effects.inflow", "no side of the fluid box has a velocity condition")
     if e.fluid_weight != "off" and not e.gravity:
         raise CaseError("effects.fluid_weight", "the fluid's weight needs effects.gravity = true")
@@ -851,3 +858,6 @@ def with_overrides(case: Case, **changes: Any) -> Case:
                 raise CaseError(dotted, f"{'.'.join(parts[: i + 1])} is not a table")
         node[parts[-1]] = value
     return validate(data, source="--set" if changes else None)
+
+
+Hole.model_rebuild()

@@ -72,7 +72,11 @@ def context(case: Case) -> dict:
             holes.append({"name": hole.name, "label": label, "shape": "polygon", "edges": [
                 {"x0": number(a[0]), "y0": number(a[1]), "dx": number(b[0] - a[0]), "dy": number(b[1] - a[1]), "n": n}
                 for a, b, n in hole.edges()]})
-        velocity_bcs.append({"side": f"hole {hole.name}", "label": label, "x": "0", "y": "0", "kind": "no-slip"})
+        if hole.condition == "velocity":
+            velocity_bcs.append({"side": f"hole {hole.name}", "label": label, "kind": "given velocity",
+                                 "x": hole.velocity.x.to_freefem(), "y": hole.velocity.y.to_freefem()})
+        else:
+            velocity_bcs.append({"side": f"hole {hole.name}", "label": label, "x": "0", "y": "0", "kind": "no-slip"})
     ctx = {
         "version": __version__,
         "holes": holes,

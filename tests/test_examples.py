@@ -175,3 +175,13 @@ def test_polygons_as_a_hole_and_as_a_structure(tmp_path):
     t = _run(tmp_path / "tapered", "tall_building", **{"geometry.structure": tapered, "geometry.fluid.mesh_size": 15.0}).summary
     straight = _run(tmp_path / "straight", "tall_building", **{"geometry.fluid.mesh_size": 15.0}).summary
     assert t["converged"] and 0.5 * straight["max_displacement"] < t["max_displacement"] < straight["max_displacement"]
+
+
+def test_a_hole_with_a_given_velocity_rotating_cylinder(tmp_path):
+    spin = {"name": "cylinder", "center": [0.2, 0.2], "radius": 0.05, "mesh_size": 0.003, "condition": "velocity",
+            "velocity": {"x": "-(y - 0.2)*4", "y": "(x - 0.2)*4"}}  # counter-clockwise, surface speed 0.2
+    s = _run(tmp_path, "validation/schaefer_turek_2d1", **{"geometry.holes": [spin]}).summary
+    c_l = 2 * s["forces"]["cylinder"]["lift"] / (0.2**2 * 0.1)
+    assert s["converged"] and c_l < -1.0  # the Magnus effect: a lift hundreds of times the still cylinder's 0.0106
+    scripts = (tmp_path / "run" / "scripts" / "fluid.edp").read_text()
+    assert "hole cylinder: given velocity" in scripts
