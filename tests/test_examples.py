@@ -114,6 +114,9 @@ def test_tall_building_scripts_hold_only_the_effects_it_calls_for(tmp_path):
     # gravity and inflow on; the fluid weight absorbed into the pressure: no body force in the fluid step
     assert "fFx" not in fluid and "pow((y / 180.0), 0.19)" in fluid
     assert "f_S - f_F" in structure and "+ int2d(Ts)(fx * wx + fy * wy)" in structure
+    # no convection, no power law, no other indicator, no full transport: none of their terms
+    for absent in ("newtonStep", "ugrad", "picardStep", "pow(ox", "qf9pT", "jD", "cof(F)"):
+        assert absent not in fluid and absent not in structure, absent
     off = case_mod.with_overrides(c, **{"effects.gravity": False, "effects.fluid_weight": "off"})
     s_off = templates.render(off)["structure"]
     assert "fx * wx" not in s_off and "9.81" not in s_off
