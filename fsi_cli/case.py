@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from pydantic import (
+    AfterValidator,
     BaseModel,
     ConfigDict,
     Field,
@@ -53,6 +54,15 @@ FormulaField = Annotated[
     PlainSerializer(lambda f: f.source, return_type=str),
 ]
 Side = Literal["bottom", "right", "top", "left"]
+
+
+def _safe_name(value: str) -> str:
+    if not IDENTIFIER.match(value):
+        raise ValueError("must start with a letter and hold only letters, digits and _ (at most 64)")
+    return value
+
+
+SafeName = Annotated[str, AfterValidator(_safe_name)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 
@@ -129,26 +139,18 @@ class StructureBox(Box):
 
     @model_validator(mode="after")
     def _sides(self):
-        if self.shape == "circle" and (self.clamped or self.rollers):
-            raise ValueError("a circle has no sides to clamp: make it rigid (structure.rigid = true)")
-        if self.mesh_file is not None:
-            if self.rollers:
-                raise ValueError("rollers are for the sides of a rectangle, not for a mesh file's boundaries")
-            names = self.boundary_names()
-            unknown = [c for c in self.clamped if c not in names]
-            if unknown:
-                raise ValueError(f"clamped: {', '.join(unknown)} is not a boundary of the mesh (it has: {', '.join(names)})")
-        elif self.shape == "rectangle":
-            bad = [c for c in self.clamped if c not in SIDES]
-            if bad:
-                raise ValueError(f"clamped: {', '.join(bad)} is not a side (bottom, right, top, left)")
-        elif self.shape == "polygon":
-            if self.rollers:
-                raise ValueError("rollers are for the sides of a rectangle")
-            names = self.boundary_names()
-            bad = [c for c in self.clamped if c not in names]
-            if bad:
-                raise ValueError(f"clamped: {', '.join(bad)} is not an edge of the polygon ({', '.join(names)})")
+        if self.shape == "circle":
+            if self.clamped or self.rollers:
+                raise ValueError("a circle has no sides to clamp: make it rigid (structure.rigid = true)")
+            return self
+        what = ("a boundary of the mesh" if self.mesh_file is not None
+                else "an edge of the polygon" if self.shape == "polygon" else "a side")
+        if self.rollers and (self.mesh_file is not None or self.shape == "polygon"):
+            raise ValueError("rollers are for the sides of a rectangle")
+        names = self.boundary_names()
+        bad = [c for c in self.clamped if c not in names]
+        if bad:
+            raise ValueError(f"clamped: {', '.join(bad)} is not {what} ({', '.join(names)})")
         return self
 
     def boundary_names(self) -> dict[str, int]:
@@ -273,7 +275,7 @@ class Hole(Strict):
     """A rigid body cut out of the fluid mesh (body-fitted), with a condition on its boundary:
     a circle (center, radius) or a polygon (points)."""
 
-    name: str
+    name: SafeName
     shape: Literal["circle", "polygon"] = "circle"
     center: tuple[Finite, Finite] | None = None
     radius: Positive | None = None
@@ -311,13 +313,6 @@ class Hole(Strict):
     def edges(self) -> list[tuple[tuple[float, float], tuple[float, float], int]]:
         pts = self.points
         return [(a, b, max(1, math.ceil(math.dist(a, b) / self.mesh_size))) for a, b in zip(pts, pts[1:] + pts[:1])]
-
-    @field_validator("name")
-    @classmethod
-    def _safe_name(cls, value):
-        if not IDENTIFIER.match(value):
-            raise ValueError("must start with a letter and hold only letters, digits and _ (at most 64)")
-        return value
 
     def segments(self) -> int:
         return max(8, math.ceil(2 * math.pi * self.radius / self.mesh_size))
@@ -431,16 +426,9 @@ class Run(Strict):
 
 
 class CaseInfo(Strict):
-    name: str
+    name: SafeName
     title: str = ""
     reference: Literal["paper-section-8"] | None = None
-
-    @field_validator("name")
-    @classmethod
-    def _safe_name(cls, value):
-        if not IDENTIFIER.match(value):
-            raise ValueError("must start with a letter and hold only letters, digits and _ (at most 64)")
-        return value
 
 
 class Effects(Strict):

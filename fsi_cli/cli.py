@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import signal
-import sys
 import tempfile
 import threading
 import traceback
@@ -108,6 +107,24 @@ def _progress_printer(quiet: bool):
             click.echo(f"[{bar}] {done}/{total} {event['label']}: {state}"
                        + (f", {event['seconds']:.1f} s" if event.get("seconds") is not None else ""), err=True)
     return show
+
+
+def _batch_options(out_help: str, jobs_help: str, force_help: str, quiet_help: str):
+    """The options that study and sweep share."""
+    options = [
+        click.option("--out", "out", required=True, type=click.Path(file_okay=False), help=out_help),
+        click.option("--jobs", default=1, show_default=True, type=click.IntRange(1, 64), help=jobs_help),
+        click.option("--force", is_flag=True, help=force_help),
+        click.option("--quiet", is_flag=True, help=quiet_help),
+        click.option("--set", "assignments", multiple=True, metavar="KEY=VALUE", help=_SET_HELP),
+        click.pass_context,
+    ]
+
+    def wrap(func):
+        for option in reversed(options):
+            func = option(func)
+        return func
+    return wrap
 
 
 def _fmt(value, spec: str) -> str:
@@ -282,12 +299,9 @@ def sweep_eps(ctx, case_file, eps, out, jobs, force, quiet, as_json, assignments
               help="Mesh levels: each halves the fluid and structure mesh sizes (0: no mesh study).")
 @click.option("--vary", "varies", multiple=True, metavar="KEY=V1,V2,...",
               help="Another accuracy knob, one run per value: --vary penalization.epsilon=1e-3,1e-4,1e-5 (repeatable).")
-@click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Study folder.")
-@click.option("--jobs", default=1, show_default=True, type=click.IntRange(1, 64), help="Runs at once.")
-@click.option("--force", is_flag=True, help="Run every level again (by default levels already run are reused); lift the mesh-size limit.")
-@click.option("--quiet", is_flag=True, help="Print only the table.")
-@click.option("--set", "assignments", multiple=True, metavar="KEY=VALUE", help=_SET_HELP)
-@click.pass_context
+@_batch_options("Study folder.", "Runs at once.",
+                 "Run every level again (by default levels already run are reused); lift the mesh-size limit.",
+                 "Print only the table.")
 def study(ctx, case_file, refine, varies, out, jobs, force, quiet, assignments):
     """What accuracy costs: run CASE_FILE on refined meshes (--refine N) and for other
     accuracy knobs (--vary), with errors, observed orders and wall times."""
@@ -320,12 +334,7 @@ def study(ctx, case_file, refine, varies, out, jobs, force, quiet, assignments):
 @click.argument("case_file", required=False, type=click.Path(dir_okay=False))
 @click.option("--vary", "varies", multiple=True, required=True, metavar="KEY=V1,V2,...",
               help="Values of one case key (repeatable: the sweep is the Cartesian product).")
-@click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Sweep folder.")
-@click.option("--jobs", default=1, show_default=True, type=click.IntRange(1, 64), help="Points at once.")
-@click.option("--force", is_flag=True, help="Lift the mesh-size limit.")
-@click.option("--quiet", is_flag=True, help="Print only the final line.")
-@click.option("--set", "assignments", multiple=True, metavar="KEY=VALUE", help=_SET_HELP)
-@click.pass_context
+@_batch_options("Sweep folder.", "Points at once.", "Lift the mesh-size limit.", "Print only the final line.")
 def sweep(ctx, case_file, varies, out, jobs, force, quiet, assignments):
     """Run CASE_FILE on the Cartesian product of --vary values, one folder per point.
     Re-running the same command skips finished points and retries failed ones."""

@@ -13,7 +13,7 @@ from pathlib import Path
 import jinja2
 
 from . import __version__, scene
-from .case import SIDE_LABELS, Case  # noqa: F401
+from .case import SIDE_LABELS, Case
 from .resources import templates_dir
 
 SCRIPTS = ("mesh", "fluid", "structure")
