@@ -11,6 +11,7 @@ import os
 import shutil
 import signal
 import subprocess
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -70,6 +71,11 @@ def find_plugin_dir() -> str | None:
         for part in explicit.split(":"):
             if part and _has_plugins(part):
                 return part
+    # the usual places first: asking dpkg costs a subprocess on every run
+    for pattern in _PLUGIN_GLOBS:
+        for folder in sorted(glob.glob(pattern)):
+            if _has_plugins(folder):
+                return folder
     if shutil.which("dpkg"):
         try:
             listing = subprocess.run(
@@ -80,10 +86,6 @@ def find_plugin_dir() -> str | None:
         for line in listing.splitlines():
             if line.endswith("/iovtk.so") and "/mpi/" not in line:
                 return os.path.dirname(line)
-    for pattern in _PLUGIN_GLOBS:
-        for folder in sorted(glob.glob(pattern)):
-            if _has_plugins(folder):
-                return folder
     return None
 
 
@@ -125,15 +127,27 @@ def run_script(
             )
         except OSError as exc:
             raise FreeFemError(f"{label}: cannot start {ff.executable}: {exc}", log_file) from None
+        # a timer kills a hung child; the wait itself blocks in waitpid (Popen.wait(timeout) polls
+        # with sleeps of up to 50 ms, which every one of the many short steps would pay)
+        timed_out = threading.Event()
+
+        def expire():
+            timed_out.set()
+            _kill(proc, wait=False)
+
+        timer = threading.Timer(timeout, expire)
+        timer.daemon = True
+        timer.start()
         try:
-            code = proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            _kill(proc)
-            raise FreeFemError(f"{label}: FreeFem++ still running after the step timeout of {timeout:g} s, killed",
-                               log_file, tail(log_file)) from None
+            code = proc.wait()
         except BaseException:
             _kill(proc)  # Ctrl-C or any error here must not leave a FreeFem++ child behind
             raise
+        finally:
+            timer.cancel()
+        if timed_out.is_set():
+            raise FreeFemError(f"{label}: FreeFem++ still running after the step timeout of {timeout:g} s, killed",
+                               log_file, tail(log_file))
     seconds = time.perf_counter() - start
     if code != 0:
         how = f"killed by signal {-code}" if code < 0 else f"exit code {code}"
@@ -141,12 +155,13 @@ def run_script(
     return seconds
 
 
-def _kill(proc: subprocess.Popen) -> None:
+def _kill(proc: subprocess.Popen, wait: bool = True) -> None:
     try:
         os.killpg(proc.pid, signal.SIGKILL)
     except (ProcessLookupError, PermissionError):
         pass
-    proc.wait()
+    if wait:
+        proc.wait()
 
 
 def probe(ff: FreeFem, workdir: Path) -> dict:

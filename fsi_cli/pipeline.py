@@ -599,6 +599,7 @@ class _Run:
         return out
 
     def _reynolds(self, scalars: dict) -> dict | None:
+        """Reported with convection, when it matters."""
         case = self.case
         if "inflow_mean_speed" not in scalars:
             return None
