@@ -133,8 +133,14 @@ def test_nan_in_a_field_stops_the_run_and_keeps_the_last_good_iterate(tmp_path, 
     assert "NaN" in s["diagnosis"]
     assert not (tmp_path / "run" / "work" / "u_2.txt").exists()
     # nothing written after the last good iterate holds NaN
-    for vtu in (tmp_path / "run" / "vtk").glob("*.vtu"):
-        assert "nan" not in vtu.read_text(errors="ignore").lower()
+    import meshio
+
+    vtus = list((tmp_path / "run" / "vtk").glob("*.vtu"))
+    assert vtus
+    for vtu in vtus:
+        m = meshio.read(vtu)
+        for data in list(m.point_data.values()) + [a for arrays in m.cell_data.values() for a in arrays]:
+            assert np.all(np.isfinite(data)), vtu.name
 
 
 def test_a_growing_change_is_diagnosed(tmp_path, monkeypatch):
