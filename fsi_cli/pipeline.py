@@ -248,22 +248,9 @@ class _Run:
                 return self._single_pass(u)
         mass = self.state["mass"]
         for iteration in range(first, cfg.max_iterations + 1):
-            k = iteration - 1
             t_start, before = time.perf_counter(), self.timer.snapshot()
-            t_fluid = self.step("fluid", iteration)
-            fluid = self._read(fields.read_named_arrays, self.work / f"fluid_{k}.txt", iteration, "the fluid step")
-            fscal = self._read(fields.read_scalars, self.work / f"fluid_{k}.scalars", iteration, "the fluid step")
-            self._check_fluid(fluid, k)
-            self._check_newton(fscal, iteration)
-            # the fluid state belongs with the current iterate u^k: both are valid from here on
-            self.state.update(fluid=fluid, scalars=fscal)
-            self._inside("fluid", fscal)
-            self._watch_indicator(fscal, iteration)
-            t_struct = self.step("structure", iteration)
-            proposed = self._read(fields.read_array, self.work / f"utilde_{k + 1}.txt", iteration, "the structure step",
-                                  expected=mass.shape[0])
-            sscal = self._read(fields.read_scalars, self.work / f"structure_{k + 1}.scalars", iteration, "the structure step")
-            self._inside("structure", sscal)
+            t_fluid, fluid, fscal = self._fluid_step(iteration)
+            t_struct, proposed, sscal = self._structure_step(iteration)
             with self.timer.measure("coupling"):
                 change = norms.dof_norm(proposed - u, mass)
                 changes.append(change)
@@ -276,19 +263,12 @@ class _Run:
                 "displacement_change": change,
                 "convergence_measure": measure,
                 "max_displacement": _max_norm(u_next),
-                "v_structure_l2": fscal["v_structure_l2"],
-                "chi_area": fscal["chi_area"],
+                **_fluid_columns(fscal),
                 "relaxation": info.get("relaxation"),
                 "iqn_columns": info.get("iqn_columns"),
-                "fluid_residual": fscal.get("residual"),
                 "structure_residual": sscal.get("residual"),
                 "fluid_seconds": round(t_fluid, 4),
                 "structure_seconds": round(t_struct, 4),
-                "fluid_assembly_seconds": fscal.get("seconds_assembly"),
-                "fluid_solve_seconds": fscal.get("seconds_solve"),
-                "fluid_reused": bool(fscal.get("reused", 0)),
-                "newton_iterations": _int_or_none(fscal.get("newton_iterations")),
-                "picard_iterations": _int_or_none(fscal.get("picard_iterations")),
                 "read_seconds": None,
                 "write_seconds": None,
                 "iteration_seconds": None,
@@ -303,15 +283,11 @@ class _Run:
                         raise _Stop("diverged_nan", iteration, "the coupling update produced NaN or infinite values")
                     self._check_displacement(u_next, iteration, f"the displacement of iteration {iteration}")
             except _Stop as stop:
-                row["note"] = f"rejected: {stop.status}"
-                self.history.append(row)
-                if np.all(np.isfinite(u_next)):
-                    fields.write_array(self.work / f"rejected_u_{k + 1}.txt", u_next)
-                output.write_csv(self.folder / "history.csv", self.history, self._columns())
+                self._reject(row, u_next, iteration, stop)
                 self.progress({"event": "iteration", **row, "tolerance": cfg.tolerance})
                 raise
             with self.timer.measure("write_fields"):
-                fields.write_array(self.work / f"u_{k + 1}.txt", u_next)
+                fields.write_array(self.work / f"u_{iteration}.txt", u_next)
             self.history.append(row)
             self.state.update(u=u_next, iterations=iteration)
             if case.output.vtk_every_iteration:
@@ -346,37 +322,18 @@ class _Run:
         row = {c: None for c in HISTORY_COLUMNS}
         row.update(iteration=1, note="single pass: " + ", ".join(f"{k} {v}" for k, v in self.plan.as_dict()["steps"].items()))
         if self.plan.fluid_solve:
-            row["fluid_seconds"] = round(self.step("fluid", 1), 4)
-            fluid = self._read(fields.read_named_arrays, self.work / "fluid_0.txt", 1, "the fluid step")
-            fscal = self._read(fields.read_scalars, self.work / "fluid_0.scalars", 1, "the fluid step")
-            self._check_fluid(fluid, 0)
-            self._check_newton(fscal, 1)
-            self.state.update(fluid=fluid, scalars=fscal)
-            self._inside("fluid", fscal)
-            row.update(v_structure_l2=fscal.get("v_structure_l2"), chi_area=fscal.get("chi_area"),
-                       fluid_residual=fscal.get("residual"), fluid_assembly_seconds=fscal.get("seconds_assembly"),
-                       fluid_solve_seconds=fscal.get("seconds_solve"), fluid_reused=False,
-                       newton_iterations=_int_or_none(fscal.get("newton_iterations")),
-                       picard_iterations=_int_or_none(fscal.get("picard_iterations")))
-            if self.case.has_structure:
-                self._watch_indicator(fscal, 1)
+            t_fluid, _, fscal = self._fluid_step(1)
+            row.update(fluid_seconds=round(t_fluid, 4), **_fluid_columns(fscal))
         if self.plan.structure_solve:
-            mass = self.state["mass"]
-            row["structure_seconds"] = round(self.step("structure", 1), 4)
-            proposed = self._read(fields.read_array, self.work / "utilde_1.txt", 1, "the structure step",
-                                  expected=mass.shape[0])
-            sscal = self._read(fields.read_scalars, self.work / "structure_1.scalars", 1, "the structure step")
-            self._inside("structure", sscal)
-            change = norms.dof_norm(proposed - u, mass)
+            t_struct, proposed, sscal = self._structure_step(1)
+            change = norms.dof_norm(proposed - u, self.state["mass"])
             row.update(displacement_change=change, convergence_measure=0.0, max_displacement=_max_norm(proposed),
-                       structure_residual=sscal.get("residual"))
+                       structure_residual=sscal.get("residual"), structure_seconds=round(t_struct, 4))
             self.state["change"] = change
             try:
                 self._check_displacement(proposed, 1, "the displacement")
             except _Stop as stop:
-                row["note"] = f"rejected: {stop.status}"
-                self.history.append(row)
-                fields.write_array(self.work / "rejected_u_1.txt", proposed)
+                self._reject(row, proposed, 1, stop)
                 raise
             fields.write_array(self.work / "u_1.txt", proposed)
             self.state["u"] = proposed
@@ -387,6 +344,39 @@ class _Run:
         output.write_csv(self.folder / "history.csv", self.history, self._columns())
         self.progress({"event": "single", **row})
         return "converged"
+
+    def _fluid_step(self, iteration: int) -> tuple[float, dict, dict]:
+        """Run and read the fluid step of an iteration: (seconds, vertex fields, scalars)."""
+        k = iteration - 1
+        seconds = self.step("fluid", iteration)
+        fluid = self._read(fields.read_named_arrays, self.work / f"fluid_{k}.txt", iteration, "the fluid step")
+        fscal = self._read(fields.read_scalars, self.work / f"fluid_{k}.scalars", iteration, "the fluid step")
+        self._check_fluid(fluid, k)
+        self._check_inner_solvers(fscal, iteration)
+        # the fluid state belongs with the current iterate u^k: both are valid from here on
+        self.state.update(fluid=fluid, scalars=fscal)
+        self._inside("fluid", fscal)
+        if self.case.has_structure:
+            self._watch_indicator(fscal, iteration)
+        return seconds, fluid, fscal
+
+    def _structure_step(self, iteration: int) -> tuple[float, np.ndarray, dict]:
+        """Run and read the structure step of an iteration: (seconds, proposed displacement, scalars)."""
+        seconds = self.step("structure", iteration)
+        proposed = self._read(fields.read_array, self.work / f"utilde_{iteration}.txt", iteration, "the structure step",
+                              expected=self.state["mass"].shape[0])
+        sscal = self._read(fields.read_scalars, self.work / f"structure_{iteration}.scalars", iteration,
+                           "the structure step")
+        self._inside("structure", sscal)
+        return seconds, proposed, sscal
+
+    def _reject(self, row: dict, rejected: np.ndarray, iteration: int, stop: _Stop) -> None:
+        """Record an iterate that failed its checks; keep it only under a name nobody takes for valid."""
+        row["note"] = f"rejected: {stop.status}"
+        self.history.append(row)
+        if np.all(np.isfinite(rejected)):
+            fields.write_array(self.work / f"rejected_u_{iteration}.txt", rejected)
+        output.write_csv(self.folder / "history.csv", self.history, self._columns())
 
     def _columns(self) -> list[str]:
         probes = []
@@ -618,7 +608,8 @@ class _Run:
         return {"value": case.fluid.density * speed * length / case.fluid.viscosity,
                 "speed": speed, "speed_is": "mean normal inflow speed", "length": length, "length_is": what}
 
-    def _check_newton(self, scalars: dict, iteration: int) -> None:
+    def _check_inner_solvers(self, scalars: dict, iteration: int) -> None:
+        """Picard (power law) and Newton (convection) must have converged inside the fluid step."""
         pen = self.case.penalization
         if self.case.effects.penalty_law == "power" and not scalars.get("reused"):
             if scalars.get("picard_change", 0.0) > pen.picard_tolerance:
@@ -646,6 +637,20 @@ class _Run:
             "velocity_png": "figures/velocity.png",
         }
         return {k: v for k, v in names.items() if (self.folder / v).exists()}
+
+
+def _fluid_columns(fscal: dict) -> dict:
+    """The history columns that come from a fluid step's scalars."""
+    return {
+        "v_structure_l2": fscal.get("v_structure_l2"),
+        "chi_area": fscal.get("chi_area"),
+        "fluid_residual": fscal.get("residual"),
+        "fluid_assembly_seconds": fscal.get("seconds_assembly"),
+        "fluid_solve_seconds": fscal.get("seconds_solve"),
+        "fluid_reused": bool(fscal.get("reused", 0)),
+        "newton_iterations": _int_or_none(fscal.get("newton_iterations")),
+        "picard_iterations": _int_or_none(fscal.get("picard_iterations")),
+    }
 
 
 def _int_or_none(value) -> int | None:
