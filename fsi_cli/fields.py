@@ -15,6 +15,7 @@ the file, so a truncated or garbled file never passes as data.
 from __future__ import annotations
 
 import os
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -135,12 +136,23 @@ def read_scalars(path: Path) -> dict[str, float]:
     return out
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write to a temporary name and rename, so a killed run never leaves half a file."""
+@contextmanager
+def replacing(path: Path):
+    """Yield a temporary name beside `path` (same suffix, so writers can infer the format) and
+    rename it into place once written, so a killed run never leaves half a file."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
+    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
+    try:
+        yield tmp
+        tmp.replace(path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    with replacing(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
 
 
 def format_array(values: np.ndarray) -> str:

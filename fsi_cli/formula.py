@@ -211,16 +211,18 @@ def parse(text, constants: dict[str, float] | None = None) -> Formula:
     return Formula(text, _Parser(text, constants or {}).parse())
 
 
-def _number(value: float) -> str:
+def number(value: float) -> str:
+    """A float as FreeFEM source: every digit, negative values parenthesized."""
+    value = float(value)
     if not math.isfinite(value):
-        raise FormulaError("number is not finite")
-    text = repr(float(value))
+        raise FormulaError(f"non-finite number {value!r} cannot go into a script")
+    text = repr(value)
     return f"({text})" if value < 0 else text
 
 
 def _emit(node) -> str:
     if isinstance(node, Num):
-        return _number(node.value)
+        return number(node.value)
     if isinstance(node, Var):
         return node.name
     if isinstance(node, Unary):

@@ -8,13 +8,12 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from .fields import TriMesh, atomic_write_text
+from .fields import TriMesh, atomic_write_text, replacing
 
 
 def write_json(path: Path, data: dict) -> None:
@@ -65,9 +64,8 @@ def write_vtu(path: Path, mesh: TriMesh, point_data: dict, cell_data: dict | Non
     cells = [("triangle", mesh.triangles)]
     cdata = {k: [np.asarray(v)] for k, v in (cell_data or {}).items()}
     out = meshio.Mesh(_points3d(mesh), cells, point_data=point_data, cell_data=cdata)
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
-    meshio.write(tmp, out, file_format="vtu")
-    tmp.replace(path)
+    with replacing(path) as tmp:
+        meshio.write(tmp, out, file_format="vtu")
 
 
 def fluid_vtu(path: Path, mesh: TriMesh, fluid: dict) -> None:
@@ -89,6 +87,15 @@ def structure_vtu(path: Path, mesh: TriMesh, displacement: np.ndarray) -> None:
         path, mesh,
         point_data={"displacement": displacement, "displacement_magnitude": np.hypot(displacement[:, 0], displacement[:, 1])},
     )
+
+
+def save_figure(fig, path: Path) -> None:
+    """A matplotlib figure as a PNG, written atomically, the figure closed."""
+    import matplotlib.pyplot as plt
+
+    with replacing(path) as tmp:
+        fig.savefig(tmp, dpi=120)
+    plt.close(fig)
 
 
 def write_pvd(path: Path, entries: list[tuple[float, str]]) -> None:

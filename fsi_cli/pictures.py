@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .fields import TriMesh
+from .fields import TriMesh, replacing
 
 # VTK tries X first and warns without a display; EGL (Mesa) renders off screen.
 # An empty value makes VTK crash, so only a real choice is kept.
@@ -52,11 +52,9 @@ def _view(plotter, bounds, margin=0.05):
 
 
 def _save(plotter, path: Path) -> None:
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.png")
-    plotter.screenshot(str(tmp))
+    with replacing(path) as tmp:
+        plotter.screenshot(str(tmp))
     plotter.close()
-    tmp.replace(path)
 
 
 @_one_at_a_time

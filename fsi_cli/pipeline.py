@@ -19,7 +19,6 @@ iterate is then the final state; the rejected one is kept only as
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -173,9 +172,8 @@ class _Run:
     def _save_checkpoint(self, iteration: int, changes: list[float]) -> None:
         arrays = {f"updater_{k}": v for k, v in self.updater.state().items()}
         arrays["iteration"] = np.array([iteration])
-        tmp = self.work / f".checkpoint.tmp{os.getpid()}.npz"
-        np.savez(tmp, **arrays)
-        tmp.replace(self.work / "checkpoint.npz")
+        with fields.replacing(self.work / "checkpoint.npz") as tmp:
+            np.savez(tmp, **arrays)
         output.write_json(self.work / "checkpoint.json", {
             "iteration": iteration, "changes": changes, "history": self.history,
             "vtk_series": self.vtk_series, "warnings": self.warnings,

@@ -235,7 +235,4 @@ def plot(path: Path, rows: list[dict]) -> None:
     if ax.lines:
         ax.legend(fontsize=8)
     fig.tight_layout()
-    tmp = Path(path).with_name(f".{Path(path).stem}.tmp{os.getpid()}.png")
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    tmp.replace(path)
+    output.save_figure(fig, path)

@@ -130,10 +130,7 @@ def plot(path: Path, rows: list[dict], with_paper: bool) -> None:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    tmp = Path(path).with_name(f".{Path(path).stem}.tmp{os.getpid()}.png")
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    tmp.replace(path)
+    output.save_figure(fig, path)
 
 
 def table(result: SweepResult) -> str:

@@ -13,19 +13,12 @@ from pathlib import Path
 import jinja2
 
 from . import __version__, scene
+from .fields import atomic_write_text
+from .formula import number
 from .case import SIDE_LABELS, Case
 from .resources import templates_dir
 
 SCRIPTS = ("mesh", "fluid", "structure")
-
-
-def number(value: float) -> str:
-    """A float as FreeFEM source: full precision, negative values parenthesized."""
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"non-finite number {value!r} cannot go into a script")
-    text = repr(value)
-    return f"({text})" if value < 0 else text
 
 
 def _environment() -> jinja2.Environment:
@@ -225,8 +218,6 @@ def write(scripts: dict[str, str], folder: Path) -> dict[str, Path]:
     paths = {}
     for name, text in scripts.items():
         path = folder / f"{name}.edp"
-        tmp = path.with_suffix(".edp.tmp")
-        tmp.write_text(text, encoding="utf-8")
-        tmp.replace(path)
+        atomic_write_text(path, text)
         paths[name] = path
     return paths

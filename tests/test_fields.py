@@ -105,3 +105,17 @@ def test_freefem_matrix_file(tmp_path):
     (tmp_path / "T.txt").write_text("2 2 3 0 0 0 0\n0 0 1\n")
     with pytest.raises(FieldFileError, match="truncated"):
         fields.read_matrix(tmp_path / "T.txt")
+
+
+def test_replacing_leaves_the_old_file_and_no_temporary_on_failure(tmp_path):
+    target = tmp_path / "summary.json"
+    target.write_text("old")
+    with pytest.raises(RuntimeError):
+        with fields.replacing(target) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("killed")
+    assert target.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["summary.json"]
+    with fields.replacing(target) as tmp:
+        assert tmp.suffix == ".json"
+        tmp.write_text("new")
+    assert target.read_text() == "new" and len(list(tmp_path.iterdir())) == 1
