@@ -442,11 +442,14 @@ class _Run:
 
     def _check_fluid(self, fluid: dict, k: int) -> None:
         fmesh = self.state["fluid_mesh"]
-        for name in ("velocity_x", "velocity_y", "pressure", "pressure_dynamic"):
-            if name not in fluid or len(fluid[name]) != fmesh.n_vertices:
-                raise fields.FieldFileError(f"fluid step {k + 1}: field {name!r} missing or of the wrong size in fluid_{k}.txt")
-        if "chi" not in fluid or len(fluid["chi"]) != fmesh.n_triangles:
-            raise fields.FieldFileError(f"fluid step {k + 1}: field 'chi' missing or of the wrong size in fluid_{k}.txt")
+        sizes = {"velocity_x": fmesh.n_vertices, "velocity_y": fmesh.n_vertices, "pressure": fmesh.n_vertices,
+                 "pressure_dynamic": fmesh.n_vertices, "chi": fmesh.n_triangles}
+        for name, size in sizes.items():
+            if name not in fluid or len(fluid[name]) != size:
+                # like any broken output of a step: name the step and show its log (see _read)
+                where, log = self.last_step
+                raise FreeFemError(f"{where}: field {name!r} missing or of the wrong size in fluid_{k}.txt",
+                                   log, freefem.tail(log))
 
     def _watch_indicator(self, scalars: dict, iteration: int) -> None:
         # the regularized indicator ramps up over mu inside the boundary: its area is smaller by design

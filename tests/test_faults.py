@@ -48,8 +48,10 @@ def invoke(args, env_freefem=None, monkeypatch=None):
          "truncated"),
         ("structure", 1, "pass", "pathlib.Path('utilde_2.txt').unlink()", "field file missing"),
         ("mesh", None, "pass", "pathlib.Path('mass.txt').write_text('')", "empty"),
+        ("fluid", 1, "pass", "p = pathlib.Path('fluid_1.txt'); t = p.read_text(); p.write_text(t[: t.index('chi')])",
+         "field 'chi' missing"),
     ],
-    ids=["crash-by-signal", "garbage", "truncated", "missing", "empty-matrix"],
+    ids=["crash-by-signal", "garbage", "truncated", "missing", "empty-matrix", "field-missing"],
 )
 def test_a_broken_step_is_exit_4_naming_step_iteration_and_log(tmp_path, monkeypatch, step, k, before, after, expected):
     fake = make_fake_freefem(tmp_path, step, k, before, after)
