@@ -15,6 +15,7 @@ the file, so a truncated or garbled file never passes as data.
 from __future__ import annotations
 
 import os
+import shutil
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -166,6 +167,37 @@ def format_array(values: np.ndarray) -> str:
 def write_array(path: Path, values: np.ndarray) -> None:
     """Write an array in the format FreeFEM's ``f >> u[]`` reads."""
     atomic_write_text(path, format_array(values))
+
+
+def read_sized_arrays(path: Path, sizes: dict[str, int], indices: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """Named arrays, each of its expected size; those named in `indices` hold indices (FreeFEM
+    writes them as reals) and come back as integers."""
+    arrays = read_named_arrays(path)
+    for name, size in sizes.items():
+        values = arrays.get(name)
+        if values is None or len(values) != size:
+            raise FieldFileError(f"field file {path}: {name!r} missing or not of {size} values")
+        if name in indices:
+            index = np.rint(values)
+            if np.abs(values - index).max(initial=0.0) > 1e-6 or index.min(initial=0) < 0:
+                raise FieldFileError(f"field file {path}: {name!r} holds values that are not indices")
+            arrays[name] = index.astype(np.int64)
+    return arrays
+
+
+def link_or_copy(source: Path, target: Path) -> None:
+    """`target` becomes the same file as `source` (a hard link where the file system allows)."""
+    target = Path(target)
+    target.unlink(missing_ok=True)
+    try:
+        os.link(source, target)
+    except OSError:
+        shutil.copyfile(source, target)
+
+
+def write_scalars(path: Path, values: dict[str, float]) -> None:
+    """A scalars file as the FreeFEM steps write it, all digits kept."""
+    atomic_write_text(path, "".join(f"{name} {float(value)!r}\n" for name, value in values.items()))
 
 
 def read_mesh(path: Path) -> TriMesh:

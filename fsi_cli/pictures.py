@@ -31,6 +31,13 @@ def _one_at_a_time(func):
     return wrapper
 
 
+def preload() -> None:
+    """Import pyvista now (under the render lock, like the pictures do), so that a run can do it
+    in the background while FreeFem++ works."""
+    with _RENDER_LOCK:
+        import pyvista  # noqa: F401
+
+
 def _grid(mesh: TriMesh, points2d: np.ndarray | None = None):
     import pyvista as pv
 

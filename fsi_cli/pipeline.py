@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,6 +43,8 @@ HISTORY_COLUMNS = [
 ]
 DIVERGED = ("diverged_nan", "diverged_growing", "inverted_elements", "left_domain", "cycling", "newton_not_converged",
             "picard_not_converged")
+# fluid-step scalars that describe the step itself, not its solution: never carried over to a reusing step
+STEP_OWN = ("reused", "unknowns", "seconds_", "structure_area", "deformed_area", "residual", "newton_", "picard_")
 CHI_AREA_WARNING = 0.05  # warn when the area of chi is off the deformed structure's area by more than this fraction
 
 Progress = Callable[[dict], None]
@@ -148,6 +151,11 @@ class _Run:
     def _read_geometry(self) -> None:
         fmesh = self._read(fields.read_mesh, self.work / "fluid.msh", 0, "the mesh step")
         self.state["fluid_mesh"] = fmesh
+        nv = fmesh.n_vertices
+        dofs = self._read(fields.read_sized_arrays, self.work / "fluid_vertex_dofs.txt", 0, "the mesh step",
+                          sizes={"velocity_x": nv, "velocity_y": nv, "pressure": nv, "pressure_hydrostatic": nv},
+                          indices=("velocity_x", "velocity_y", "pressure"))
+        self.state.update(fluid_dofs=dofs, hydrostatic_vertices=dofs.pop("pressure_hydrostatic"))
         if not self.case.has_structure:
             self.progress({"event": "meshes", "fluid_triangles": fmesh.n_triangles, "structure_triangles": 0})
             return
@@ -192,10 +200,11 @@ class _Run:
         self.warnings = meta["warnings"]
         n_u = self.state["mass"].shape[0]
         iterates = [fields.read_array(self.work / f"u_{i}.txt", expected=n_u) for i in range(n + 1)]
-        fluid = fields.read_named_arrays(self.work / f"fluid_{n - 1}.txt")
         scalars = fields.read_scalars(self.work / f"fluid_{n - 1}.scalars")
+        flow = fields.read_array(self.work / f"flow_{n - 1}.txt", expected=int(scalars["unknowns"]))
+        fluid = self._vertex_fields(flow, n - 1)
         last = self.history[-1]
-        self.state.update(u=iterates[-1], iterations=n, fluid=fluid, scalars=scalars,
+        self.state.update(u=iterates[-1], iterations=n, flow=flow, fluid=fluid, scalars=scalars,
                           change=last["displacement_change"], measure=last["convergence_measure"])
         self.progress({"event": "resumed", "iteration": n})
         return iterates[-1], n + 1, list(meta["changes"]), iterates
@@ -347,12 +356,23 @@ class _Run:
         """Run and read the fluid step of an iteration: (seconds, vertex fields, scalars)."""
         k = iteration - 1
         seconds = self.step("fluid", iteration)
-        fluid = self._read(fields.read_named_arrays, self.work / f"fluid_{k}.txt", iteration, "the fluid step")
         fscal = self._read(fields.read_scalars, self.work / f"fluid_{k}.scalars", iteration, "the fluid step")
-        self._check_fluid(fluid, k)
+        if fscal.get("reused") and "flow" in self.state:
+            # chi did not change, so neither did the solution nor what depends on it alone: FreeFEM
+            # wrote neither again. The files are completed here, so that each step's stand alone.
+            carried = {name: value for name, value in self.state["scalars"].items() if not name.startswith(STEP_OWN)}
+            fscal = {**carried, **fscal}
+            with self.timer.measure("write_fields"):
+                fields.link_or_copy(self.work / f"flow_{k - 1}.txt", self.work / f"flow_{k}.txt")
+                fields.write_scalars(self.work / f"fluid_{k}.scalars", fscal)
+            flow = self.state["flow"]
+        else:
+            flow = self._read(fields.read_array, self.work / f"flow_{k}.txt", iteration, "the fluid step",
+                              expected=int(fscal["unknowns"]) if "unknowns" in fscal else None)
+        fluid = self._vertex_fields(flow, k, iteration)
         self._check_inner_solvers(fscal, iteration)
         # the fluid state belongs with the current iterate u^k: both are valid from here on
-        self.state.update(fluid=fluid, scalars=fscal)
+        self.state.update(flow=flow, fluid=fluid, scalars=fscal)
         self._inside("fluid", fscal)
         if self.case.has_structure:
             self._watch_indicator(fscal, iteration)
@@ -440,16 +460,21 @@ class _Run:
             "unaccounted": round(wall - measured, 4),
         }
 
-    def _check_fluid(self, fluid: dict, k: int) -> None:
-        fmesh = self.state["fluid_mesh"]
-        sizes = {"velocity_x": fmesh.n_vertices, "velocity_y": fmesh.n_vertices, "pressure": fmesh.n_vertices,
-                 "pressure_dynamic": fmesh.n_vertices, "chi": fmesh.n_triangles}
-        for name, size in sizes.items():
-            if name not in fluid or len(fluid[name]) != size:
-                # like any broken output of a step: name the step and show its log (see _read)
-                where, log = self.last_step
-                raise FreeFemError(f"{where}: field {name!r} missing or of the wrong size in fluid_{k}.txt",
-                                   log, freefem.tail(log))
+    def _vertex_fields(self, flow: np.ndarray, k: int, iteration: int = 0) -> dict:
+        """The fluid's vertex fields and the indicator of fluid step k, from its solution vector."""
+        dofs, fmesh = self.state["fluid_dofs"], self.state["fluid_mesh"]
+        if self.case.has_structure:
+            chi = self._read(fields.read_array, self.work / f"chi_{k}.txt", iteration, "the fluid step",
+                             expected=fmesh.n_triangles)
+        else:
+            chi = np.zeros(fmesh.n_triangles)
+        if max(int(d.max(initial=0)) for d in dofs.values()) >= len(flow):
+            where, log = self.last_step
+            raise FreeFemError(f"{where}: flow_{k}.txt has {len(flow)} values, fewer than fluid_vertex_dofs.txt "
+                               "refers to", log, freefem.tail(log))
+        pressure = flow[dofs["pressure"]]
+        return {"velocity_x": flow[dofs["velocity_x"]], "velocity_y": flow[dofs["velocity_y"]],
+                "pressure": pressure + self.state["hydrostatic_vertices"], "pressure_dynamic": pressure, "chi": chi}
 
     def _watch_indicator(self, scalars: dict, iteration: int) -> None:
         # the regularized indicator ramps up over mu inside the boundary: its area is smaller by design
@@ -719,7 +744,32 @@ def resume(folder: Path, *, progress: Progress | None = None, ff: freefem.FreeFe
     return _execute(_Run(case, folder, ff, progress, threads), resume=True)
 
 
+def _preload(case: Case) -> threading.Thread:
+    """Import, in the background while FreeFem++ works, the modules only the end of a run needs
+    (meshio for VTK, pyvista for pictures: a third of a second each otherwise spent waiting).
+    A later import of the same module waits for this one; a failure here shows there."""
+    def work() -> None:
+        try:
+            import meshio  # noqa: F401
+            if case.output.pictures:
+                from . import pictures
+                pictures.preload()
+        except Exception:  # noqa: BLE001  (the real import, later, reports it)
+            pass
+    thread = threading.Thread(target=work, name="fsi-preload", daemon=True)
+    thread.start()
+    return thread
+
+
 def _execute(r: _Run, resume: bool) -> RunResult:
+    preloading = _preload(r.case)
+    try:
+        return _execute_and_report(r, resume)
+    finally:
+        preloading.join()  # never leave an import half done at exit
+
+
+def _execute_and_report(r: _Run, resume: bool) -> RunResult:
     folder = r.folder
     try:
         try:

@@ -44,12 +44,13 @@ def invoke(args, env_freefem=None, monkeypatch=None):
     [
         ("structure", 1, "os.kill(os.getpid(), signal.SIGSEGV)", "pass", "killed by signal 11"),
         ("structure", 1, "pass", "pathlib.Path('utilde_2.txt').write_text('garbage')", "expected an array length"),
-        ("fluid", 1, "pass", "p = pathlib.Path('fluid_1.txt'); p.write_text(p.read_text()[: len(p.read_text()) // 2])",
+        ("fluid", 0, "pass", "p = pathlib.Path('flow_0.txt'); p.write_text(p.read_text()[: len(p.read_text()) // 2])",
          "truncated"),
         ("structure", 1, "pass", "pathlib.Path('utilde_2.txt').unlink()", "field file missing"),
         ("mesh", None, "pass", "pathlib.Path('mass.txt').write_text('')", "empty"),
-        ("fluid", 1, "pass", "p = pathlib.Path('fluid_1.txt'); t = p.read_text(); p.write_text(t[: t.index('chi')])",
-         "field 'chi' missing"),
+        ("mesh", None, "pass",
+         "p = pathlib.Path('fluid_vertex_dofs.txt'); t = p.read_text(); p.write_text(t[: t.index('pressure')])",
+         "'pressure' missing"),
     ],
     ids=["crash-by-signal", "garbage", "truncated", "missing", "empty-matrix", "field-missing"],
 )

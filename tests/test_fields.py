@@ -119,3 +119,25 @@ def test_replacing_leaves_the_old_file_and_no_temporary_on_failure(tmp_path):
         assert tmp.suffix == ".json"
         tmp.write_text("new")
     assert target.read_text() == "new" and len(list(tmp_path.iterdir())) == 1
+
+
+def test_sized_arrays_check_sizes_and_indices(tmp_path):
+    f = tmp_path / "dofs.txt"
+    f.write_text("velocity_x\n3\n0 3 6.0000000001\nh\n3\n0.5 1 2\n")
+    got = fields.read_sized_arrays(f, {"velocity_x": 3, "h": 3}, indices=("velocity_x",))
+    assert got["velocity_x"].tolist() == [0, 3, 6] and got["velocity_x"].dtype.kind == "i"
+    assert got["h"].tolist() == [0.5, 1.0, 2.0]
+    with pytest.raises(FieldFileError, match="'h' missing or not of 4 values"):
+        fields.read_sized_arrays(f, {"h": 4})
+    with pytest.raises(FieldFileError, match="not indices"):
+        fields.read_sized_arrays(f, {"h": 3}, indices=("h",))
+
+
+def test_scalars_round_trip_every_digit_and_links_share_content(tmp_path):
+    values = {"v_structure_l2": 0.007643849478826821, "reused": 1.0, "force_x": -150.20155833846275}
+    fields.write_scalars(tmp_path / "s.scalars", values)
+    assert fields.read_scalars(tmp_path / "s.scalars") == values
+    (tmp_path / "a.txt").write_text("2\n1 2\n")
+    (tmp_path / "b.txt").write_text("stale")
+    fields.link_or_copy(tmp_path / "a.txt", tmp_path / "b.txt")
+    assert fields.read_array(tmp_path / "b.txt").tolist() == [1.0, 2.0]

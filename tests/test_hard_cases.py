@@ -195,6 +195,7 @@ def test_full_transport_terms_of_22(tmp_path):
     # metres of displacement but small strains: J and F change the answer by a little, not nothing
     rel = abs(full["max_displacement"] - small["max_displacement"]) / small["max_displacement"]
     assert 1e-6 < rel < 0.05
-    script = (tmp_path / "full" / "scripts" / "structure.edp").read_text()
+    # the fluid step assembles the fluid's load on the structure, (22) included
+    script = (tmp_path / "full" / "scripts" / "fluid.edp").read_text()
     assert "cof(F) = J F^-T" in script and "sxx(x + ux, y + uy)" in script
-    assert "sxx" not in (tmp_path / "small" / "scripts" / "structure.edp").read_text()
+    assert "sxx" not in (tmp_path / "small" / "scripts" / "fluid.edp").read_text()

@@ -251,6 +251,33 @@ def test_an_unchanged_indicator_reuses_the_fluid_solution(coarse_run):
     assert all(r["fluid_reused"] for r in rows[1:]) and all(r["fluid_solve_seconds"] == 0 for r in rows[1:])
     flows = [fields.read_array(result.folder / "work" / f"flow_{k}.txt") for k in range(len(rows))]
     assert all(np.array_equal(flows[0], f) for f in flows[1:])
+    # what depends on the flow and chi alone is carried over, completing the reusing step's file
+    scalars = [fields.read_scalars(result.folder / "work" / f"fluid_{k}.scalars") for k in range(len(rows))]
+    for s in scalars[1:]:
+        assert s["reused"] == 1 and "residual" not in s
+        for name in ("v_structure_l2", "chi_area", "force_x", "force_y"):
+            assert s[name] == scalars[0][name]
+    assert scalars[-1]["deformed_area"] != scalars[0]["deformed_area"]  # the step's own, computed again
+
+
+def test_vertex_fields_are_read_from_the_solution_vector(coarse_run):
+    # fsi takes the vertex fields from flow_k.txt through the mesh step's dof map: the boundary
+    # conditions and the hydrostatic pressure must come out where they belong
+    import meshio
+
+    result, _ = coarse_run
+    m = meshio.read(result.folder / "vtk" / "fluid_final.vtu")
+    x, y = m.points[:, 0], m.points[:, 1]
+    v, p, pd = m.point_data["velocity"], m.point_data["pressure"], m.point_data["pressure_dynamic"]
+    left, bottom = np.isclose(x, 0.0), np.isclose(y, 0.0)
+    assert left.sum() > 3 and bottom.sum() > 3
+    assert np.allclose(v[left, 0], 100 * (y[left] / 180) ** 0.19, rtol=1e-9, atol=1e-9)
+    assert np.allclose(v[left | bottom, 1], 0.0, atol=1e-9)
+    assert np.allclose(v[bottom, 0], 0.0, atol=1e-9)
+    slope = np.polyfit(y, p - pd, 1)[0]
+    assert slope == pytest.approx(-1.25 * 9.81, rel=1e-9)  # p_total - p = rho_F g . x
+    chi = m.cell_data["chi"][0]
+    assert set(np.unique(chi)) == {0.0, 1.0}
 
 
 def test_freefem_mass_matrix_is_the_p1_mass_matrix(coarse_run):

@@ -33,7 +33,7 @@ def test_numbers_keep_full_precision_and_negatives_are_parenthesized():
 
 def test_fluid_weight_choice_is_visible_in_the_scripts():
     hydro = templates.render(case_with())
-    assert "fFx" not in hydro["fluid"] and "p_total = p + p_h" in hydro["fluid"]
+    assert "fFx" not in hydro["fluid"] and "p_h gives the buoyancy" in hydro["fluid"]
     body = templates.render(case_with(effects__fluid_weight="body"))
     assert "real fFx = 0.0, fFy = (-12.262500000000001);" in body["fluid"]  # 1.25 * -9.81, every digit
     assert "+ int2d(Th)(fFx * wx + fFy * wy)" in body["fluid"]
