@@ -18,6 +18,10 @@ dpkg -s libfreefem++ >/dev/null 2>&1 || need_apt+=(libfreefem++)
 # off-screen pictures: VTK renders through Mesa's EGL
 dpkg -s libegl1 >/dev/null 2>&1 || need_apt+=(libegl1)
 dpkg -s libgl1-mesa-dri >/dev/null 2>&1 || need_apt+=(libgl1-mesa-dri)
+# an optimized BLAS under MUMPS: its dense kernels take a quarter off each fluid solve against the
+# reference BLAS freefem++ pulls in (benchmarks/overhead.py). Single-threaded, so that `--jobs N`
+# runs N solves on N cores without oversubscribing them; Debian's alternatives switch to it.
+dpkg -s libopenblas0-serial >/dev/null 2>&1 || need_apt+=(libopenblas0-serial)
 if ((${#need_apt[@]})); then
     if [[ $(id -u) -ne 0 ]]; then
         say "missing Debian packages: ${need_apt[*]}; run as root or: sudo apt-get install -y ${need_apt[*]}"

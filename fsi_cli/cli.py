@@ -376,6 +376,9 @@ def doctor(ctx):
         click.echo(f"FreeFem++:     {report['executable']}")
         click.echo(f"version:       {report['version'] or 'unknown'}")
         click.echo(f"plugin folder: {report['plugin_dir'] or 'NOT FOUND'}")
+        blas = report["blas"] or "not found"
+        hint = "" if "openblas" in blas.lower() else "  (reference BLAS: fluid solves ~25% slower; apt-get install libopenblas0-serial)"
+        click.echo(f"BLAS:          {blas}{hint}")
         ok = report["version"] is not None and report["plugin_dir"] is not None
         for name, loaded in report["plugins"].items():
             click.echo(f"  {name:10s} {'loads' if loaded else 'DOES NOT LOAD'}")

@@ -164,11 +164,21 @@ def _kill(proc: subprocess.Popen, wait: bool = True) -> None:
         proc.wait()
 
 
+def blas_library() -> str | None:
+    """The BLAS that MUMPS (and so every fluid solve) runs on, as the dynamic linker resolves it."""
+    for folder in sorted(Path("/usr/lib").glob("*-linux-gnu")) + [Path("/usr/lib64"), Path("/usr/lib")]:
+        lib = folder / "libblas.so.3"
+        if lib.exists():
+            return str(lib.resolve())
+    return None
+
+
 def probe(ff: FreeFem, workdir: Path) -> dict:
     """Version and plugin availability, for `fsi doctor`."""
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
-    report = {"executable": ff.executable, "plugin_dir": ff.plugin_dir, "version": None, "plugins": {}}
+    report = {"executable": ff.executable, "plugin_dir": ff.plugin_dir, "version": None, "plugins": {},
+              "blas": blas_library()}
     script = workdir / "version.edp"
     script.write_text('cout << "FFVERSION " << version << endl;\n')
     try:

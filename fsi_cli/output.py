@@ -8,6 +8,8 @@ from __future__ import annotations
 import csv
 import io
 import json
+import threading
+from contextlib import contextmanager
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -89,10 +91,41 @@ def structure_vtu(path: Path, mesh: TriMesh, displacement: np.ndarray) -> None:
     )
 
 
-def save_figure(fig, path: Path) -> None:
-    """A matplotlib figure as a PNG, written atomically, the figure closed."""
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+@contextmanager
+def plotting_in_background():
+    """Import matplotlib in a background thread while the runs of a sweep or a study work: it costs
+    a quarter of a second that the plot at the end would otherwise add. A later import waits for
+    this one; leaving the block waits too, so no import is left half done at exit."""
+    def work() -> None:
+        try:
+            _pyplot()
+        except Exception:  # noqa: BLE001  (the plot itself reports it)
+            pass
+    thread = threading.Thread(target=work, name="fsi-matplotlib", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        thread.join()
+
+
+def new_figure(figsize: tuple[float, float]):
+    """(figure, axes) of a new matplotlib figure, off screen."""
+    return _pyplot().subplots(figsize=figsize)
+
+
+def save_figure(fig, path: Path) -> None:
+    """A matplotlib figure as a PNG, written atomically, the figure closed."""
+    plt = _pyplot()
     with replacing(path) as tmp:
         fig.savefig(tmp, dpi=120)
     plt.close(fig)

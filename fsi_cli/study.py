@@ -139,8 +139,13 @@ def run_study(case: Case, knobs: list[Knob], out: Path, *, jobs: int = 1, force:
             points.append((knob, level, batch.Point(label, level_case(case, knob, value), folder)))
     out.mkdir(parents=True, exist_ok=True)
     # levels that already ran with the same case are taken as they are, unless forced
-    outcomes = batch.run_points([p for _, _, p in points], jobs=jobs, skip_finished=not force, force=force,
-                                progress=progress)
+    with output.plotting_in_background():
+        outcomes = batch.run_points([p for _, _, p in points], jobs=jobs, skip_finished=not force, force=force,
+                                    progress=progress)
+        return _study_rows(case, knobs, points, outcomes, out)
+
+
+def _study_rows(case: Case, knobs: list[Knob], points: list, outcomes: list[batch.Outcome], out: Path) -> list[dict]:
     rows = []
     names: list[str] = []
     for knob in knobs:
@@ -213,12 +218,7 @@ def table(rows: list[dict]) -> str:
 
 
 def plot(path: Path, rows: list[dict]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.5, 4.8))
+    fig, ax = output.new_figure((6.5, 4.8))
     knobs = list(dict.fromkeys(r["knob"] for r in rows))
     drags = sorted({k.removesuffix("_drag") for r in rows for k in r if k.endswith("_drag") and not k.endswith("_error")})
     shown = [("max_displacement", "o-", "max |u|"), ("v_structure_l2", "s--", "||v|| in L2(S)")]

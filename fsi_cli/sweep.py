@@ -83,7 +83,12 @@ def sweep_eps(case: Case, eps_values: list[float], out: Path, *, jobs: int = 1, 
         if pipeline.holds_run(p.folder) and not force:
             raise CaseError("--out", f"{p.folder} holds another run; use --force")
     out.mkdir(parents=True, exist_ok=True)
-    outcomes = batch.run_points(points, jobs=jobs, force=force, progress=progress)
+    with output.plotting_in_background():
+        outcomes = batch.run_points(points, jobs=jobs, force=force, progress=progress)
+        return _eps_result(case, eps_values, outcomes, out)
+
+
+def _eps_result(case: Case, eps_values: list[float], outcomes: list[batch.Outcome], out: Path) -> SweepResult:
     rows = []
     for eps, o in zip(eps_values, outcomes):
         s = o.summary
@@ -109,13 +114,8 @@ def sweep_eps(case: Case, eps_values: list[float], out: Path, *, jobs: int = 1, 
 
 
 def plot(path: Path, rows: list[dict], with_paper: bool) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     pts = sorted((r["epsilon"], r["v_structure_l2"]) for r in rows if r["v_structure_l2"])
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = output.new_figure((6, 4.5))
     if pts:
         ax.loglog(*zip(*pts), "o-", label="fsi")
     if with_paper:
