@@ -4,6 +4,8 @@ Formats (all text, written by FreeFEM's ``<<`` or by :func:`write_array`):
 
 * array file: ``n`` then ``n`` numbers (FreeFEM's ``f << u[]``);
 * named-array file: repeated ``name`` / ``n`` / ``n numbers`` blocks;
+* binary array (``.bin``, FreeFEM's bfstream ``f.write(u[])``): a little-endian int64 ``n``,
+  then ``n`` float64 values; used for the large vectors (the fluid solution, chi);
 * scalars file: one ``name value`` pair per line;
 * FreeFEM mesh (``savemesh``): ``nv nt nbe``, then ``nv`` lines ``x y label``,
   ``nt`` lines ``i j k label`` (1-based), ``nbe`` lines ``i j label``.
@@ -97,6 +99,37 @@ def read_array(path: Path, expected: int | None = None) -> np.ndarray:
     if expected is not None and n != expected:
         raise FieldFileError(f"field file {path}: {n} values, expected {expected}")
     return _numbers(tokens[1:], path)
+
+
+def read_binary_array(path: Path, expected: int | None = None) -> np.ndarray:
+    path = Path(path)
+    if not path.is_file():
+        raise FieldFileError(f"field file missing: {path}")
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise FieldFileError(f"field file unreadable: {path}: {exc}") from None
+    if len(data) < 8:
+        raise FieldFileError(f"field file {path}: empty")
+    n = int(np.frombuffer(data, dtype="<i8", count=1)[0])
+    if n < 0:
+        raise FieldFileError(f"field file {path}: negative array length {n}")
+    if len(data) != 8 + 8 * n:
+        raise FieldFileError(f"field file {path}: header says {n} values, found {(len(data) - 8) / 8:g} (truncated?)")
+    if expected is not None and n != expected:
+        raise FieldFileError(f"field file {path}: {n} values, expected {expected}")
+    values = np.frombuffer(data, dtype="<f8", offset=8).copy()
+    if not np.all(np.isfinite(values)):
+        bad = int(np.count_nonzero(~np.isfinite(values)))
+        raise NonFiniteFieldError(f"field file {path}: holds NaN or infinite values ({bad} of {values.size})")
+    return values
+
+
+def write_binary_array(path: Path, values: np.ndarray) -> None:
+    """Write an array in the format FreeFEM's bfstream ``f.read(u[])`` reads."""
+    values = np.asarray(values, dtype="<f8").ravel()
+    with replacing(Path(path)) as tmp:
+        tmp.write_bytes(np.array([values.size], dtype="<i8").tobytes() + values.tobytes())
 
 
 def read_named_arrays(path: Path) -> dict[str, np.ndarray]:

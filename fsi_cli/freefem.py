@@ -18,7 +18,7 @@ from pathlib import Path
 
 from .errors import FreeFemError
 
-PLUGINS = ("iovtk", "gmsh", "medit", "MUMPS_seq")
+PLUGINS = ("iovtk", "gmsh", "medit", "MUMPS_seq", "bfstream")
 _PLUGIN_GLOBS = (
     "/usr/lib/freefem++",
     "/usr/lib/*/freefem++",

@@ -11,7 +11,7 @@ import json
 import threading
 from contextlib import contextmanager
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
+from html import escape
 
 import numpy as np
 
@@ -135,6 +135,6 @@ def write_pvd(path: Path, entries: list[tuple[float, str]]) -> None:
     """A ParaView collection: (time, file relative to the .pvd) pairs."""
     lines = ['<?xml version="1.0"?>', '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">', "  <Collection>"]
     for t, name in entries:
-        lines.append(f'    <DataSet timestep="{t:g}" group="" part="0" file={quoteattr(name)}/>')
+        lines.append(f'    <DataSet timestep="{t:g}" group="" part="0" file="{escape(name, quote=True)}"/>')
     lines += ["  </Collection>", "</VTKFile>", ""]
     atomic_write_text(path, "\n".join(lines))

@@ -201,7 +201,7 @@ class _Run:
         n_u = self.state["mass"].shape[0]
         iterates = [fields.read_array(self.work / f"u_{i}.txt", expected=n_u) for i in range(n + 1)]
         scalars = fields.read_scalars(self.work / f"fluid_{n - 1}.scalars")
-        flow = fields.read_array(self.work / f"flow_{n - 1}.txt", expected=int(scalars["unknowns"]))
+        flow = fields.read_binary_array(self.work / f"flow_{n - 1}.bin", expected=int(scalars["unknowns"]))
         fluid = self._vertex_fields(flow, n - 1)
         last = self.history[-1]
         self.state.update(u=iterates[-1], iterations=n, flow=flow, fluid=fluid, scalars=scalars,
@@ -363,11 +363,11 @@ class _Run:
             carried = {name: value for name, value in self.state["scalars"].items() if not name.startswith(STEP_OWN)}
             fscal = {**carried, **fscal}
             with self.timer.measure("write_fields"):
-                fields.link_or_copy(self.work / f"flow_{k - 1}.txt", self.work / f"flow_{k}.txt")
+                fields.link_or_copy(self.work / f"flow_{k - 1}.bin", self.work / f"flow_{k}.bin")
                 fields.write_scalars(self.work / f"fluid_{k}.scalars", fscal)
             flow = self.state["flow"]
         else:
-            flow = self._read(fields.read_array, self.work / f"flow_{k}.txt", iteration, "the fluid step",
+            flow = self._read(fields.read_binary_array, self.work / f"flow_{k}.bin", iteration, "the fluid step",
                               expected=int(fscal["unknowns"]) if "unknowns" in fscal else None)
         fluid = self._vertex_fields(flow, k, iteration)
         self._check_inner_solvers(fscal, iteration)
@@ -464,13 +464,13 @@ class _Run:
         """The fluid's vertex fields and the indicator of fluid step k, from its solution vector."""
         dofs, fmesh = self.state["fluid_dofs"], self.state["fluid_mesh"]
         if self.case.has_structure:
-            chi = self._read(fields.read_array, self.work / f"chi_{k}.txt", iteration, "the fluid step",
+            chi = self._read(fields.read_binary_array, self.work / f"chi_{k}.bin", iteration, "the fluid step",
                              expected=fmesh.n_triangles)
         else:
             chi = np.zeros(fmesh.n_triangles)
         if max(int(d.max(initial=0)) for d in dofs.values()) >= len(flow):
             where, log = self.last_step
-            raise FreeFemError(f"{where}: flow_{k}.txt has {len(flow)} values, fewer than fluid_vertex_dofs.txt "
+            raise FreeFemError(f"{where}: flow_{k}.bin has {len(flow)} values, fewer than fluid_vertex_dofs.txt "
                                "refers to", log, freefem.tail(log))
         pressure = flow[dofs["pressure"]]
         return {"velocity_x": flow[dofs["velocity_x"]], "velocity_y": flow[dofs["velocity_y"]],

@@ -7,6 +7,7 @@ Undefined template variables are errors, never empty text.
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
@@ -21,7 +22,15 @@ from .resources import templates_dir
 SCRIPTS = ("mesh", "fluid", "structure")
 
 
+@functools.lru_cache(maxsize=1)
 def _environment() -> jinja2.Environment:
+    # One environment per process (a sweep's points share its compiled templates), and Jinja's
+    # bytecode cache across processes: compiling the templates costs 30 ms a run otherwise. The
+    # cache lives in Jinja's private per-user folder, which it checks is the user's own.
+    try:
+        cache = jinja2.FileSystemBytecodeCache()
+    except (OSError, RuntimeError):
+        cache = None
     return jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(templates_dir())),
         undefined=jinja2.StrictUndefined,
@@ -29,6 +38,7 @@ def _environment() -> jinja2.Environment:
         trim_blocks=True,
         lstrip_blocks=True,
         autoescape=False,
+        bytecode_cache=cache,
     )
 
 

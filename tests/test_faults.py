@@ -44,7 +44,7 @@ def invoke(args, env_freefem=None, monkeypatch=None):
     [
         ("structure", 1, "os.kill(os.getpid(), signal.SIGSEGV)", "pass", "killed by signal 11"),
         ("structure", 1, "pass", "pathlib.Path('utilde_2.txt').write_text('garbage')", "expected an array length"),
-        ("fluid", 0, "pass", "p = pathlib.Path('flow_0.txt'); p.write_text(p.read_text()[: len(p.read_text()) // 2])",
+        ("fluid", 0, "pass", "p = pathlib.Path('flow_0.bin'); p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2])",
          "truncated"),
         ("structure", 1, "pass", "pathlib.Path('utilde_2.txt').unlink()", "field file missing"),
         ("mesh", None, "pass", "pathlib.Path('mass.txt').write_text('')", "empty"),

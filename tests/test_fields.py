@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from fsi_cli import fields
-from fsi_cli.errors import FieldFileError
+from fsi_cli.errors import FieldFileError, NonFiniteFieldError
 
 TINY_MESH = """4 2 4
 0 0 4
@@ -141,3 +141,21 @@ def test_scalars_round_trip_every_digit_and_links_share_content(tmp_path):
     (tmp_path / "b.txt").write_text("stale")
     fields.link_or_copy(tmp_path / "a.txt", tmp_path / "b.txt")
     assert fields.read_array(tmp_path / "b.txt").tolist() == [1.0, 2.0]
+
+
+def test_binary_arrays_round_trip_and_refuse_truncation_and_nan(tmp_path):
+    values = np.array([0.1, -2.5e-300, 7.0, 1 / 3])
+    f = tmp_path / "flow.bin"
+    fields.write_binary_array(f, values)
+    assert f.stat().st_size == 8 + 8 * 4
+    assert np.array_equal(fields.read_binary_array(f, expected=4), values)
+    with pytest.raises(FieldFileError, match="expected 5"):
+        fields.read_binary_array(f, expected=5)
+    f.write_bytes(f.read_bytes()[:-3])
+    with pytest.raises(FieldFileError, match="truncated"):
+        fields.read_binary_array(f)
+    fields.write_binary_array(f, np.array([1.0, np.nan]))
+    with pytest.raises(NonFiniteFieldError):
+        fields.read_binary_array(f)
+    with pytest.raises(FieldFileError, match="missing"):
+        fields.read_binary_array(tmp_path / "none.bin")

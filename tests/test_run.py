@@ -249,7 +249,7 @@ def test_an_unchanged_indicator_reuses_the_fluid_solution(coarse_run):
     rows = result.history
     assert rows[0]["fluid_reused"] is False and rows[0]["fluid_residual"] is not None
     assert all(r["fluid_reused"] for r in rows[1:]) and all(r["fluid_solve_seconds"] == 0 for r in rows[1:])
-    flows = [fields.read_array(result.folder / "work" / f"flow_{k}.txt") for k in range(len(rows))]
+    flows = [fields.read_binary_array(result.folder / "work" / f"flow_{k}.bin") for k in range(len(rows))]
     assert all(np.array_equal(flows[0], f) for f in flows[1:])
     # what depends on the flow and chi alone is carried over, completing the reusing step's file
     scalars = [fields.read_scalars(result.folder / "work" / f"fluid_{k}.scalars") for k in range(len(rows))]
@@ -261,7 +261,7 @@ def test_an_unchanged_indicator_reuses_the_fluid_solution(coarse_run):
 
 
 def test_vertex_fields_are_read_from_the_solution_vector(coarse_run):
-    # fsi takes the vertex fields from flow_k.txt through the mesh step's dof map: the boundary
+    # fsi takes the vertex fields from flow_k.bin through the mesh step's dof map: the boundary
     # conditions and the hydrostatic pressure must come out where they belong
     import meshio
 
