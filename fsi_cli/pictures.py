@@ -32,10 +32,16 @@ def _one_at_a_time(func):
 
 
 def preload() -> None:
-    """Import pyvista now (under the render lock, like the pictures do), so that a run can do it
-    in the background while FreeFem++ works."""
+    """Import pyvista and render a tiny scene once, under the render lock like the pictures, so that
+    a run can pay for both in the background while FreeFem++ works: the first off-screen render
+    of a process costs half a second (Mesa's EGL context and shaders), the next ones a tenth."""
     with _RENDER_LOCK:
-        import pyvista  # noqa: F401
+        import pyvista as pv
+
+        plotter = pv.Plotter(off_screen=True, window_size=(32, 32))
+        plotter.add_mesh(pv.Triangle())
+        plotter.render()
+        plotter.close()
 
 
 def _grid(mesh: TriMesh, points2d: np.ndarray | None = None):
