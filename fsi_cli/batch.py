@@ -18,6 +18,7 @@ from .case import Case
 from .errors import EXIT_FREEFEM, EXIT_NOT_CONVERGED, EXIT_OK, FsiError
 
 FINISHED = ("converged", "not_converged") + pipeline.DIVERGED
+MESH_CACHE = ".meshes"  # in a sweep's or a study's folder: the mesh steps its points share
 
 
 @dataclass
@@ -58,8 +59,9 @@ def finished_summary(point: Point) -> dict | None:
 
 
 def run_points(points: list[Point], *, jobs: int = 1, skip_finished: bool = False, force: bool = False,
-               progress: Callable[[dict], None] | None = None) -> list[Outcome]:
-    """Run every point (in order of the list in the result), `jobs` at a time."""
+               progress: Callable[[dict], None] | None = None, mesh_cache_dir: Path | None = None) -> list[Outcome]:
+    """Run every point (in order of the list in the result), `jobs` at a time; points with the
+    same mesh share one mesh step through `mesh_cache_dir`."""
     progress = progress or (lambda event: None)
     threads = 1 if jobs > 1 else None
     total = len(points)
@@ -71,7 +73,8 @@ def run_points(points: list[Point], *, jobs: int = 1, skip_finished: bool = Fals
                 return Outcome(point, previous, skipped=True)
         try:
             # a point of a sweep owns its folder: rerunning it replaces what was there
-            result = pipeline.run(point.case, point.folder, force=force or skip_finished, threads=threads)
+            result = pipeline.run(point.case, point.folder, force=force or skip_finished, threads=threads,
+                                  mesh_cache_dir=mesh_cache_dir)
             return Outcome(point, result.summary)
         except FsiError as exc:
             return Outcome(point, {"status": "freefem_failed", "converged": False, "error": str(exc).splitlines()[0],

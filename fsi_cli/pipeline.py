@@ -28,7 +28,7 @@ from typing import Callable
 
 import numpy as np
 
-from . import __version__, coupling, fields, freefem, geometry_checks, norms, output, scene, templates
+from . import __version__, coupling, fields, freefem, geometry_checks, mesh_cache, norms, output, scene, templates
 from .timing import Timer
 from .case import Case
 from .errors import CaseError, FreeFemError, FsiError, NonFiniteFieldError
@@ -94,8 +94,10 @@ def prepare_folder(folder: Path, force: bool) -> None:
 
 
 class _Run:
-    def __init__(self, case: Case, folder: Path, ff: freefem.FreeFem, progress: Progress | None, threads: int | None):
+    def __init__(self, case: Case, folder: Path, ff: freefem.FreeFem, progress: Progress | None, threads: int | None,
+                 mesh_cache_dir: Path | None = None):
         self.case, self.folder, self.ff, self.threads = case, folder, ff, threads
+        self.mesh_cache_dir, self.shared_mesh = mesh_cache_dir, False
         self.progress = progress or (lambda event: None)
         self.scripts_dir, self.logs, self.work = folder / "scripts", folder / "logs", folder / "work"
         self.vtk, self.figures = folder / "vtk", folder / "figures"
@@ -123,6 +125,22 @@ class _Run:
         )
         self.timer.add(f"freefem_{name}", seconds)
         return seconds
+
+    def _mesh_step(self) -> None:
+        """The mesh step, or, in a sweep, the outputs of the same mesh step run by another point."""
+        log = self.logs / "mesh.log"
+        if self.mesh_cache_dir is None:
+            self.step("mesh")
+            return
+        mesh_key = mesh_cache.key(self.scripts_dir / "mesh.edp", self.work)
+        with self.timer.measure("read_fields"):
+            if mesh_cache.restore(self.mesh_cache_dir, mesh_key, self.work, log):
+                self.last_step = ("mesh", log)
+                self.shared_mesh = True
+                return
+        self.step("mesh")
+        with self.timer.measure("write_fields"):
+            mesh_cache.store(self.mesh_cache_dir, mesh_key, self.work, log)
 
     def _inside(self, step: str, scalars: dict) -> None:
         for phase in ("mesh", "assembly", "solve", "export"):
@@ -212,7 +230,7 @@ class _Run:
     def _setup(self) -> np.ndarray:
         self._start_files()
         self.progress({"event": "start", "case": self.case.name, "folder": str(self.folder)})
-        self.step("mesh")
+        self._mesh_step()
         self._read_geometry()
         if not self.case.has_structure:
             return None
@@ -577,6 +595,7 @@ class _Run:
             "mesh": None if fmesh is None else {
                 "fluid_triangles": fmesh.n_triangles,
                 "fluid_vertices": fmesh.n_vertices,
+                "mesh_step": "shared with an earlier point of the sweep" if self.shared_mesh else "run",
                 "fluid_unknowns": int(scalars.get("unknowns", 2 * (fmesh.n_vertices + fmesh.n_triangles) + fmesh.n_vertices)),
                 "structure_triangles": smesh.n_triangles if smesh else 0,
                 "structure_vertices": smesh.n_vertices if smesh else 0,
@@ -706,16 +725,18 @@ def _max_norm(u: np.ndarray) -> float:
 
 
 def run(case: Case, folder: Path | None = None, *, force: bool = False, progress: Progress | None = None,
-        ff: freefem.FreeFem | None = None, threads: int | None = None) -> RunResult:
+        ff: freefem.FreeFem | None = None, threads: int | None = None, mesh_cache_dir: Path | None = None) -> RunResult:
     """Run a validated case to convergence, its iteration cap, or a diagnosed stop, and write its results.
 
     FreeFEM failures are re-raised after a summary with the status
-    ``freefem_failed`` has been written beside the results so far.
+    ``freefem_failed`` has been written beside the results so far. With
+    `mesh_cache_dir` (a folder the points of a sweep share), a mesh step another
+    point already ran with the same script and inputs is not run again.
     """
     folder = Path(folder) if folder is not None else case.output_folder()
     ff = ff or freefem.locate()
     prepare_folder(folder, force)
-    return _execute(_Run(case, folder, ff, progress, threads), resume=False)
+    return _execute(_Run(case, folder, ff, progress, threads, mesh_cache_dir), resume=False)
 
 
 def resume(folder: Path, *, progress: Progress | None = None, ff: freefem.FreeFem | None = None,

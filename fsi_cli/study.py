@@ -141,7 +141,7 @@ def run_study(case: Case, knobs: list[Knob], out: Path, *, jobs: int = 1, force:
     # levels that already ran with the same case are taken as they are, unless forced
     with output.plotting_in_background():
         outcomes = batch.run_points([p for _, _, p in points], jobs=jobs, skip_finished=not force, force=force,
-                                    progress=progress)
+                                    progress=progress, mesh_cache_dir=out / batch.MESH_CACHE)
         return _study_rows(case, knobs, points, outcomes, out)
 
 

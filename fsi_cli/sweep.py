@@ -84,7 +84,7 @@ def sweep_eps(case: Case, eps_values: list[float], out: Path, *, jobs: int = 1, 
             raise CaseError("--out", f"{p.folder} holds another run; use --force")
     out.mkdir(parents=True, exist_ok=True)
     with output.plotting_in_background():
-        outcomes = batch.run_points(points, jobs=jobs, force=force, progress=progress)
+        outcomes = batch.run_points(points, jobs=jobs, force=force, progress=progress, mesh_cache_dir=out / batch.MESH_CACHE)
         return _eps_result(case, eps_values, outcomes, out)
 
 
@@ -217,7 +217,7 @@ def sweep_grid(case: Case, varies: list[tuple[str, list]], out: Path, *, jobs: i
     out = Path(out)
     points = grid_points(case, varies, out)
     out.mkdir(parents=True, exist_ok=True)
-    outcomes = batch.run_points(points, jobs=jobs, skip_finished=True, progress=progress)
+    outcomes = batch.run_points(points, jobs=jobs, skip_finished=True, progress=progress, mesh_cache_dir=out / batch.MESH_CACHE)
     keys = [k for k, _ in varies]
     manifest = {
         "case": case.name,

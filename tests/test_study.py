@@ -152,3 +152,49 @@ def test_split_values_keeps_arrays_whole():
     assert split_values("[0, 0],[0, -9.81]") == ["[0, 0]", "[0, -9.81]"]
     assert split_values("1e-3, 1e-4") == ["1e-3", "1e-4"]
     assert math.isclose(float(split_values("1e-3")[0]), 1e-3)
+
+
+def test_points_with_the_same_mesh_share_one_mesh_step(tmp_path):
+    from fsi_cli import case as case_mod
+    from fsi_cli import pipeline
+
+    path = make_case(tmp_path, **TINY)
+    out = tmp_path / "eps"
+    res = CliRunner().invoke(main, ["sweep-eps", str(path), "--eps", "1e-3,1e-4,1e-5", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    folders = [out / f"eps_{e:.3e}" for e in (1e-3, 1e-4, 1e-5)]
+    summaries = [json.loads((f / "summary.json").read_text()) for f in folders]
+    shared = "shared with an earlier point of the sweep"
+    assert [s["mesh"]["mesh_step"] for s in summaries] == ["run", shared, shared]
+    assert "mesh" in summaries[0]["timings"]["freefem"] and "mesh" not in summaries[1]["timings"]["freefem"]
+    for name in ("fluid.msh", "structure.msh", "mass.txt", "u_0.txt", "fluid_vertex_dofs.txt"):
+        assert (folders[0] / "work" / name).read_bytes() == (folders[1] / "work" / name).read_bytes()
+    assert "not run again" in (folders[1] / "logs" / "mesh.log").read_text()
+    # the shared mesh gives the very answer the point's own mesh step gives
+    alone = pipeline.run(case_mod.with_overrides(case_mod.load(path), **{"penalization.epsilon": 1e-4}),
+                         tmp_path / "alone")
+    assert alone.summary["max_displacement"] == summaries[1]["max_displacement"]
+    assert alone.summary["mesh"]["mesh_step"] == "run"
+
+
+def test_mesh_cache_keys_on_the_script_and_the_input_meshes(tmp_path):
+    from fsi_cli import mesh_cache
+
+    script, work = tmp_path / "mesh.edp", tmp_path / "work"
+    work.mkdir()
+    script.write_text("mesh Th = square(4, 4);\n")
+    plain = mesh_cache.key(script, work)
+    (work / "fluid_input.msh").write_text("3 1 3\n")
+    with_input = mesh_cache.key(script, work)
+    (work / "fluid_input.msh").write_text("3 1 4\n")
+    assert len({plain, with_input, mesh_cache.key(script, work)}) == 3
+    log = tmp_path / "mesh.log"
+    assert not mesh_cache.restore(tmp_path / "cache", plain, work, log)  # nothing cached yet
+    (work / "fluid.msh").write_text("mesh")
+    log.write_text("FreeFem++ said so\n")
+    mesh_cache.store(tmp_path / "cache", plain, work, log)
+    other = tmp_path / "other"
+    other.mkdir()
+    assert mesh_cache.restore(tmp_path / "cache", plain, other, tmp_path / "other.log")
+    assert (other / "fluid.msh").read_text() == "mesh" and not (other / "fluid_input.msh").exists()
+    assert "FreeFem++ said so" in (tmp_path / "other.log").read_text()

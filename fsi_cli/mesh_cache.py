@@ -1,0 +1,61 @@
+"""Meshes shared by the points of a sweep or a study.
+
+Points that differ only in what the mesh step does not read (epsilon, the
+tolerance, the coupling...) render the same mesh script: its outputs are the
+same files, so only the first point runs it. The key is the script's text and
+the bytes of the input meshes it reads, so a different mesh can never be taken
+for the cached one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+from pathlib import Path
+
+from .fields import replacing
+
+INPUT_MESHES = ("fluid_input.msh", "structure_input.msh")
+
+
+def key(script: Path, work: Path) -> str:
+    digest = hashlib.sha256(Path(script).read_bytes())
+    for name in INPUT_MESHES:
+        path = Path(work) / name
+        if path.is_file():
+            digest.update(name.encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()[:24]
+
+
+def restore(cache: Path, mesh_key: str, work: Path, log: Path) -> bool:
+    """Copy a cached mesh step's outputs into `work` (and its log); False when there is none."""
+    entry = Path(cache) / mesh_key
+    if not (entry / "complete").is_file():
+        return False
+    for path in (entry / "work").iterdir():
+        shutil.copyfile(path, Path(work) / path.name)
+    with replacing(Path(log)) as tmp:
+        tmp.write_text((entry / "mesh.log").read_text(errors="replace")
+                       + f"\n[fsi] this mesh step was not run again: its outputs come from {entry}\n"
+                       "[fsi] (the same mesh script and input meshes as the point that ran it)\n")
+    return True
+
+
+def store(cache: Path, mesh_key: str, work: Path, log: Path) -> None:
+    """Keep the outputs of a mesh step that just ran; a concurrent point may have done it first."""
+    entry = Path(cache) / mesh_key
+    if (entry / "complete").is_file():
+        return
+    staging = Path(cache) / f".{mesh_key}.{os.getpid()}.{id(work)}"
+    shutil.rmtree(staging, ignore_errors=True)
+    (staging / "work").mkdir(parents=True)
+    for path in Path(work).iterdir():
+        if path.is_file() and path.name not in INPUT_MESHES:
+            shutil.copyfile(path, staging / "work" / path.name)
+    shutil.copyfile(log, staging / "mesh.log")
+    (staging / "complete").write_text("")
+    try:
+        staging.rename(entry)
+    except OSError:  # another point stored the same mesh meanwhile
+        shutil.rmtree(staging, ignore_errors=True)
