@@ -703,9 +703,10 @@ def _check_geometry(case: Case) -> None:
         raise CaseError("geometry.structure.rollers", f"{', '.join(sorted(both))} is clamped already")
 
 
-# Peak memory of one fluid step (FreeFem++ 4.9 with MUMPS, measured on the tall building:
-# 162 MB at 61 082 unknowns, 586 MB at 240 682): about 20 MB plus 2.35 kB per unknown.
-MEMORY_BASE_MB = 20.0
+# Peak memory of one fluid step (FreeFem++ 4.9 with MUMPS and OpenBLAS, huge pages as fsi sets
+# them, measured on the tall building: 172 MB at 61 082 unknowns, 595 MB at 240 682): about
+# 28 MB plus 2.35 kB per unknown.
+MEMORY_BASE_MB = 28.0
 MEMORY_PER_UNKNOWN_MB = 2.35e-3
 
 
