@@ -4,6 +4,9 @@
 
 Runs the tall building (final VTK only, no pictures) for each epsilon, first one
 point at a time, then two at a time, and prints both wall times and their ratio.
+Then it measures what two cores give at best: one fluid step of the sweep (the
+FreeFem++ script fsi rendered, in a copy of its folder) alone, and two copies of
+it at once; the ratio of the two wall times bounds any 2-job speed-up.
 """
 
 from __future__ import annotations
@@ -58,6 +61,39 @@ def main() -> None:
     print("|---|---|---|")
     print(f"| 1 | {t1:.2f} | 1.00 |")
     print(f"| 2 | {t2:.2f} | {t1 / t2:.2f} |")
+    alone, pair = fluid_step_alone_and_paired(tmp / "j1-0", tmp / "pair", args.repeat + 1)
+    print(f"\none fluid step alone {alone:.2f} s, two at once {pair:.2f} s (best of {args.repeat + 1}): "
+          f"each {100 * (pair / alone - 1):.0f}% slower beside the other, so two cores give at most {2 * alone / pair:.2f}")
+
+
+def fluid_step_alone_and_paired(sweep_folder: Path, scratch: Path, repeat: int) -> tuple[float, float]:
+    sys.path.insert(0, str(ROOT))
+    from fsi_cli import freefem
+
+    ff = freefem.locate()
+    point = sorted(p for p in sweep_folder.iterdir() if p.name.startswith("eps_"))[0]
+    copies = []
+    for i in range(2):
+        work = scratch / f"copy{i}"
+        shutil.copytree(point / "work", work)
+        copies.append(work)
+    script = point / "scripts" / "fluid.edp"
+
+    def start(work: Path) -> subprocess.Popen:
+        return subprocess.Popen([ff.executable, "-nw", "-v", "0", str(script), "-k", "0"], cwd=work,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ff.environment(threads=1))
+
+    alone, pair = [], []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        start(copies[0]).wait()
+        alone.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        procs = [start(w) for w in copies]
+        for proc in procs:
+            proc.wait()
+        pair.append(time.perf_counter() - t0)
+    return min(alone), min(pair)
 
 
 if __name__ == "__main__":
