@@ -377,7 +377,7 @@ class _Run:
         fscal = self._read(fields.read_scalars, self.work / f"fluid_{k}.scalars", iteration, "the fluid step")
         if fscal.get("reused") and "flow" in self.state:
             # chi did not change, so neither did the solution nor what depends on it alone: FreeFEM
-            # wrote neither again. The files are completed here, so that each step's stand alone.
+            # wrote neither again. The step's files are completed here, so that they stand alone.
             carried = {name: value for name, value in self.state["scalars"].items() if not name.startswith(STEP_OWN)}
             fscal = {**carried, **fscal}
             with self.timer.measure("write_fields"):
