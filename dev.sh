@@ -40,8 +40,13 @@ if [[ ! -x "$venv/bin/python" ]]; then
 fi
 # a normal (not editable) install, so templates and cases come as package data
 say "installing fsi into $venv"
-"$venv/bin/python" -m pip install -q "$here[test]" 2>&1 | grep -v "^\s*$" | grep -vi "is ignored" >&2 || true
-"$venv/bin/python" -c "import fsi_cli" || { say "the fsi package did not install"; exit 1; }
+if ! "$venv/bin/python" -m pip install -q "$here[test]" >"$venv/pip.log" 2>&1; then
+    tail -n 15 "$venv/pip.log" >&2
+    say "pip could not install fsi and its dependencies (whole log: $venv/pip.log)"
+    exit 1
+fi
+# -I: not from the source folder, which would hide a failed install
+"$venv/bin/python" -I -c "import fsi_cli" || { say "the fsi package did not install"; exit 1; }
 
 cmd="${1:-run}"
 shift || true
