@@ -88,6 +88,20 @@ def _wait_for(path: Path, proc: subprocess.Popen, seconds: float = 60) -> None:
     time.sleep(0.3)
 
 
+def _processes_running(marker: str) -> list[int]:
+    """Pids whose command line mentions `marker` (what pgrep -f does, without procps)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit() and int(entry.name) != os.getpid():
+            try:
+                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            except OSError:
+                continue
+            if str(marker) in cmdline:
+                pids.append(int(entry.name))
+    return pids
+
+
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory):
     folder = tmp_path_factory.mktemp("reference")
@@ -119,8 +133,7 @@ def test_interrupt_ends_the_child_keeps_results_and_resumes(tmp_path, uninterrup
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["status"] == "interrupted" and s["iterations"] == 2
     # the sleeping FreeFem++ stand-in was ended with the run
-    ps = subprocess.run(["pgrep", "-f", str(fake)], capture_output=True, text=True)
-    assert ps.stdout.strip() == "", ps.stdout
+    assert _processes_running(fake) == []
     res = CliRunner().invoke(main, ["run", "--resume", str(tmp_path / "run"), "--quiet"])
     assert res.exit_code == 0, res.output
     _same_result(tmp_path / "run", uninterrupted)
@@ -132,7 +145,8 @@ def test_a_killed_run_resumes_to_the_uninterrupted_result(tmp_path, uninterrupte
     _wait_for(tmp_path / "run" / "logs" / "structure_0004.log", proc)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
-    subprocess.run(["pkill", "-KILL", "-f", fake])
+    for pid in _processes_running(fake):  # the stand-in, orphaned by the SIGKILL
+        os.kill(pid, signal.SIGKILL)
     assert not (tmp_path / "run" / "summary.json").exists()  # killed: no summary, but checkpoints
     assert json.loads((tmp_path / "run" / "work" / "checkpoint.json").read_text())["iteration"] == 3
     res = CliRunner().invoke(main, ["run", "--resume", str(tmp_path / "run")])
