@@ -22,13 +22,30 @@ from .resources import templates_dir
 SCRIPTS = ("mesh", "fluid", "structure")
 
 
+class _BestEffortCache(jinja2.FileSystemBytecodeCache):
+    """Jinja's bytecode cache, but a cache folder that vanished or filled up only costs the
+    30 ms of compiling again, never a run."""
+
+    def load_bytecode(self, bucket) -> None:
+        try:
+            super().load_bytecode(bucket)
+        except (OSError, EOFError, ValueError):
+            bucket.reset()
+
+    def dump_bytecode(self, bucket) -> None:
+        try:
+            super().dump_bytecode(bucket)
+        except OSError:
+            pass
+
+
 @functools.lru_cache(maxsize=1)
 def _environment() -> jinja2.Environment:
     # One environment per process (a sweep's points share its compiled templates), and Jinja's
     # bytecode cache across processes: compiling the templates costs 30 ms a run otherwise. The
     # cache lives in Jinja's private per-user folder, which it checks is the user's own.
     try:
-        cache = jinja2.FileSystemBytecodeCache()
+        cache = _BestEffortCache()
     except (OSError, RuntimeError):
         cache = None
     return jinja2.Environment(

@@ -59,3 +59,23 @@ def test_umfpack_choice_drops_mumps():
 
 def test_render_is_deterministic():
     assert templates.render(case_with()) == templates.render(case_with())
+
+
+def test_a_vanished_template_cache_costs_only_a_compile(tmp_path):
+    import shutil
+
+    env = templates._environment()
+    cache = env.bytecode_cache
+    if cache is None:
+        pytest.skip("no bytecode cache on this machine")
+    folder = tmp_path / "cache"
+    folder.mkdir()
+    old = cache.directory
+    try:
+        cache.directory = str(folder)
+        env.cache.clear()
+        shutil.rmtree(folder)  # the folder disappears under a running process
+        scripts = templates.render(case_with())
+        assert "fluidStep" in scripts["fluid"]
+    finally:
+        cache.directory = old
