@@ -29,33 +29,38 @@ def key(script: Path, work: Path) -> str:
 
 
 def restore(cache: Path, mesh_key: str, work: Path, log: Path) -> bool:
-    """Copy a cached mesh step's outputs into `work` (and its log); False when there is none."""
+    """Copy a cached mesh step's outputs into `work` (and its log); False when there is none,
+    or when it cannot be read: the point then runs its own mesh step, which rewrites them all."""
     entry = Path(cache) / mesh_key
-    if not (entry / "complete").is_file():
+    try:
+        if not (entry / "complete").is_file():
+            return False
+        for path in (entry / "work").iterdir():
+            shutil.copyfile(path, Path(work) / path.name)
+        with replacing(Path(log)) as tmp:
+            tmp.write_text((entry / "mesh.log").read_text(errors="replace")
+                           + f"\n[fsi] this mesh step was not run again: its outputs come from {entry}\n"
+                           "[fsi] (the same mesh script and input meshes as the point that ran it)\n")
+    except OSError:
         return False
-    for path in (entry / "work").iterdir():
-        shutil.copyfile(path, Path(work) / path.name)
-    with replacing(Path(log)) as tmp:
-        tmp.write_text((entry / "mesh.log").read_text(errors="replace")
-                       + f"\n[fsi] this mesh step was not run again: its outputs come from {entry}\n"
-                       "[fsi] (the same mesh script and input meshes as the point that ran it)\n")
     return True
 
 
 def store(cache: Path, mesh_key: str, work: Path, log: Path) -> None:
-    """Keep the outputs of a mesh step that just ran; a concurrent point may have done it first."""
+    """Keep the outputs of a mesh step that just ran; a concurrent point may have done it first.
+    A cache that cannot be written only costs the next points their own mesh steps."""
     entry = Path(cache) / mesh_key
-    if (entry / "complete").is_file():
-        return
     staging = Path(cache) / f".{mesh_key}.{os.getpid()}.{id(work)}"
-    shutil.rmtree(staging, ignore_errors=True)
-    (staging / "work").mkdir(parents=True)
-    for path in Path(work).iterdir():
-        if path.is_file() and path.name not in INPUT_MESHES:
-            shutil.copyfile(path, staging / "work" / path.name)
-    shutil.copyfile(log, staging / "mesh.log")
-    (staging / "complete").write_text("")
     try:
+        if (entry / "complete").is_file():
+            return
+        shutil.rmtree(staging, ignore_errors=True)
+        (staging / "work").mkdir(parents=True)
+        for path in Path(work).iterdir():
+            if path.is_file() and path.name not in INPUT_MESHES:
+                shutil.copyfile(path, staging / "work" / path.name)
+        shutil.copyfile(log, staging / "mesh.log")
+        (staging / "complete").write_text("")
         staging.rename(entry)
-    except OSError:  # another point stored the same mesh meanwhile
+    except OSError:  # unwritable, or another point stored the same mesh meanwhile
         shutil.rmtree(staging, ignore_errors=True)

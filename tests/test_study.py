@@ -198,3 +198,7 @@ def test_mesh_cache_keys_on_the_script_and_the_input_meshes(tmp_path):
     assert mesh_cache.restore(tmp_path / "cache", plain, other, tmp_path / "other.log")
     assert (other / "fluid.msh").read_text() == "mesh" and not (other / "fluid_input.msh").exists()
     assert "FreeFem++ said so" in (tmp_path / "other.log").read_text()
+    # an unwritable or broken cache costs mesh steps, never a point
+    (tmp_path / "blocked").write_text("a file where the cache folder should be")
+    mesh_cache.store(tmp_path / "blocked", plain, work, log)
+    assert not mesh_cache.restore(tmp_path / "blocked", plain, other, tmp_path / "other.log")
