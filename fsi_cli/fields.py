@@ -48,14 +48,29 @@ class TriMesh:
         return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
 
 
-def _read_text(path: Path) -> str:
+def _read_bytes(path: Path) -> bytes:
     path = Path(path)
     if not path.is_file():
         raise FieldFileError(f"field file missing: {path}")
     try:
-        return path.read_text(encoding="ascii")
-    except (OSError, UnicodeDecodeError) as exc:
+        return path.read_bytes()
+    except OSError as exc:
         raise FieldFileError(f"field file unreadable: {path}: {exc}") from None
+
+
+def _read_text(path: Path) -> str:
+    data = _read_bytes(path)
+    try:
+        return data.decode("ascii")
+    except UnicodeDecodeError as exc:
+        raise FieldFileError(f"field file unreadable: {path}: {exc}") from None
+
+
+def _finite(values: np.ndarray, path: Path) -> np.ndarray:
+    if not np.all(np.isfinite(values)):
+        bad = int(np.count_nonzero(~np.isfinite(values)))
+        raise NonFiniteFieldError(f"field file {path}: holds NaN or infinite values ({bad} of {values.size})")
+    return values
 
 
 def _numbers(tokens: list[str], path: Path) -> np.ndarray:
@@ -64,10 +79,7 @@ def _numbers(tokens: list[str], path: Path) -> np.ndarray:
     except ValueError:
         bad = next(t for t in tokens if not _is_number(t))
         raise FieldFileError(f"field file {path}: not a number: {bad!r}") from None
-    if not np.all(np.isfinite(values)):
-        bad = int(np.count_nonzero(~np.isfinite(values)))
-        raise NonFiniteFieldError(f"field file {path}: holds NaN or infinite values ({bad} of {values.size})")
-    return values
+    return _finite(values, path)
 
 
 def _is_number(token: str) -> bool:
@@ -88,41 +100,33 @@ def _count(token: str, path: Path) -> int:
     return n
 
 
+def _check_length(path: Path, n: int, found: float, expected: int | None) -> None:
+    if n < 0:
+        raise FieldFileError(f"field file {path}: negative array length {n}")
+    if found != n:
+        raise FieldFileError(f"field file {path}: header says {n} values, found {found:g} (truncated?)")
+    if expected is not None and n != expected:
+        raise FieldFileError(f"field file {path}: {n} values, expected {expected}")
+
+
 def read_array(path: Path, expected: int | None = None) -> np.ndarray:
     path = Path(path)
     tokens = _read_text(path).split()
     if not tokens:
         raise FieldFileError(f"field file {path}: empty")
     n = _count(tokens[0], path)
-    if len(tokens) - 1 != n:
-        raise FieldFileError(f"field file {path}: header says {n} values, found {len(tokens) - 1} (truncated?)")
-    if expected is not None and n != expected:
-        raise FieldFileError(f"field file {path}: {n} values, expected {expected}")
+    _check_length(path, n, len(tokens) - 1, expected)
     return _numbers(tokens[1:], path)
 
 
 def read_binary_array(path: Path, expected: int | None = None) -> np.ndarray:
     path = Path(path)
-    if not path.is_file():
-        raise FieldFileError(f"field file missing: {path}")
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise FieldFileError(f"field file unreadable: {path}: {exc}") from None
+    data = _read_bytes(path)
     if len(data) < 8:
         raise FieldFileError(f"field file {path}: empty")
     n = int(np.frombuffer(data, dtype="<i8", count=1)[0])
-    if n < 0:
-        raise FieldFileError(f"field file {path}: negative array length {n}")
-    if len(data) != 8 + 8 * n:
-        raise FieldFileError(f"field file {path}: header says {n} values, found {(len(data) - 8) / 8:g} (truncated?)")
-    if expected is not None and n != expected:
-        raise FieldFileError(f"field file {path}: {n} values, expected {expected}")
-    values = np.frombuffer(data, dtype="<f8", offset=8).copy()
-    if not np.all(np.isfinite(values)):
-        bad = int(np.count_nonzero(~np.isfinite(values)))
-        raise NonFiniteFieldError(f"field file {path}: holds NaN or infinite values ({bad} of {values.size})")
-    return values
+    _check_length(path, n, (len(data) - 8) / 8, expected)
+    return _finite(np.frombuffer(data, dtype="<f8", offset=8).copy(), path)
 
 
 def write_binary_array(path: Path, values: np.ndarray) -> None:
