@@ -101,21 +101,26 @@ def _pyplot():
 
 
 @contextmanager
-def plotting_in_background():
-    """Import matplotlib in a background thread while the runs of a sweep or a study work: it costs
-    a quarter of a second that the plot at the end would otherwise add. A later import waits for
-    this one; leaving the block waits too, so no import is left half done at exit."""
+def in_background(warm_up):
+    """Run `warm_up` (imports only the end of the work needs: a third of a second each) in a
+    thread while the block works. A later import of the same module waits for it; a failure
+    is left for that real use to report; leaving the block waits, so no import is left half done."""
     def work() -> None:
         try:
-            _pyplot()
-        except Exception:  # noqa: BLE001  (the plot itself reports it)
+            warm_up()
+        except Exception:  # noqa: BLE001  (see above)
             pass
-    thread = threading.Thread(target=work, name="fsi-matplotlib", daemon=True)
+    thread = threading.Thread(target=work, name="fsi-warm-up", daemon=True)
     thread.start()
     try:
         yield
     finally:
         thread.join()
+
+
+def plotting_in_background():
+    """matplotlib imported while the runs of a sweep or a study work, for the plot at the end."""
+    return in_background(_pyplot)
 
 
 def new_figure(figsize: tuple[float, float]):

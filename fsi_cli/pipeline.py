@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -765,29 +764,19 @@ def resume(folder: Path, *, progress: Progress | None = None, ff: freefem.FreeFe
     return _execute(_Run(case, folder, ff, progress, threads), resume=True)
 
 
-def _preload(case: Case) -> threading.Thread:
-    """Import, in the background while FreeFem++ works, the modules only the end of a run needs
-    (meshio for VTK, pyvista for pictures: a third of a second each otherwise spent waiting).
-    A later import of the same module waits for this one; a failure here shows there."""
-    def work() -> None:
-        try:
-            import meshio  # noqa: F401
-            if case.output.pictures:
-                from . import pictures
-                pictures.preload()
-        except Exception:  # noqa: BLE001  (the real import, later, reports it)
-            pass
-    thread = threading.Thread(target=work, name="fsi-preload", daemon=True)
-    thread.start()
-    return thread
+def _warm_up(case: Case) -> None:
+    """What only the end of a run needs: meshio for VTK, pyvista and its renderer for pictures."""
+    import meshio  # noqa: F401
+
+    if case.output.pictures:
+        from . import pictures
+
+        pictures.preload()
 
 
 def _execute(r: _Run, resume: bool) -> RunResult:
-    preloading = _preload(r.case)
-    try:
+    with output.in_background(lambda: _warm_up(r.case)):
         return _execute_and_report(r, resume)
-    finally:
-        preloading.join()  # never leave an import half done at exit
 
 
 def _execute_and_report(r: _Run, resume: bool) -> RunResult:
