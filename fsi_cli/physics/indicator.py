@@ -101,15 +101,18 @@ def _conforming(case) -> dict:
 
 
 def _context(case) -> dict:
-    """The expression in the fluid integrals (`ind`, with the quadrature `qf`), and the weight of
-    the penalization load in the structure step (`sind`)."""
+    """The expression in the fluid integrals (`ind`, with the quadrature `qf`), where the
+    penalization is integrated (`penalized`: the region chi covers where chi is 0 elsewhere), and
+    the weight of the penalization load in the structure step (`sind`)."""
     kind = case.effects.indicator
     if kind == "conforming" and case.has_structure:
         # chi is exact and the load is integrated over the deformed structure: no weight
-        return {"indicator": kind, "ind": "chiS", "qf": "", "sind": "1.", "conforming": _conforming(case)}
+        return {"indicator": kind, "ind": "chiS", "qf": "", "penalized": "Th, regionS", "sind": "1.",
+                "conforming": _conforming(case)}
     if kind == "p0" or not case.has_structure:
-        return {"indicator": kind, "ind": "chiS", "qf": "", "sind": "chiS(x + ux, y + uy)", "conforming": None}
-    out = {"indicator": kind, "qf": ", qft = qf9pT", "conforming": None}
+        return {"indicator": kind, "ind": "chiS", "qf": "", "penalized": "Th, chiRegion" if case.has_structure else "Th",
+                "sind": "chiS(x + ux, y + uy)", "conforming": None}
+    out = {"indicator": kind, "qf": ", qft = qf9pT", "penalized": "Th, qft = qf9pT", "conforming": None}
     if kind == "quadrature":
         # every structure point is penalized: the structure load needs no indicator factor
         return {**out, "ind": "chi(Td)", "sind": "1."}
