@@ -22,8 +22,9 @@ from typing import Callable
 from . import executors, pipeline
 from .case import Case
 from .errors import EXIT_FREEFEM, EXIT_NOT_CONVERGED, EXIT_OK, FsiError
+from .runner.loop import DIVERGED
 
-FINISHED = ("converged", "not_converged") + pipeline.DIVERGED
+FINISHED = ("converged", "not_converged") + DIVERGED
 MESH_CACHE = ".meshes"  # in a sweep's or a study's folder: the mesh steps its points share
 EXIT_INTERRUPTED = 130  # what a shell reports for a command ended by SIGINT
 

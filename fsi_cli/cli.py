@@ -23,6 +23,10 @@ from . import __version__
 from .errors import (EXIT_BAD_INPUT, EXIT_FREEFEM, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_IO, EXIT_NOT_CONVERGED,
                      EXIT_OK, CaseError, FsiError)
 
+# fsi's case models need no pydantic plugin, and looking for one reads the metadata of every
+# installed package: 30 ms of every command's start. A user's own setting stands.
+os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
+
 EXIT_CODES_HELP = f"""\b
 Exit codes:
   {EXIT_OK}    ZERO

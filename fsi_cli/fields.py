@@ -17,17 +17,13 @@ the file, so a truncated or garbled file never passes as data.
 
 from __future__ import annotations
 
-import errno
-import os
-import secrets
-import shutil
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .errors import FieldFileError, IOFailure, NonFiniteFieldError
+from .errors import FieldFileError, NonFiniteFieldError
+from .files import atomic_write_text, link_or_copy, replacing  # noqa: F401  (their home was here)
 
 
 @dataclass(frozen=True)
@@ -177,66 +173,6 @@ def read_scalars(path: Path) -> dict[str, float]:
     return out
 
 
-# created by fsi alone: never an existing file, never through a link someone planted at the name
-_TEMP_FLAGS = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
-
-
-def _create_temp(path: Path) -> tuple[int, Path]:
-    """A new, empty file beside `path` (same suffix, so writers can infer the format), open."""
-    for _ in range(100):
-        tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}-{secrets.token_hex(4)}{path.suffix}")
-        try:
-            return os.open(tmp, _TEMP_FLAGS, 0o666), tmp
-        except FileExistsError:
-            continue
-    raise FileExistsError(errno.EEXIST, "no free temporary name", str(path))
-
-
-@contextmanager
-def _temp_beside(path: Path):
-    """(open descriptor, name) of a new temporary file beside `path`, renamed onto `path` when
-    the block ends without error and removed otherwise. OS errors become IOFailure naming
-    `path`, except those about other files (what a writer read, say), which pass unchanged."""
-    try:
-        fd, tmp = _create_temp(path)
-    except OSError as exc:
-        raise IOFailure.from_os(exc, path) from None
-    try:
-        try:
-            yield fd, tmp
-            fd, written = -1, fd
-            os.close(written)
-            os.replace(tmp, path)  # replaces a link at `path` itself, never its target
-        except OSError as exc:
-            if exc.filename is not None and os.fspath(exc.filename) != os.fspath(tmp):
-                raise
-            raise IOFailure.from_os(exc, path) from None
-    finally:
-        if fd >= 0:
-            os.close(fd)
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass  # renamed into place, or a leftover nobody reads
-
-
-@contextmanager
-def replacing(path: Path):
-    """Yield a temporary name beside `path` (same suffix, so writers can infer the format) and
-    rename it into place once written, so a killed run never leaves half a file. The name is
-    created here, exclusively and without following links, before the writer opens it; a
-    failure to write (read-only folder, full disk, file too large) is an IOFailure naming `path`."""
-    with _temp_beside(Path(path)) as (_, tmp):
-        yield tmp
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    view = memoryview(text.encode("utf-8"))
-    with _temp_beside(Path(path)) as (fd, _):
-        while view:
-            view = view[os.write(fd, view):]
-
-
 def format_array(values: np.ndarray) -> str:
     values = np.asarray(values, dtype=float).ravel()
     if not np.all(np.isfinite(values)):
@@ -264,20 +200,6 @@ def read_sized_arrays(path: Path, sizes: dict[str, int], indices: tuple[str, ...
                 raise FieldFileError(f"field file {path}: {name!r} holds values that are not indices")
             arrays[name] = index.astype(np.int64)
     return arrays
-
-
-def link_or_copy(source: Path, target: Path) -> None:
-    """`target` becomes the same file as `source` (a hard link where the file system allows)."""
-    target = Path(target)
-    try:
-        target.unlink(missing_ok=True)
-        try:
-            os.link(source, target)
-        except OSError:
-            with replacing(target) as tmp:
-                shutil.copyfile(source, tmp)
-    except OSError as exc:
-        raise IOFailure.from_os(exc, target) from None
 
 
 def write_scalars(path: Path, values: dict[str, float]) -> None:

@@ -162,9 +162,14 @@ def _unregister(proc: subprocess.Popen) -> None:
 
 
 def _libc_prctl():
-    try:
-        prctl = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True).prctl
-    except (OSError, AttributeError):
+    # glibc's soname first: ctypes.util.find_library runs /sbin/ldconfig, a process per start
+    for name in (lambda: "libc.so.6", lambda: ctypes.util.find_library("c")):
+        try:
+            prctl = ctypes.CDLL(name(), use_errno=True).prctl
+            break
+        except (OSError, AttributeError, TypeError):
+            continue
+    else:
         return None
     prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong]
     prctl.restype = ctypes.c_int
@@ -194,7 +199,56 @@ def _die_with_parent(parent: int):
     return child
 
 
-def run_script(
+class Started:
+    """A FreeFem++ step that is running: wait() for its seconds (or its FreeFemError), kill() to
+    end it. Between the two the caller may do other work: the child is registered, so an interrupt
+    ends it, and its timeout runs."""
+
+    def __init__(self, proc: subprocess.Popen, log_file: Path, label: str, timeout: float | None, start: float):
+        self.proc, self.log_file, self.label, self.timeout, self.start = proc, log_file, label, timeout, start
+        self._timed_out = threading.Event()
+        self._timer = None
+        # a timer kills a hung child; the wait itself blocks in waitpid (Popen.wait(timeout) polls
+        # with sleeps of up to 50 ms, which every one of the many short steps would pay)
+        if timeout is not None and timeout <= MAX_TIMER_SECONDS:
+            self._timer = threading.Timer(timeout, self._expire)
+            self._timer.daemon = True
+            self._timer.start()
+
+    def _expire(self) -> None:
+        self._timed_out.set()
+        _kill(self.proc, wait=False)
+
+    def _done(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+        _unregister(self.proc)
+
+    def kill(self) -> None:
+        _kill(self.proc)
+        self._done()
+
+    def wait(self) -> float:
+        try:
+            code = self.proc.wait()
+        except BaseException:
+            _kill(self.proc)  # Ctrl-C or any error here must not leave a FreeFem++ child behind
+            raise
+        finally:
+            self._done()
+        if code != 0 and _stopping:
+            raise KeyboardInterrupt
+        if self._timed_out.is_set():
+            raise FreeFemError(f"{self.label}: FreeFem++ still running after the step timeout of {self.timeout:g} s, "
+                               "killed", self.log_file, tail(self.log_file))
+        seconds = time.perf_counter() - self.start
+        if code != 0:
+            how = f"killed by signal {-code}" if code < 0 else f"exit code {code}"
+            raise FreeFemError(f"{self.label}: FreeFem++ failed ({how})", self.log_file, tail(self.log_file))
+        return seconds
+
+
+def start_script(
     ff: FreeFem,
     script: Path,
     cwd: Path,
@@ -203,11 +257,10 @@ def run_script(
     timeout: float | None = 600.0,
     step: str = "",
     threads: int | None = None,
-) -> float:
-    """Run one FreeFEM script; return its wall time in seconds, or raise FreeFemError.
-
-    Raises KeyboardInterrupt when stop_children() ended the step or refuses to start it: the
-    run is interrupted, not failed. A timeout of None, NaN or above MAX_TIMER_SECONDS is none."""
+) -> Started:
+    """Start one FreeFEM script, its output into `log_file`; raise FreeFemError if it cannot start,
+    KeyboardInterrupt if stop_children() refuses new children. A timeout of None, NaN or above
+    MAX_TIMER_SECONDS is none."""
     argv = [ff.executable, "-nw", "-v", "0", str(Path(script).resolve()), *args]
     log_file = Path(log_file)
     log_file.parent.mkdir(parents=True, exist_ok=True)
@@ -226,39 +279,16 @@ def run_script(
             )
         except OSError as exc:
             raise FreeFemError(f"{label}: cannot start {ff.executable}: {exc}", log_file) from None
-        _register(proc)
-        # a timer kills a hung child; the wait itself blocks in waitpid (Popen.wait(timeout) polls
-        # with sleeps of up to 50 ms, which every one of the many short steps would pay)
-        timed_out = threading.Event()
+    _register(proc)
+    return Started(proc, log_file, label, timeout, start)
 
-        def expire():
-            timed_out.set()
-            _kill(proc, wait=False)
 
-        timer = None
-        if timeout is not None and timeout <= MAX_TIMER_SECONDS:
-            timer = threading.Timer(timeout, expire)
-            timer.daemon = True
-            timer.start()
-        try:
-            code = proc.wait()
-        except BaseException:
-            _kill(proc)  # Ctrl-C or any error here must not leave a FreeFem++ child behind
-            raise
-        finally:
-            if timer is not None:
-                timer.cancel()
-            _unregister(proc)
-        if code != 0 and _stopping:
-            raise KeyboardInterrupt
-        if timed_out.is_set():
-            raise FreeFemError(f"{label}: FreeFem++ still running after the step timeout of {timeout:g} s, killed",
-                               log_file, tail(log_file))
-    seconds = time.perf_counter() - start
-    if code != 0:
-        how = f"killed by signal {-code}" if code < 0 else f"exit code {code}"
-        raise FreeFemError(f"{label}: FreeFem++ failed ({how})", log_file, tail(log_file))
-    return seconds
+def run_script(ff: FreeFem, script: Path, cwd: Path, log_file: Path, args: list[str] = (),
+               timeout: float | None = 600.0, step: str = "", threads: int | None = None) -> float:
+    """Run one FreeFEM script; return its wall time in seconds, or raise FreeFemError (and
+    KeyboardInterrupt when stop_children() ended the step or refuses to start it: the run is
+    interrupted, not failed)."""
+    return start_script(ff, script, cwd, log_file, args, timeout, step, threads).wait()
 
 
 def _kill(proc: subprocess.Popen, wait: bool = True) -> None:

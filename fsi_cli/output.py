@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import threading
 from contextlib import contextmanager
 from pathlib import Path
@@ -16,20 +15,7 @@ from html import escape
 import numpy as np
 
 from .fields import TriMesh, atomic_write_text, replacing
-
-
-def write_json(path: Path, data: dict) -> None:
-    atomic_write_text(path, json.dumps(data, indent=2, sort_keys=False, default=_jsonable) + "\n")
-
-
-def _jsonable(value):
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"not JSON serializable: {type(value).__name__}")
+from .files import write_json  # noqa: F401  (its home was here)
 
 
 def write_csv(path: Path, rows: list[dict], columns: list[str] | None = None) -> None:

@@ -16,17 +16,25 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from . import freefem, output
+from typing import TYPE_CHECKING, Callable
+
+from . import freefem
 from .case import Case
 from .errors import CaseError, FsiError, IOFailure
-from .runner.driver import Progress, Run
+from .files import write_json
 from .runner.folder import (  # noqa: F401  (re-exported: sweep, batch and the tests use them from here)
     CHECKPOINT, LOCK_FILE, RESULT_FOLDERS, RESUMABLE, RUN_ENTRIES, RUN_MARKER, holds_run, inspect_folder,
     is_marker, locked, make_folder, prepare_folder, read_json, read_marker, refuse_links, symlinks, write_marker,
 )
-from .runner.loop import DIVERGED, Stop  # noqa: F401
+from .runner.prelude import Prelude
 from .results import SummaryView
-from .runner.records import HISTORY_COLUMNS  # noqa: F401
+
+# The run's numerical modules (numpy and all that reads fields) are imported only once the mesh
+# step is running (see run): they load while FreeFem++ meshes.
+if TYPE_CHECKING:
+    from .runner.driver import Run
+
+Progress = Callable[[dict], None]
 
 
 @dataclass
@@ -53,7 +61,8 @@ def run(case: Case, folder: Path | None = None, *, force: bool = False, progress
     with locked(folder, "output.folder"):
         prepare_folder(folder, force)
         write_marker(folder, case)
-        return _execute(Run(case, folder, ff, progress, threads, mesh_cache_dir), resume=False)
+        early = Prelude(case, folder, ff, threads) if mesh_cache_dir is None else None
+        return _execute(_new_run(case, folder, ff, progress, threads, mesh_cache_dir, early), resume=False)
 
 
 def resume(folder: Path, *, progress: Progress | None = None, ff: freefem.FreeFem | None = None,
@@ -94,8 +103,21 @@ def resume(folder: Path, *, progress: Progress | None = None, ff: freefem.FreeFe
         if not (folder / "work" / CHECKPOINT[0]).is_file():
             prepare_folder(folder, force=True, key="--resume")  # stopped before the first iteration ended: start again
             write_marker(folder, case)
-            return _execute(Run(case, folder, ff, progress, threads), resume=False)
-        return _execute(Run(case, folder, ff, progress, threads), resume=True)
+            return _execute(_new_run(case, folder, ff, progress, threads, early=Prelude(case, folder, ff, threads)),
+                            resume=False)
+        return _execute(_new_run(case, folder, ff, progress, threads), resume=True)
+
+
+def _new_run(case: Case, folder: Path, ff: freefem.FreeFem, progress: Progress | None, threads: int | None,
+             mesh_cache_dir: Path | None = None, early: Prelude | None = None) -> Run:
+    try:
+        from .runner.driver import Run  # numpy and the run's modules: they load while the mesh step runs
+
+        return Run(case, folder, ff, progress, threads, mesh_cache_dir, early)
+    except BaseException:
+        if early is not None:
+            early.cancel()
+        raise
 
 
 def _warm_up(case: Case) -> None:
@@ -109,11 +131,15 @@ def _warm_up(case: Case) -> None:
 
 
 def _execute(r: Run, resume: bool) -> RunResult:
+    from . import output
+
     with output.in_background(lambda: _warm_up(r.case)):
         return _execute_and_report(r, resume)
 
 
 def _execute_and_report(r: Run, resume: bool) -> RunResult:
+    from .runner.loop import Stop
+
     folder = r.folder
     try:
         try:
@@ -135,13 +161,13 @@ def _execute_and_report(r: Run, resume: bool) -> RunResult:
         _best_effort_summary(r, "interrupted")
         raise
     summary = r.summary(status)
-    output.write_json(folder / "summary.json", summary)
+    write_json(folder / "summary.json", summary)
     return RunResult(folder, summary, r.history)
 
 
 def _best_effort_summary(r: Run, status: str, error: str | None = None) -> None:
     # the failure being reported is the one that matters: a full disk refuses the summary too
     try:
-        output.write_json(r.folder / "summary.json", r.summary(status, error=error))
+        write_json(r.folder / "summary.json", r.summary(status, error=error))
     except IOFailure:
         pass

@@ -14,7 +14,7 @@ from pathlib import Path
 import jinja2
 
 from . import __version__, physics, protocol, scene
-from .fields import atomic_write_text
+from .files import atomic_write_text
 from .formula import number
 from .case import SIDE_LABELS, Case
 from .resources import templates_dir
@@ -232,11 +232,11 @@ def render_by_hand(case: Case, freefem_executable: str, plugin_dir: str | None) 
 
 def write_input_meshes(case: Case, folder: Path) -> None:
     """The gmsh meshes of a case, converted to FreeFEM's format beside the scripts that read them."""
-    from . import meshfiles
-
     folder.mkdir(parents=True, exist_ok=True)
     for name, box in (("fluid_input.msh", case.geometry.fluid), ("structure_input.msh", case.geometry.structure)):
         if box is not None and box.mesh_file is not None:
+            from . import meshfiles  # numpy: only for a case that has gmsh meshes
+
             meshfiles.write_freefem_mesh(folder / name, meshfiles.load(Path(box.mesh_file)).mesh)
 
 

@@ -1,6 +1,10 @@
 """End-to-end runs of coarse versions of the tall building with the real FreeFem++."""
 
 import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import meshio
 import numpy as np
@@ -9,7 +13,7 @@ from click.testing import CliRunner
 
 from conftest import make_case
 from fsi_cli import case as case_mod
-from fsi_cli import fields, pipeline
+from fsi_cli import fields, freefem, pipeline
 from fsi_cli.cli import main
 
 
@@ -318,3 +322,39 @@ def test_freefem_mass_matrix_is_the_p1_mass_matrix(coarse_run):
     assert np.allclose(exported[0::2, 0::2], scalar, rtol=1e-12, atol=1e-12)
     assert np.allclose(exported[1::2, 1::2], scalar, rtol=1e-12, atol=1e-12)
     assert np.allclose(exported[0::2, 1::2], 0.0)
+
+
+def test_the_mesh_step_starts_before_the_numerical_modules_load(tmp_path):
+    """pipeline.run starts FreeFem++ on the mesh script, then imports numpy and the run's modules
+    while it meshes: in a fresh interpreter, numpy is not loaded when the mesh step starts."""
+    case_file = make_case(tmp_path)
+    probe = f"""
+import sys
+from fsi_cli import case, freefem, pipeline
+started = []
+original = freefem.start_script
+def start_script(ff, script, *args, **kw):
+    started.append((script.name, "numpy" in sys.modules))
+    return original(ff, script, *args, **kw)
+freefem.start_script = start_script
+result = pipeline.run(case.load({str(case_file)!r}), {str(tmp_path / "run")!r})
+print(result.summary["status"], started[:2])
+"""
+    checkout = str(Path(fields.__file__).resolve().parent.parent)  # the fsi_cli under test, not an installed one
+    env = {**os.environ, "PYTHONPATH": checkout + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=tmp_path, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split()[0] == "converged"
+    assert "[('mesh.edp', False), ('fluid.edp', True)]" in proc.stdout
+
+
+def test_a_freefem_that_cannot_start_is_recorded_in_the_summary(tmp_path):
+    """The mesh step is started before the run's modules load; a FreeFem++ that cannot start
+    still ends the run as a failed step with its summary, not with a traceback."""
+    from fsi_cli.errors import FreeFemError
+
+    missing = freefem.FreeFem(str(tmp_path / "no-freefem"), None)
+    with pytest.raises(FreeFemError, match="cannot start"):
+        pipeline.run(case_mod.load(make_case(tmp_path)), tmp_path / "run", ff=missing)
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["status"] == "freefem_failed" and "cannot start" in summary["error"]

@@ -13,11 +13,10 @@ from typing import Callable
 
 import numpy as np
 
-from .. import coupling, fields, freefem, norms, output, protocol as p, scene, templates
+from .. import coupling, fields, freefem, norms, output, protocol as p, scene
 from ..case import Case
 from ..timing import Timer
-from . import checkpoint, records, summary
-from .folder import make_folder
+from . import checkpoint, prelude, records, summary
 from .loop import Iterate, Stop, fixed_point
 from .state import FluidResult, RunState
 from .steps import Steps
@@ -28,10 +27,11 @@ Progress = Callable[[dict], None]
 
 class Run:
     def __init__(self, case: Case, folder: Path, ff: freefem.FreeFem, progress: Progress | None, threads: int | None,
-                 mesh_cache_dir: Path | None = None):
+                 mesh_cache_dir: Path | None = None, early: prelude.Prelude | None = None):
         self.case, self.folder, self.ff = case, folder, ff
         self.progress = progress or (lambda event: None)
-        self.timer = Timer()
+        self.early = early  # the scripts written and the mesh step started before this module loaded
+        self.timer = early.timer if early is not None else Timer()
         self.start = self.timer.start
         self.state = RunState()
         self.history: list[dict] = []
@@ -50,11 +50,8 @@ class Run:
 
     # -------------------------------------------------------------- start
     def _start_files(self) -> None:
-        for d in (self.steps.scripts, self.steps.logs, self.work, self.writers.vtk, self.writers.figures):
-            make_folder(d)
-        with self.timer.measure("render"):
-            templates.write(templates.render(self.case), self.steps.scripts)
-            templates.write_input_meshes(self.case, self.work)
+        if self.early is None:
+            prelude.write_scripts(self.case, self.folder, self.timer)
 
     def _geometry(self) -> None:
         g = self.steps.geometry(self.state)
@@ -64,7 +61,7 @@ class Run:
     def _setup(self) -> np.ndarray | None:
         self._start_files()
         self.progress({"event": "start", "case": self.case.name, "folder": str(self.folder)})
-        self.steps.mesh()
+        self.steps.mesh(self.early.mesh_step() if self.early is not None else None)
         self._geometry()
         if not self.case.has_structure:
             return None

@@ -21,7 +21,8 @@ import re
 import shutil
 from pathlib import Path
 
-from .. import __version__, output, runlock
+from .. import __version__, runlock
+from ..files import write_json
 from ..case import Case
 from ..errors import CaseError, IOFailure
 
@@ -72,7 +73,7 @@ def read_marker(folder: Path) -> dict | None:
 
 
 def write_marker(folder: Path, case: Case) -> None:
-    output.write_json(Path(folder) / "run.json",
+    write_json(Path(folder) / "run.json",
                       {"fsi_run": RUN_MARKER, "fsi_version": __version__, "case": case.model_dump(mode="json")})
 
 

@@ -17,6 +17,7 @@ from ..case import Case
 from ..errors import CaseError, FreeFemError, IOFailure, NonFiniteFieldError
 from ..timing import Timer
 from .loop import Stop
+from .prelude import start_step, step_files
 from .state import FluidResult, Geometry, RunState
 
 # fluid-step scalars that describe the step itself, not its solution: never carried over to a reusing step
@@ -37,23 +38,27 @@ class Steps:
     # -------------------------------------------------------------- running
     def run(self, name: str, iteration: int | None = None) -> float:
         """Run one FreeFEM script (its own log); its seconds."""
-        suffix = "" if iteration is None else f"_{iteration:04d}"
-        args = [] if iteration is None else ["-k", str(iteration - 1)]
-        where = name if iteration is None else f"{name} step, iteration {iteration}"
-        self.last_step = (where, self.logs / f"{name}{suffix}.log")
+        _, log, _, where = step_files(self.scripts.parent, name, iteration)
+        self.last_step = (where, log)
+        return self.finish(name, start_step(self.case, self.ff, self.scripts.parent, name, iteration, self.threads))
+
+    def finish(self, name: str, started: freefem.Started) -> float:
+        """Wait for a step start_step started; its seconds."""
+        self.last_step = (started.label, started.log_file)
         try:
-            seconds = freefem.run_script(
-                self.ff, self.scripts / f"{name}.edp", self.work, self.last_step[1],
-                args=args, timeout=self.case.run.step_timeout, step=where, threads=self.threads,
-            )
-        except OSError as exc:  # run_script reports FreeFEM's failures itself; what is left is the log it writes
-            raise IOFailure.from_os(exc, exc.filename or self.last_step[1]) from None
+            seconds = started.wait()
+        except OSError as exc:  # FreeFEM's failures are FreeFemErrors; what is left is the log it writes
+            raise IOFailure.from_os(exc, exc.filename or started.log_file) from None
         self.timer.add(f"freefem_{name}", seconds)
         return seconds
 
-    def mesh(self) -> None:
-        """The mesh step, or, in a sweep, the outputs of the same mesh step run by another point."""
+    def mesh(self, started: freefem.Started | None = None) -> None:
+        """The mesh step (`started` already, see runner/prelude.py), or, in a sweep, the outputs of
+        the same mesh step run by another point."""
         log = self.logs / "mesh.log"
+        if started is not None:
+            self.finish("mesh", started)
+            return
         if self.mesh_cache_dir is None:
             self.run("mesh")
             return
