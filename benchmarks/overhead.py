@@ -52,6 +52,9 @@ def time_fsi(mesh_size: float, sets: list[str], folder: Path) -> tuple[float, di
     for s in sets:
         args += ["--set", s]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    # the checkout's modules with their bytecode cached, as an installed fsi has them: without it
+    # every run compiles them again (a tenth of a second)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     t0 = time.perf_counter()
     proc = subprocess.run(args, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0

@@ -112,4 +112,7 @@ UNION_TAGS = ("(number)", "(word)")
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", arbitrary_types_allowed=True)
+    # defer_build: a model's validator is built when first used. Built at import, each of the ~20
+    # tables would build its own, then the case's would build them all again inside it (a tenth of
+    # a second of every command's start).
+    model_config = ConfigDict(extra="forbid", arbitrary_types_allowed=True, defer_build=True)
