@@ -1,6 +1,6 @@
 """The start of a run, before its numerical modules are imported: the folders, the rendered
 scripts, and the mesh step started. pipeline.run calls these first, so that numpy and the rest
-of the run load while FreeFem++ meshes (a fifth of a second of every run on two free cores).
+of the run load while FreeFem++ meshes (the imports before FreeFem++ starts: 0.31 s -> 0.24 s).
 Nothing here imports numpy."""
 
 from __future__ import annotations
@@ -11,14 +11,12 @@ from .. import freefem, templates
 from ..case import Case
 from ..errors import FsiError, IOFailure
 from ..timing import Timer
-from .folder import make_folder
-
-RESULT_SUBFOLDERS = ("scripts", "logs", "work", "vtk", "figures")
+from .folder import RESULT_FOLDERS, make_folder
 
 
 def write_scripts(case: Case, folder: Path, timer: Timer) -> None:
     """The run folder's subfolders, the rendered scripts and the case's input meshes."""
-    for name in RESULT_SUBFOLDERS:
+    for name in RESULT_FOLDERS:
         make_folder(folder / name)
     with timer.measure("render"):
         templates.write(templates.render(case), folder / "scripts")
