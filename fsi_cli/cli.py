@@ -20,8 +20,8 @@ from pathlib import Path
 import click
 
 from . import __version__
-from .errors import (EXIT_BAD_INPUT, EXIT_FREEFEM, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_IO, EXIT_NOT_CONVERGED,
-                     EXIT_OK, CaseError, FsiError)
+from .errors import (EXIT_BAD_INPUT, EXIT_FREEFEM, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_IO,
+                     EXIT_NOT_CONVERGED, EXIT_OK, CaseError, FsiError)
 
 # fsi's case models need no pydantic plugin, and looking for one reads the metadata of every
 # installed package: 30 ms of every command's start. A user's own setting stands.
@@ -38,6 +38,9 @@ Exit codes:
        and shows its last lines
   {EXIT_IO}    a file or folder could not be written (read-only, full disk);
        the message names it
+  {EXIT_INVALID}    converged, but a validity check failed (status "converged_invalid"):
+       not the answer the case asks for; the check names the key to change
+       (--accept-invalid exits 0 for such runs)
   {EXIT_INTERRUPTED}  interrupted (Ctrl-C, SIGTERM): children ended, finished
        results kept; continue a run with fsi run --resume DIR
 """
@@ -346,6 +349,9 @@ def _final_line(result) -> str:
         state = "done in a single pass (" + ", ".join(f"{k} {v}" for k, v in s["scene"]["steps"].items()) + ")"
     elif s["converged"]:
         state = f"converged in {s['iterations']} iterations"
+    elif s["status"] == "converged_invalid":
+        bad = [c["name"] for c in s["validity"] if c["verdict"] == "fail"]
+        state = f"converged in {s['iterations']} iterations but NOT VALID (failed: {', '.join(bad)})"
     elif s["status"] == "not_converged":
         state = f"NOT converged after {s['iterations']} iterations"
     else:
@@ -353,6 +359,14 @@ def _final_line(result) -> str:
     return (f"{state}: max displacement {_fmt(s['max_displacement'], '.4g')} m, "
             f"||v||_L2(S) {_fmt(s['v_structure_l2'], '.4e')}, last change {_fmt(s['displacement_change'], '.3e')}, "
             f"{s['seconds']:.1f} s; results in {result.folder}/ (summary.json)")
+
+
+def _run_exit(summary: dict, accept_invalid: bool) -> int:
+    if summary["converged"]:
+        return EXIT_OK
+    if summary["status"] == "converged_invalid":
+        return EXIT_OK if accept_invalid else EXIT_INVALID
+    return EXIT_NOT_CONVERGED
 
 
 class _Group(click.Group):
@@ -415,8 +429,10 @@ def main(ctx: click.Context, debug: bool) -> None:
 @DEBUG
 @click.option("--resume", "resume_dir", type=click.Path(file_okay=False), metavar="DIR",
               help="Continue the interrupted or failed run in DIR from its last complete iteration.")
+@click.option("--accept-invalid", is_flag=True,
+              help="Exit 0 for a run that converged but failed a validity check (status converged_invalid).")
 @click.pass_context
-def run(ctx, case_file, out, force, quiet, as_json, assignments, resume_dir):
+def run(ctx, case_file, out, force, quiet, as_json, assignments, resume_dir, accept_invalid):
     """Run CASE_FILE (default: the paper's tall building) to convergence."""
 
     def body():
@@ -432,6 +448,9 @@ def run(ctx, case_file, out, force, quiet, as_json, assignments, resume_dir):
         else:
             case = _load(case_file, force, assignments)
             folder = Path(out) if out else case.output_folder()
+            if not quiet and not as_json:
+                for c in case.choices:
+                    click.echo(f"chosen: {c.line()}", err=True)
             with _resumable(folder):
                 result = pipeline.run(case, folder, force=force, progress=progress)
         s = result.summary
@@ -444,11 +463,14 @@ def run(ctx, case_file, out, force, quiet, as_json, assignments, resume_dir):
             click.echo(f"force balance: fluid on the structure ({fx:.6g}, {fy:.6g}) N/m = applied ({lx:.6g}, {ly:.6g})"
                        f" + held by the supports ({hx:.6g}, {hy:.6g}); mismatch {balance['relative_mismatch']:.1e}",
                        err=True)
+        checks = s.get("validity") or []
+        if checks and not quiet and not as_json and all(c["verdict"] == "pass" for c in checks):
+            click.echo(f"validity: {len(checks)} checks passed ({', '.join(c['name'] for c in checks)})", err=True)
         if as_json:
             click.echo(json.dumps(s, indent=2))
         else:
             click.echo(_final_line(result))
-        ctx.exit(EXIT_OK if result.converged else EXIT_NOT_CONVERGED)
+        ctx.exit(_run_exit(s, accept_invalid))
 
     _guard(ctx, body, as_json=as_json)
 
@@ -495,10 +517,15 @@ def check(ctx, case_file, assignments, as_json, as_toml):
 
         if as_json and as_toml:
             raise CaseError("--toml", "give --json or --toml, not both")
+        from .validity import Outcome, evaluate
+
         case = _load(case_file, force=True, assignments=assignments)
         fb, sb = case.geometry.fluid, case.geometry.structure
         est = case_mod.estimate(case)
-        est["scene"] = plan(case).as_dict()
+        the_plan = plan(case)
+        est["scene"] = the_plan.as_dict()
+        # what can be judged before the run (the mesh against the structure, epsilon); the rest after it
+        before = [c for c in evaluate(Outcome(case, the_plan, {})) if c.verdict != "pass"]
         try:
             case_mod.check_size(case)
             size_note = None
@@ -508,6 +535,8 @@ def check(ctx, case_file, assignments, as_json, as_toml):
             from .results import SCHEMA_VERSION
 
             click.echo(json.dumps({"schema_version": SCHEMA_VERSION, "status": "valid", "case": case.model_dump(mode="json"),
+                                   "choices": [c.as_dict() for c in case.choices],
+                                   "validity_before_run": [c.as_dict() for c in before],
                                    "estimate": est, "warnings": case.warnings() + ([size_note] if size_note else [])},
                                   indent=2))
             return
@@ -524,6 +553,10 @@ def check(ctx, case_file, assignments, as_json, as_toml):
         click.echo("effects: " + (", ".join(est["scene"]["effects"]) or "none") + "; steps: "
                    + ", ".join(f"{k} {v}" for k, v in est["scene"]["steps"].items()))
         click.echo(f"memory: about {est['memory_mb']:,} MB per FreeFem++ fluid step")
+        for c in case.choices:
+            click.echo(f"chosen: {c.line()}")
+        for c in before:
+            click.echo(f"fsi: warning: {c.line()} (judged before the run)", err=True)
         for w in case.warnings() + ([size_note] if size_note else []):
             click.echo(f"fsi: warning: {w}", err=True)
 

@@ -5,6 +5,7 @@ EXIT_BAD_INPUT = 2
 EXIT_NOT_CONVERGED = 3
 EXIT_FREEFEM = 4
 EXIT_IO = 5
+EXIT_INVALID = 6  # converged, but a validity check failed: not the answer the case asks for (fsi_cli/validity.py)
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, as shells report it; SIGTERM ends a run the same way
 EXIT_INTERNAL = 1  # a bug of fsi's: the message says so
 

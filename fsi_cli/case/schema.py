@@ -8,11 +8,13 @@ import math
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import AfterValidator, Field, PrivateAttr, create_model, field_serializer, field_validator, model_validator
+from pydantic import (AfterValidator, Field, PrivateAttr, create_model, field_serializer, field_validator, model_serializer,
+                      model_validator)
 from pydantic.fields import FieldInfo
 
 from .. import formula as formula_mod
 from .. import physics
+from . import defaults
 from .geometry import Displacement, Geometry, Hole
 from .slurm import Slurm
 from .types import Finite, Flag, FormulaField, Positive, PositiveOrAuto, SafeName, Strict, Text, folder_text, is_name
@@ -55,11 +57,11 @@ class Structure(Strict):
     poisson_ratio: Annotated[float, Field(strict=True, ge=0, lt=0.5, allow_inf_nan=False)]
     density: Positive
     model: Literal["plane_strain", "plane_stress"] = "plane_strain"
-    element: Literal["P1", "P2"] = "P1"
+    element: Literal["P1", "P2"] | None = None  # left out: chosen (case/defaults.py)
     # the constitutive law: the paper's linear elasticity, or St. Venant-Kirchhoff (Green-Lagrange
     # strain, solved by Newton from u^k, the fluid load a dead load on Omega_S^0): a slender
     # structure's bending is geometrically nonlinear well before its strains are large
-    law: Literal["linear", "saint_venant_kirchhoff"] = "linear"
+    law: Literal["linear", "saint_venant_kirchhoff"] | None = None  # left out: chosen (case/defaults.py)
     newton_tolerance: Positive = 1e-10     # saint_venant_kirchhoff: stop Newton when |du| / |u| is below this
     newton_max_iterations: Annotated[int, Field(strict=True, ge=1, le=100)] = 20
 
@@ -75,15 +77,13 @@ class Structure(Strict):
 # eps = AUTO_EPSILON h^2 / mu_F for penalization.epsilon = "auto": measured on Turek-Hron FSI1 and
 # CFD1 (docs/accuracy.md), where a smaller eps no longer changes the forces
 AUTO_EPSILON = 1e-3
-# a given eps above EPSILON_WARNING h^2 / mu_F: the penalization does not dominate viscosity at the mesh scale
-EPSILON_WARNING = 0.1
 
 
 class Penalization(Strict):
     # "auto": AUTO_EPSILON h^2 / mu_F, h the fluid mesh size at the structure. The Case resolves
     # it to that number on validation, and writes "auto" back, so that a changed mesh size
     # (--set, a sweep) resolves it again.
-    epsilon: PositiveOrAuto
+    epsilon: PositiveOrAuto = "auto"
     _auto: bool = PrivateAttr(default=False)
     # the paper's power law P(v)_i = |v_i|^(alpha-1) sgn(v_i) (effects.penalty_law = "power"),
     # regularized near 0 as v_i (v_i^2 + delta^2)^((alpha-2)/2) and solved by Picard iterations
@@ -139,7 +139,9 @@ class Output(Strict):
 class Run(Strict):
     step_timeout: Annotated[float, Field(strict=True, ge=1e-3, le=1e6, allow_inf_nan=False)] = 600.0
     solver: Literal["mumps", "umfpack"] = "mumps"
-    residual_warning: Positive = 1e-8
+    # a direct solve of a thin structure's stiffness leaves |Ax-b|/|b| near 1e-8 from round-off alone (two
+    # solvers agree to every digit there): a warning is for a residual that costs digits of the answer
+    residual_warning: Positive = 1e-6
     reuse_fluid: Flag = True  # skip the fluid solve when chi is the same as at the previous iteration
     slurm: Slurm | None = None  # where --executor slurm runs the points (fsi_cli/case/slurm.py)
 
@@ -184,6 +186,25 @@ class Case(Strict):
     probes: dict[str, Probe] = Field(default_factory=dict, max_length=1000)
     output: Output = Field(default_factory=Output)
     run: Run = Field(default_factory=Run)
+    # the numerics fsi chose for keys the case left out (case/defaults.py), with their reasons
+    _choices: list = PrivateAttr(default_factory=list)
+
+    @property
+    def choices(self) -> list[defaults.Choice]:
+        return list(self._choices)
+
+    @model_serializer(mode="wrap")
+    def _chosen_as_left_out(self, handler):
+        # a chosen key is written back as left out, so that a changed scene is chosen for again
+        data = handler(self)
+        for c in self._choices:
+            *path, last = c.key.split(".")
+            node = data
+            for part in path:
+                node = node.get(part) if isinstance(node, dict) else None
+            if isinstance(node, dict):
+                node[last] = None
+        return data
 
     @field_validator("probes")
     @classmethod
@@ -197,13 +218,16 @@ class Case(Strict):
     def _consistent(self):
         if (self.structure is None) != (self.geometry.structure is None):
             raise ValueError("a structure needs both [structure] and [geometry.structure] (or neither, for a fluid-only scene)")
+        self._choices = defaults.choose(self)
         if self.structure is not None and self.penalization is None:
             # no [penalization]: the epsilon the mesh calls for (a value too large silently
             # misplaces the body; the choice is written back as "auto")
             self.penalization = Penalization(epsilon="auto")
         forcing = physics.forcing(self)
         if self.structure is not None and not self.structure.rigid and forcing and self.coupling is None:
-            raise ValueError("an elastic structure in a flow needs [coupling] (tolerance)")
+            choice = defaults.coupling()
+            self.coupling = Coupling(**choice.value)
+            self._choices.append(choice)
         if self.structure is not None and not self.geometry.structure.clamped and not self.structure.rigid:
             raise ValueError("geometry.structure.clamped: an elastic structure needs at least one clamped side")
         if self.geometry.fluid.refinement is not None and self.structure is None:
@@ -258,23 +282,9 @@ class Case(Strict):
         return self.geometry.fluid.origin[1] if ref is None else ref
 
     def warnings(self) -> list[str]:
-        out = physics.warnings(self)
-        pen = self.penalization
-        if self.has_structure and pen is not None and not pen.auto:
-            h, mu = self.mesh_size_at_structure(), self.fluid.viscosity
-            if pen.epsilon > EPSILON_WARNING * h**2 / mu:
-                out.append(f"penalization.epsilon: {pen.epsilon:g} is above {EPSILON_WARNING:g} h^2/mu = "
-                           f"{EPSILON_WARNING * h**2 / mu:.3g} (h = {h:g} m at the structure): the penalization "
-                           f"does not dominate viscosity at the mesh scale; \"auto\" gives {AUTO_EPSILON:g} h^2/mu")
-        thinnest = min(self.geometry.structure.size) if self.has_structure else math.inf
-        conforming = self.effects.indicator == "conforming"
-        if thinnest < 2 * self.geometry.fluid.mesh_size and not conforming:
-            out.append(
-                f"geometry: the structure is {thinnest:g} m thin, less than two fluid triangles "
-                f"(fluid mesh_size {self.geometry.fluid.mesh_size:g} m): the P0 indicator under-resolves it; "
-                'effects.indicator = "conforming" makes the fluid mesh follow it (docs/accuracy.md)'
-            )
-        return out
+        # what the numerics make of the scene (epsilon against the mesh, chi against the
+        # structure's thickness) is judged after the run, where it applies (fsi_cli/validity.py)
+        return physics.warnings(self)
 
 
 Hole.model_rebuild()

@@ -52,6 +52,8 @@ class Effect:
     warnings: Callable[[Any], list] = field(default=lambda case: [])
     forces_fluid: Callable[[Any], bool] = field(default=lambda case: False)  # does it set the fluid moving?
     fragment: "str | Path | None" = None       # templates/effects/<name>.edp.j2 (a Path: a file anywhere)
+    # its checks of a finished run (fsi_cli/validity.py): a list of validity.Check, empty when they do not apply
+    validity: Callable[[Any], list] = field(default=lambda outcome: [])
 
 
 REGISTRY: dict[str, Effect] = {}
@@ -90,6 +92,10 @@ def context(case) -> dict:
 
 def warnings(case) -> list[str]:
     return [w for e in effects() for w in e.warnings(case)]
+
+
+def validity(outcome) -> list:
+    return [c for e in effects() for c in e.validity(outcome)]
 
 
 def forcing(case) -> bool:

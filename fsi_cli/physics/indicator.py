@@ -14,21 +14,32 @@ from . import Effect, conforming, require
 SIDE_LABELS = {"bottom": 1, "right": 2, "top": 3, "left": 4}  # the fluid box's, as mesh.edp draws it
 
 
-def _check(case) -> None:
-    if case.effects.indicator != "conforming":
-        return
-    key = "effects.indicator"
-    require(case.has_structure, key, "a conforming fluid mesh follows a structure, and there is none")
+def obstacle(case) -> tuple[str, str] | None:
+    """Why the conforming indicator cannot follow this case's structure: (key, reason), or None."""
+    if not case.has_structure:
+        return "effects.indicator", "a conforming fluid mesh follows a structure, and there is none"
     sb = case.geometry.structure
-    require(sb.mesh_file is None, key, "the conforming mesh is built from a rectangle, polygon or circle, not a mesh file")
-    require(case.geometry.fluid.mesh_file is None, key, "the conforming mesh is built from the fluid box, not a mesh file")
-    require(case.effects.transport == "small", "effects.transport",
-            "the conforming indicator assembles the load on the deformed structure itself: leave transport 'small'")
+    if sb.mesh_file is not None:
+        return "effects.indicator", "the conforming mesh is built from a rectangle, polygon or circle, not a mesh file"
+    if case.geometry.fluid.mesh_file is not None:
+        return "effects.indicator", "the conforming mesh is built from the fluid box, not a mesh file"
+    if case.effects.transport != "small":
+        return ("effects.transport",
+                "the conforming indicator assembles the load on the deformed structure itself: leave transport 'small'")
     try:
         conforming.outline(sb, case.geometry.holes)
         conforming.inner_point(sb, case.geometry.holes)
     except ValueError as exc:
-        require(False, "geometry.structure", f"the conforming mesh cannot follow it: {exc}")
+        return "geometry.structure", f"the conforming mesh cannot follow it: {exc}"
+    return None
+
+
+def _check(case) -> None:
+    if case.effects.indicator != "conforming":
+        return
+    why = obstacle(case)
+    if why is not None:
+        require(False, *why)
 
 
 def _between(piece, side, fb, t) -> bool:
@@ -127,9 +138,28 @@ def _context(case) -> dict:
             "ind": "(chi(Td) * min(1., max(0., jD / muReg)))", "sind": "min(1., max(0., js / muReg))"}
 
 
+# structure thickness in fluid mesh sizes below which chi under-resolves it (p0, quadrature, regularized)
+RESOLUTION_WARN, RESOLUTION_FAIL = 4.0, 2.0
+
+
+def _validity(outcome) -> list:
+    from ..validity import judge
+
+    case = outcome.case
+    if not case.has_structure or not outcome.plan.fluid_solve or case.effects.indicator == "conforming":
+        return []
+    h = case.mesh_size_at_structure()
+    thickness = min(case.geometry.structure.size)
+    return [judge("resolution", thickness / h, RESOLUTION_WARN, RESOLUTION_FAIL,
+                  f"the structure is {thickness:g} m thick, {thickness / h:.2g} fluid mesh sizes (h = {h:g} m): "
+                  f"below {RESOLUTION_FAIL:g} the {case.effects.indicator} indicator does not resolve it; "
+                  'effects.indicator = "conforming" (or leaving it out) makes the fluid mesh follow it', below=True)]
+
+
 EFFECT = Effect(
-    name="indicator", annotation=Literal["p0", "quadrature", "regularized", "conforming"], default="p0",
-    doc="the indicator of the deformed structure: p0, quadrature, regularized or conforming (a moving fluid mesh)",
+    name="indicator", annotation=Literal["p0", "quadrature", "regularized", "conforming"] | None, default=None,
+    doc="the indicator of the deformed structure: p0, quadrature, regularized or conforming (a moving fluid "
+        "mesh); left out, fsi chooses conforming where it can follow the structure, else p0",
     label=lambda value: None if value == "p0" else f"{value} indicator",
-    check=_check, context=_context, fragment="effects/indicator.edp.j2",
+    check=_check, context=_context, fragment="effects/indicator.edp.j2", validity=_validity,
 )

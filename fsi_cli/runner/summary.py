@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..results import SCHEMA_VERSION
-from .. import __version__, fields, freefem, protocol as p, scene
+from .. import __version__, fields, freefem, norms, protocol as p, scene, validity
 from ..case import Case
 from .loop import DIVERGED, Stop
 from .records import max_norm, most, probe_values
@@ -57,6 +57,9 @@ class Summary:
     seconds: float
     timings: dict
     mesh: dict | None
+    valid: bool | None  # None: the run did not converge, so nothing was checked
+    validity: list[dict]
+    choices: list[dict]
     warnings: list[str]
     error: str | None
     files: dict
@@ -75,6 +78,10 @@ def build(case: Case, plan: scene.Plan, st: RunState, history: list[dict], *, st
     scalars = st.scalars
     u = st.u
     chi_area, deformed_area = scalars.get(p.CHI_AREA), scalars.get(p.DEFORMED_AREA)
+    balance = force_balance(scalars)
+    checks = validity.evaluate(outcome(case, plan, st, balance)) if status == "converged" else []
+    if validity.failed(checks):
+        status = INVALID
     residuals = {
         step: max((r[f"{step}_residual"] for r in history if r.get(f"{step}_residual") is not None), default=None)
         for step in ("fluid", "structure")
@@ -92,7 +99,7 @@ def build(case: Case, plan: scene.Plan, st: RunState, history: list[dict], *, st
         coupling_method=case.coupling.method if plan.iterate else None,
         scene=plan.as_dict(),
         forces=forces(case, scalars),
-        force_balance=force_balance(scalars),
+        force_balance=balance,
         reynolds=reynolds(case, scalars),
         newton_iterations=most(history, "newton_iterations"),
         picard_iterations=most(history, "picard_iterations"),
@@ -109,7 +116,10 @@ def build(case: Case, plan: scene.Plan, st: RunState, history: list[dict], *, st
         seconds=seconds,
         timings=timings,
         mesh=_mesh(case, st, shared_mesh),
-        warnings=warnings + residual_warnings(case, history) + balance_warnings(case, force_balance(scalars)),
+        valid=None if not checks and status != "converged" else not validity.failed(checks),
+        validity=[c.as_dict() for c in checks],
+        choices=[c.as_dict() for c in case.choices],
+        warnings=warnings + residual_warnings(case, history) + [c.line() for c in checks if c.verdict != validity.PASS],
         error=error,
         files={k: v for k, v in FILES.items() if (folder / v).exists()},
         fsi_version=__version__,
@@ -194,17 +204,20 @@ def reynolds(case: Case, scalars: dict) -> dict | None:
             "speed": speed, "speed_is": "mean normal inflow speed", "length": length, "length_is": what}
 
 
-BALANCE_WARNING = 0.05
+# a run that converged to an answer a validity check refuses (fsi_cli/validity.py)
+INVALID = "converged_invalid"
 
 
-def balance_warnings(case: Case, balance: dict | None) -> list[str]:
-    if balance is None or balance["relative_mismatch"] <= BALANCE_WARNING:
-        return []
-    hint = ("" if case.effects.indicator == "conforming"
-            else ': the indicator sees a different body than the structure (effects.indicator = "conforming" '
-                 "makes the mesh follow the structure, and the two agree)")
-    return [f"force balance: the load on the structure differs from the fluid's force on it by "
-            f"{100 * balance['relative_mismatch']:.0f}% of that force{hint}"]
+def outcome(case: Case, plan: scene.Plan, st: RunState, balance: dict | None) -> validity.Outcome:
+    g = st.geometry
+    o = validity.Outcome(case, plan, st.scalars, force_balance=balance)
+    if g is not None and g.structure_mesh is not None and st.u is not None:
+        o.structure_points, o.structure_triangles = g.structure_mesh.points, g.structure_mesh.triangles
+        o.vertex_displacement = g.vertex_displacement(st.u)
+        if st.change is not None:
+            size = norms.dof_norm(st.u, g.mass)
+            o.relative_change = st.change / size if size > 0 else 0.0
+    return o
 
 
 def residual_warnings(case: Case, history: list[dict]) -> list[str]:

@@ -1,0 +1,92 @@
+"""The numerics a case leaves out, chosen from its scene for accuracy, each with its reason.
+
+A key the user gives is obeyed, never overridden. A key left out gets the choice that gives
+the accurate answer for this scene (docs/accuracy.md measures each against the paper's
+settings). The choices are recorded on the Case, reported by `fsi check` and in summary.json
+(`choices`), and written back as left out, so that a changed scene (--set, a sweep) is
+chosen for again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+# the coupling a case without [coupling] gets: a relative change far below the discretization
+# error of any mesh fsi draws, and Aitken's relaxation, which needs no tuning
+DEFAULT_COUPLING = {"tolerance": 1e-4, "measure": "relative", "method": "aitken", "max_iterations": 100}
+
+
+@dataclass(frozen=True)
+class Choice:
+    key: str      # dotted, as in the case file
+    value: object
+    reason: str
+
+    def as_dict(self) -> dict:
+        return {"key": self.key, "value": self.value, "reason": self.reason}
+
+    def line(self) -> str:
+        return f"{self.key}: {self.value}, chosen: {self.reason}"
+
+
+def _slenderness(case) -> tuple[float, float] | None:
+    """(length, thickness) of a rectangle structure, None for the other shapes."""
+    sb = case.geometry.structure
+    if sb.shape != "rectangle" or sb.mesh_file is not None:
+        return None
+    return max(sb.size), min(sb.size)
+
+
+def indicator(case) -> Choice:
+    from ..physics.indicator import obstacle
+
+    why = obstacle(case)
+    if why is None:
+        thickness = min(case.geometry.structure.size)
+        return Choice("effects.indicator", "conforming",
+                      f"the fluid mesh follows the structure, so chi is exact (the structure is {thickness:g} m "
+                      f"thick: {thickness / case.geometry.fluid.mesh_size:.2g} times the box's mesh size)")
+    return Choice("effects.indicator", "p0", f"the paper's P0 indicator: the conforming mesh cannot be used ({why[1]})")
+
+
+def element(case) -> Choice:
+    shape = _slenderness(case)
+    detail = f" (length / thickness {shape[0] / shape[1]:.3g})" if shape else ""
+    return Choice("structure.element", "P2",
+                  f"quadratic displacements do not lock in bending as P1 triangles do{detail}")
+
+
+def law(case) -> Choice:
+    return Choice("structure.law", "saint_venant_kirchhoff",
+                  "large-displacement law: it keeps the rotations and the shortening a bending structure "
+                  "makes, and equals linear elasticity where displacements are small")
+
+
+def coupling() -> Choice:
+    d = DEFAULT_COUPLING
+    return Choice("coupling", dict(d), f"a relative change below {d['tolerance']:g}, far below the discretization "
+                                       "error; Aitken's relaxation")
+
+
+def choose(case) -> list[Choice]:
+    """Choose every numerics key the case left out (None after validation) and set it on the case.
+    Called by the Case's validation before anything reads these keys."""
+    out: list[Choice] = []
+    if case.effects.indicator is None:
+        if case.has_structure:
+            out.append(indicator(case))
+            case.effects.indicator = out[-1].value
+        else:
+            case.effects.indicator = "p0"  # no structure: no indicator is ever evaluated
+    st = case.structure
+    if st is not None:
+        elastic = not st.rigid
+        if st.element is None:
+            st.element = "P2" if elastic else "P1"
+            if elastic:
+                out.append(element(case))
+        if st.law is None:
+            st.law = "saint_venant_kirchhoff" if elastic else "linear"
+            if elastic:
+                out.append(law(case))
+    return out

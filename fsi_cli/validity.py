@@ -1,0 +1,183 @@
+"""Is the answer the one the user asked for? Checks measured after a run, each with its figure,
+its thresholds and a verdict: pass, warn or fail.
+
+A failed check means the numbers answer a different problem than the case states (a linear
+law where the structure rotates, P1 triangles that lock in bending, a penalization too weak
+to hold the fluid out, a load that is not the fluid's force...): the run then ends with the
+status `converged_invalid`, never a plain "converged". A check that does not apply (no fluid
+solved, a rigid structure) is not reported, so it can never give a false alarm.
+
+The checks read an Outcome: the validated case, the plan and what the run ended with. The
+effects add their own (physics.Effect.validity). Thresholds and their measurements:
+docs/accuracy.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+PASS, WARN, FAIL = "pass", "warn", "fail"
+
+
+@dataclass(frozen=True)
+class Check:
+    name: str
+    figure: float
+    warn_above: float | None   # the figure is bad above these (or below, with below=True)
+    fail_above: float
+    verdict: str
+    message: str
+    below: bool = False        # the figure is bad below its thresholds (a resolution)
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "figure": self.figure, "warn": self.warn_above, "fail": self.fail_above,
+                "bad": "below" if self.below else "above", "verdict": self.verdict, "message": self.message}
+
+    def line(self) -> str:
+        return f"validity: {self.name} {self.verdict.upper()}: {self.message}"
+
+
+def judge(name: str, figure: float, warn: float | None, fail: float, message: str, below: bool = False) -> Check:
+    """A Check with its verdict from the figure and the thresholds."""
+    worse = (lambda a, b: a < b) if below else (lambda a, b: a > b)
+    verdict = FAIL if worse(figure, fail) else WARN if warn is not None and worse(figure, warn) else PASS
+    return Check(name, float(figure), warn, fail, verdict, message, below)
+
+
+@dataclass
+class Outcome:
+    """What the checks read: the case and plan, and the run's end (any of it may be missing)."""
+
+    case: object
+    plan: object
+    fluid_scalars: dict
+    structure_points: np.ndarray | None = None     # (n, 2) vertices of the reference structure
+    structure_triangles: np.ndarray | None = None  # (m, 3)
+    vertex_displacement: np.ndarray | None = None  # (n, 2)
+    force_balance: dict | None = None
+    relative_change: float | None = None           # the last iteration's |u^k - u^(k+1)| / |u^(k+1)|
+
+
+# ------------------------------------------------------------------ measures (pure)
+def gradients(points: np.ndarray, triangles: np.ndarray, disp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per triangle, grad u (m, 2, 2) of the P1 interpolant of the vertex displacements, and the areas."""
+    p = points[triangles]                      # (m, 3, 2)
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    jac = np.stack([e1, e2], axis=2)           # columns: the edges; x = p0 + J xi
+    det = jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]
+    d = disp[triangles]
+    du = np.stack([d[:, 1] - d[:, 0], d[:, 2] - d[:, 0]], axis=2)   # du/dxi, (m, 2 components, 2)
+    inv = np.empty_like(jac)
+    inv[:, 0, 0], inv[:, 1, 1] = jac[:, 1, 1] / det, jac[:, 0, 0] / det
+    inv[:, 0, 1], inv[:, 1, 0] = -jac[:, 0, 1] / det, -jac[:, 1, 0] / det
+    return du @ inv, np.abs(det) / 2
+
+
+def strain_measures(points: np.ndarray, triangles: np.ndarray, disp: np.ndarray) -> tuple[float, float, float]:
+    """(nonlinearity, max rotation in rad, max linear strain): nonlinearity is the L2(Omega_S)
+    norm of the quadratic part of the Green-Lagrange strain, (grad u)^T grad u / 2, over that of
+    the linear strain: what the linear law leaves out, relative to what it keeps."""
+    g, area = gradients(points, triangles, disp)
+    lin = 0.5 * (g + np.swapaxes(g, 1, 2))
+    quad = 0.5 * np.swapaxes(g, 1, 2) @ g
+    norm = lambda t: float(np.sqrt(np.sum(area * np.sum(t * t, axis=(1, 2)))))  # noqa: E731
+    f = g + np.eye(2)
+    rotation = np.abs(np.arctan2(f[:, 1, 0] - f[:, 0, 1], f[:, 0, 0] + f[:, 1, 1]))
+    strain = np.sqrt(np.sum(lin * lin, axis=(1, 2)))
+    lin_norm = norm(lin)
+    return (norm(quad) / lin_norm if lin_norm > 0 else 0.0), float(rotation.max(initial=0.0)), float(strain.max(initial=0.0))
+
+
+# ------------------------------------------------------------------ the checks
+# linear law: the quadratic part of the strain it leaves out, relative to the linear part
+NONLINEAR_WARN, NONLINEAR_FAIL = 2e-3, 1e-2
+# P1 triangles in bending: length / thickness of the structure
+SLENDER_FAIL = 10.0
+# the load on the structure against the fluid's force on it, relative to all the structure's load
+BALANCE_WARN, BALANCE_FAIL = 5e-3, 2e-2
+# epsilon mu / h^2 at the structure: the penalization must dominate viscosity at the mesh scale
+EPSILON_WARN, EPSILON_FAIL = 1e-2, 1e-1
+# the last coupling change, relative to the displacement
+COUPLING_WARN, COUPLING_FAIL = 1e-3, 1e-2
+
+
+def _elastic_solved(o: Outcome) -> bool:
+    return o.case.elastic and o.plan.structure_solve and o.vertex_displacement is not None
+
+
+def small_strain(o: Outcome) -> Check | None:
+    if not _elastic_solved(o) or o.case.structure.law != "linear":
+        return None
+    ratio, rotation, strain = strain_measures(o.structure_points, o.structure_triangles, o.vertex_displacement)
+    return judge("small_strain", ratio, NONLINEAR_WARN, NONLINEAR_FAIL,
+                 f"the linear law leaves out {100 * ratio:.2g}% of the strain (rotation up to {rotation:.2g} rad, "
+                 f"strain up to {strain:.2g}); above {100 * NONLINEAR_FAIL:g}% set structure.law = "
+                 '"saint_venant_kirchhoff" (or leave it out)')
+
+
+def bending_locking(o: Outcome) -> Check | None:
+    c = o.case
+    if not c.elastic or not o.plan.structure_solve or c.structure.element != "P1":
+        return None
+    sb = c.geometry.structure
+    if sb.shape != "rectangle" or sb.mesh_file is not None:
+        return None
+    length, thickness = max(sb.size), min(sb.size)
+    across = thickness / sb.mesh_size
+    slender = length / thickness
+    return judge("bending_locking", slender, None, SLENDER_FAIL,
+                 f"P1 triangles on a structure {slender:.3g} times longer than thick ({across:.2g} triangles "
+                 f"through it) lock in bending; above {SLENDER_FAIL:g} set structure.element = \"P2\" (or leave it out)")
+
+
+def force_balance(o: Outcome) -> Check | None:
+    c, b = o.case, o.force_balance
+    if b is None or not _elastic_solved(o) or not o.plan.fluid_solve:
+        return None
+    fx, fy = b["fluid_on_structure"]
+    mismatch = b["relative_mismatch"] * max(abs(fx), abs(fy))
+    area = o.fluid_scalars.get("structure_area", 0.0)
+    weight = c.structure.density * float(np.hypot(*c.gravity)) * area if c.effects.gravity else 0.0
+    total = max(abs(fx), abs(fy)) + weight
+    figure = mismatch / total if total > 0 else 0.0
+    return judge("force_balance", figure, BALANCE_WARN, BALANCE_FAIL,
+                 f"the load the structure feels differs from the fluid's force on it by {100 * figure:.2g}% of the "
+                 f"structure's whole load" + ("" if c.effects.indicator == "conforming" else
+                                               ': effects.indicator = "conforming" makes them agree'))
+
+
+def penalization(o: Outcome) -> Check | None:
+    c = o.case
+    if not c.has_structure or not o.plan.fluid_solve:
+        return None
+    h, mu = c.mesh_size_at_structure(), c.fluid.viscosity
+    figure = c.penalization.epsilon * mu / h**2
+    return judge("penalization", figure, EPSILON_WARN, EPSILON_FAIL,
+                 f"epsilon = {c.penalization.epsilon:.3g} is {figure:.2g} h^2/mu (h = {h:g} m at the structure); "
+                 f"above {EPSILON_FAIL:g} the fluid is not held out of the structure: "
+                 'leave penalization.epsilon out (or "auto")')
+
+
+def coupling(o: Outcome) -> Check | None:
+    if not o.plan.iterate or o.relative_change is None:
+        return None
+    return judge("coupling", o.relative_change, COUPLING_WARN, COUPLING_FAIL,
+                 f"the last coupling iteration changed the displacement by {o.relative_change:.2g} of itself; "
+                 f"above {COUPLING_FAIL:g} the fixed point is not reached: lower coupling.tolerance")
+
+
+CHECKS: list[Callable[[Outcome], Check | None]] = [small_strain, bending_locking, force_balance, penalization, coupling]
+
+
+def evaluate(o: Outcome) -> list[Check]:
+    from . import physics
+
+    found = [check(o) for check in CHECKS] + physics.validity(o)
+    return [c for c in found if c is not None]
+
+
+def failed(checks: list[Check]) -> list[Check]:
+    return [c for c in checks if c.verdict == FAIL]
