@@ -345,13 +345,14 @@ def _fmt(value, spec: str) -> str:
 
 def _final_line(result) -> str:
     s = result.summary
-    if s["converged"] and s["scene"]["steps"]["coupling"] == "skipped":
-        state = "done in a single pass (" + ", ".join(f"{k} {v}" for k, v in s["scene"]["steps"].items()) + ")"
-    elif s["converged"]:
-        state = f"converged in {s['iterations']} iterations"
+    single = s["scene"]["steps"]["coupling"] == "skipped"
+    done = ("done in a single pass (" + ", ".join(f"{k} {v}" for k, v in s["scene"]["steps"].items()) + ")"
+            if single else f"converged in {s['iterations']} iterations")
+    if s["converged"]:
+        state = done
     elif s["status"] == "converged_invalid":
         bad = [c["name"] for c in s["validity"] if c["verdict"] == "fail"]
-        state = f"converged in {s['iterations']} iterations but NOT VALID (failed: {', '.join(bad)})"
+        state = f"{done} but NOT VALID (failed: {', '.join(bad)})"
     elif s["status"] == "not_converged":
         state = f"NOT converged after {s['iterations']} iterations"
     else:

@@ -79,6 +79,9 @@ FORCE_X, FORCE_Y = "force_x", "force_y"  # the fluid's force on the structure
 # and roller rows): with the force above, the force balance of every run
 LOAD_X, LOAD_Y, LOAD_HELD_X, LOAD_HELD_Y = "load_x", "load_y", "load_held_x", "load_held_y"
 SVK_ITERATIONS, SVK_CHANGE = "svk_iterations", "svk_change"  # Newton of a St. Venant-Kirchhoff structure
+# under the linear law: the largest component of one St. Venant-Kirchhoff Newton step from the
+# linear solution, + x or y (the validity check's estimate of what the linear law leaves out)
+SVK_STEP = "svk_step_"
 NEWTON_ITERATIONS, NEWTON_CHANGE = "newton_iterations", "newton_change"
 PICARD_ITERATIONS, PICARD_CHANGE = "picard_iterations", "picard_change"
 INFLOW_MEAN_SPEED = "inflow_mean_speed"

@@ -143,6 +143,9 @@ def context(case: Case) -> dict:
                 "x": init.x.to_freefem() if init else "0", "y": init.y.to_freefem() if init else "0",
             },
             "structure": {"lame_lambda": number(lam), "lame_mu": number(mu), "law": case.structure.law,
+                          # the linear law's step also measures what St. Venant-Kirchhoff would change
+                          "large_displacement_forms": case.structure.law == "saint_venant_kirchhoff" or case.elastic,
+                          "svk_step": protocol.SVK_STEP,
                           "newton_tolerance": number(case.structure.newton_tolerance),
                           "newton_max_iterations": case.structure.newton_max_iterations},
             "epsilon": number(case.penalization.epsilon),

@@ -19,6 +19,8 @@ from typing import Callable
 
 import numpy as np
 
+from . import protocol
+
 PASS, WARN, FAIL = "pass", "warn", "fail"
 
 
@@ -59,6 +61,7 @@ class Outcome:
     vertex_displacement: np.ndarray | None = None  # (n, 2)
     force_balance: dict | None = None
     relative_change: float | None = None           # the last iteration's |u^k - u^(k+1)| / |u^(k+1)|
+    structure_scalars: dict | None = None          # the last structure step's
 
 
 # ------------------------------------------------------------------ measures (pure)
@@ -92,8 +95,11 @@ def strain_measures(points: np.ndarray, triangles: np.ndarray, disp: np.ndarray)
 
 
 # ------------------------------------------------------------------ the checks
-# linear law: the quadratic part of the strain it leaves out, relative to the linear part
-NONLINEAR_WARN, NONLINEAR_FAIL = 2e-3, 1e-2
+# linear law: one St. Venant-Kirchhoff Newton step from the linear solution, per component, against
+# that component of the displacement
+NONLINEAR_WARN, NONLINEAR_FAIL = 5e-3, 1e-2
+# a component smaller than this fraction of the largest is not judged: its digits are noise
+COMPONENT_FLOOR = 1e-3
 # P1 triangles in bending: length / thickness of the structure
 SLENDER_FAIL = 10.0
 # the load on the structure against the fluid's force on it, relative to all the structure's load
@@ -108,14 +114,25 @@ def _elastic_solved(o: Outcome) -> bool:
     return o.case.elastic and o.plan.structure_solve and o.vertex_displacement is not None
 
 
+def linear_law_error(step: tuple[float, float], disp: np.ndarray) -> tuple[float, str]:
+    """(the largest relative change one St. Venant-Kirchhoff step makes to a displacement
+    component, that component): components below COMPONENT_FLOOR of the largest are not judged."""
+    size = np.abs(disp).max(axis=0) if len(disp) else np.zeros(2)
+    floor = COMPONENT_FLOOR * float(size.max(initial=0.0))
+    judged = [(s / m, c) for s, m, c in zip(step, size, "xy") if m > floor and m > 0]
+    return max(judged, default=(0.0, "x"))
+
+
 def small_strain(o: Outcome) -> Check | None:
-    if not _elastic_solved(o) or o.case.structure.law != "linear":
+    sc = o.structure_scalars or {}
+    if not _elastic_solved(o) or o.case.structure.law != "linear" or protocol.SVK_STEP + "x" not in sc:
         return None
-    ratio, rotation, strain = strain_measures(o.structure_points, o.structure_triangles, o.vertex_displacement)
-    return judge("small_strain", ratio, NONLINEAR_WARN, NONLINEAR_FAIL,
-                 f"the linear law leaves out {100 * ratio:.2g}% of the strain (rotation up to {rotation:.2g} rad, "
-                 f"strain up to {strain:.2g}); above {100 * NONLINEAR_FAIL:g}% set structure.law = "
-                 '"saint_venant_kirchhoff" (or leave it out)')
+    figure, comp = linear_law_error((sc[protocol.SVK_STEP + "x"], sc[protocol.SVK_STEP + "y"]), o.vertex_displacement)
+    _, rotation, strain = strain_measures(o.structure_points, o.structure_triangles, o.vertex_displacement)
+    return judge("small_strain", figure, NONLINEAR_WARN, NONLINEAR_FAIL,
+                 f"large displacements would change u{comp} by {100 * figure:.2g}% (rotation up to {rotation:.2g} rad, "
+                 f"strain up to {strain:.2g}); above {100 * NONLINEAR_FAIL:g}% the linear law is not the answer: "
+                 'structure.law = "saint_venant_kirchhoff" (or leave it out)')
 
 
 def bending_locking(o: Outcome) -> Check | None:

@@ -67,11 +67,11 @@ def _check_effects(case: Case) -> None:
 
 
 def _clamped_inside(case: Case, hole) -> bool:
-    """True when an elastic rectangle (or a rigid one on a conforming mesh, which cuts the part
-    inside the hole away) has a clamped side with both ends inside the hole."""
+    """True when a rectangle on a conforming mesh, which cuts the part inside the hole away, has a
+    clamped side with both ends inside the hole. Under the other indicators the structure mesh
+    is the whole rectangle: the part inside the hole would be elastic inside a rigid body."""
     sb = case.geometry.structure
-    cut = case.elastic or case.effects.indicator == "conforming"
-    if not cut or sb.shape != "rectangle" or sb.mesh_file is not None:
+    if case.effects.indicator != "conforming" or sb.shape != "rectangle" or sb.mesh_file is not None:
         return False
     if hole.shape == "circle":
         r = hole.radius * (1 + 1e-9)
@@ -112,7 +112,13 @@ def _check_holes(case: Case) -> None:
                      else boxes_meet(hole.bounds, sb))
             # a flap fixed to a rigid cylinder: the structure may reach into the hole with its clamped side
             if meets and not _clamped_inside(case, hole):
-                raise CaseError(key, "the hole overlaps the structure (only a clamped side may lie inside a hole)")
+                if case.effects.indicator == "conforming":
+                    raise CaseError(key, f"hole {hole.name!r} overlaps the structure (only a clamped side may lie "
+                                         "inside a hole: the conforming mesh cuts that part away)")
+                raise CaseError(key, f"hole {hole.name!r} overlaps geometry.structure: under the "
+                                     f"{case.effects.indicator} indicator the part inside the hole would be elastic "
+                                     "inside a rigid body; leave effects.indicator out (or \"conforming\"), which "
+                                     "cuts it away, or move the structure out of the hole")
         for name, probe in case.probes.items():
             if probe.field != "displacement" and hole.contains(probe.point):
                 raise CaseError(f"probes.{name}.point", f"is inside hole {hole.name!r}")

@@ -79,7 +79,7 @@ def build(case: Case, plan: scene.Plan, st: RunState, history: list[dict], *, st
     u = st.u
     chi_area, deformed_area = scalars.get(p.CHI_AREA), scalars.get(p.DEFORMED_AREA)
     balance = force_balance(scalars)
-    checks = validity.evaluate(outcome(case, plan, st, balance)) if status == "converged" else []
+    checks = validity.evaluate(outcome(case, plan, st, balance, folder)) if status == "converged" else []
     if validity.failed(checks):
         status = INVALID
     residuals = {
@@ -208,9 +208,12 @@ def reynolds(case: Case, scalars: dict) -> dict | None:
 INVALID = "converged_invalid"
 
 
-def outcome(case: Case, plan: scene.Plan, st: RunState, balance: dict | None) -> validity.Outcome:
+def outcome(case: Case, plan: scene.Plan, st: RunState, balance: dict | None, folder: Path) -> validity.Outcome:
     g = st.geometry
     o = validity.Outcome(case, plan, st.scalars, force_balance=balance)
+    last = folder / "work" / p.structure_scalars(st.iterations)
+    if plan.structure_solve and last.is_file():
+        o.structure_scalars = fields.read_scalars(last)
     if g is not None and g.structure_mesh is not None and st.u is not None:
         o.structure_points, o.structure_triangles = g.structure_mesh.points, g.structure_mesh.triangles
         o.vertex_displacement = g.vertex_displacement(st.u)
