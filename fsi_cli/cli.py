@@ -143,7 +143,9 @@ def _load(case_path: str | None, force: bool = False, assignments: tuple[str, ..
     return case
 
 
-_SET_HELP = "Override a case value: --set penalization.epsilon=1e-4 (repeatable; validated like the file)."
+_SET_HELP = ("Override a case value: --set penalization.epsilon=1e-4; an array's entry by name or index: "
+             "--set geometry.holes.cylinder.mesh_size=0.002, geometry.holes.0.mesh_size or geometry.holes[0].mesh_size "
+             "(repeatable; validated like the file).")
 
 
 def _progress_printer(quiet: bool):
@@ -287,15 +289,35 @@ def _set_debug(ctx: click.Context, param, value: bool) -> None:
 
 
 def _complete_keys(ctx, param, incomplete: str):
-    """Shell completion of --set and --vary: the case's dotted keys (docs/case-file.md)."""
+    """Shell completion of --set and --vary: the case's dotted keys (docs/case-file.md); an array
+    of tables by index (geometry.holes.0.mesh_size=) and by the names the case file gives it."""
     from .case import schema
+
+    names: dict[str, list[str]] = {}
+    case_file = (ctx.params or {}).get("case_file")
+    if case_file:
+        try:  # completion must never fail: an unreadable or broken file offers indices only
+            import tomllib
+
+            data = tomllib.loads(Path(case_file).read_text())
+            holes = data.get("geometry", {}).get("holes", [])
+            names["geometry.holes."] = [h["name"] for h in holes if isinstance(h.get("name"), str)]
+        except Exception:
+            pass
+
+    def model_of(annotation):
+        args = getattr(annotation, "__args__", ()) or (annotation,)
+        return next((a for a in args if isinstance(a, type) and hasattr(a, "model_fields")), None)
 
     def walk(model, prefix=""):
         for name, field in model.model_fields.items():
-            inner = [a for a in (getattr(field.annotation, "__args__", ()) or (field.annotation,))
-                     if isinstance(a, type) and hasattr(a, "model_fields")]
-            if inner:
-                yield from walk(inner[0], f"{prefix}{name}.")
+            inner = model_of(field.annotation)
+            if inner is not None and getattr(field.annotation, "__origin__", None) is list:
+                path = f"{prefix}{name}."
+                for entry in ["0", *names.get(path, [])]:
+                    yield from walk(inner, f"{path}{entry}.")
+            elif inner is not None:
+                yield from walk(inner, f"{prefix}{name}.")
             else:
                 yield f"{prefix}{name}="
     return [key for key in walk(schema.Case) if key.startswith(incomplete)]

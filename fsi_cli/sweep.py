@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Callable
 
 from . import batch, output, pipeline, runlock
-from .case import Case, parse_values, with_overrides
+from .case import Case, parse_values, paths, with_overrides
 from .results import RESULT_COLUMNS, SCHEMA_VERSION, result_row
 from .errors import EXIT_OK, CaseError
 
@@ -207,17 +207,6 @@ def point_name(params: dict) -> str:
     return name
 
 
-_MISSING = object()
-
-
-def _at(data, dotted: str):
-    for part in dotted.split("."):
-        if not isinstance(data, dict) or part not in data:
-            return _MISSING
-        data = data[part]
-    return data
-
-
 def grid_points(case: Case, varies: list[tuple[str, list]], out: Path) -> list[batch.Point]:
     keys = [k for k, _ in varies]
     if len(set(keys)) != len(keys):
@@ -231,8 +220,8 @@ def grid_points(case: Case, varies: list[tuple[str, list]], out: Path) -> list[b
         point = batch.Point(label, with_overrides(case, "--vary", **params), out / point_name(params), params)
         dump = point.case.model_dump(mode="json")
         for i, ((key, values), j) in enumerate(zip(varies, combo)):
-            value = _at(dump, key)
-            seen = _canonical(params[key] if value is _MISSING else value)
+            value = paths.lookup(dump, key)
+            seen = _canonical(params[key] if value is paths.MISSING else value)
             first = read_as[i].setdefault(seen, j)
             if first != j:
                 raise CaseError("--vary", f"{key}: values {first + 1} and {j + 1} ({values[first]!r} and {values[j]!r}) "

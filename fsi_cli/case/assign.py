@@ -7,18 +7,19 @@ from typing import Any
 
 from ..errors import CaseError
 from .loading import MAX_CASE_BYTES
-from .types import is_name
+from .paths import split_key
 
 
 def parse_assignment(text: str, option: str = "--set") -> tuple[str, Any]:
-    """`key.path=value` from the command line; the value is read as a TOML value
+    """`key.path=value` from the command line (the path as case/paths.py reads it); the value is read as a TOML value
     (numbers, booleans, arrays, quoted strings) or else taken as a bare string."""
     key, sep, raw = text.partition("=")
     key = key.strip()
     if not sep or not key:
         raise CaseError(option, f"{text[:60]!r} is not key.path=value")
-    if not all(is_name(part) for part in key.split(".")):
-        raise CaseError(option, f"{key[:60]!r} is not a dotted key path")
+    if split_key(key) is None:
+        raise CaseError(option, f"{key[:60]!r} is not a dotted key path (names, and an array's entries "
+                                "by name, by index or as [index])")
     return key, parse_value(raw, option)
 
 

@@ -15,6 +15,7 @@ from typing import Any
 from pydantic import BaseModel, ValidationError
 
 from ..errors import CaseError
+from . import paths
 from .checks import check_case
 from .schema import BoundaryCondition, Case
 from .types import HUGE, SIDES, UNION_TAGS
@@ -26,6 +27,8 @@ MAX_CASE_BYTES = 1_000_000
 def _known_fields(loc: tuple) -> list[str]:
     model: Any = Case
     for part in loc[:-1]:
+        if isinstance(part, int):  # an entry of an array of tables (geometry.holes.0): its table's keys
+            continue
         if isinstance(model, type) and issubclass(model, BaseModel):
             field = model.model_fields.get(part)
             if field is None:
@@ -149,17 +152,12 @@ def load(path: str | Path) -> Case:
 
 
 def with_overrides(case: Case, option: str = "--set", **changes: Any) -> Case:
-    """A copy of the case with dotted-key changes, validated again (e.g. penalization.epsilon=1e-4);
-    `option` is what an error names as the source (--set, --vary). No case key is called option."""
+    """A copy of the case with dotted-key changes, validated again (e.g. penalization.epsilon=1e-4,
+    geometry.holes.cylinder.mesh_size=0.002: case/paths.py); `option` is what an error names as
+    the source (--set, --vary). No case key is called option."""
     data = case.model_dump(mode="json")
     for dotted, value in changes.items():
-        node = data
-        parts = dotted.split(".")
-        for i, part in enumerate(parts[:-1]):
-            node = node.setdefault(part, {})
-            if not isinstance(node, dict):
-                raise CaseError(dotted, f"{'.'.join(parts[: i + 1])} is not a table")
-        node[parts[-1]] = value
+        paths.assign(data, dotted, value, option)
     return validate(data, source=option if changes else None)
 
 
