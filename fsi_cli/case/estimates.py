@@ -6,6 +6,7 @@ import math
 import os
 
 from ..errors import CaseError
+from . import grading
 from .schema import Case
 
 
@@ -26,36 +27,78 @@ MEMORY_PER_UNKNOWN_MB = 2.35e-3
 
 def _triangles(area: float, h: float) -> float:
     # an unstructured Delaunay mesh of equilateral-ish triangles of side h
-    return area / (math.sqrt(3) / 4 * h * h)
+    return area / (grading.K * h * h)
+
+
+def _area(loop) -> float:
+    pts = [p for p, _ in loop]
+    return 0.5 * abs(sum(x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in zip(pts, pts[1:] + pts[:1])))
+
+
+def _hole_loop(hole):
+    if hole.shape == "circle":
+        return grading.arc(hole.center, hole.radius, 0.0, 2 * math.pi, hole.mesh_size)
+    return grading.polygon(hole.points, hole.mesh_size)
+
+
+def _structure_loop(case: Case):
+    """The structure's border in the fluid mesh (conforming indicator), merged with the hole it is
+    clamped on if any: (loop, index of that hole or None)."""
+    from ..physics import conforming
+
+    sb, holes = case.geometry.structure, case.geometry.holes
+    if sb.shape == "circle":
+        return grading.arc(sb.center, sb.radius, 0.0, 2 * math.pi, sb.mesh_size), None
+    try:
+        pieces, _, wetted = conforming.outline(sb, holes)
+    except ValueError:  # a structure that meets several holes: the checks refuse it
+        pieces, wetted = [], []
+    if not wetted:
+        pts = list(sb.points) if sb.shape == "polygon" else [
+            (sb.bounds[0], sb.bounds[2]), (sb.bounds[1], sb.bounds[2]), (sb.bounds[1], sb.bounds[3]), (sb.bounds[0], sb.bounds[3])]
+        return grading.polygon(pts, sb.mesh_size), None
+    j, hole = wetted[0]["hole"], holes[wetted[0]["hole"]]
+    t0, t1 = wetted[0]["t0"], wetted[0]["t1"]
+    # the union's border: the structure's pieces from where it leaves the hole, then the hole's wetted arc
+    exit_point = (hole.center[0] + hole.radius * math.cos(t1), hole.center[1] + hole.radius * math.sin(t1))
+    first = min(range(len(pieces)), key=lambda i: math.dist(pieces[i]["a"], exit_point))
+    pieces = pieces[first:] + pieces[:first]
+    return [(tuple(e["a"]), sb.mesh_size) for e in pieces] + grading.arc(hole.center, hole.radius, t0, t1, hole.mesh_size), j
 
 
 def _fluid_triangles(case: Case) -> float:
     """Every size in the case counts: the box's, the band's and the holes' (a hole meshed
-    a million times finer than the box is a million boundary points)."""
+    a million times finer than the box is a million boundary points), with the layers through
+    which the mesh grades from each fine border to the box's size (grading.py)."""
     fb = case.geometry.fluid
     if fb.mesh_file is not None:
         return float(fb.estimated_triangles())
-    total = _triangles(fb.size[0] * fb.size[1], fb.mesh_size)
+    hc, bounds, holes = fb.mesh_size, fb.bounds, case.geometry.holes
+    loops = {i: _hole_loop(h) for i, h in enumerate(holes)}
+    fluid_area = fb.size[0] * fb.size[1] - sum(_area(loop) for loop in loops.values())
+    total = 0.0
     band = case.geometry.fluid.refinement
     if band is not None and case.has_structure:
         sb, m = case.geometry.structure, band.margin
         area = (math.pi * (sb.radius + m) ** 2 if sb.shape == "circle"
                 else (sb.size[0] + 2 * m) * (sb.size[1] + 2 * m))
         total += max(0.0, _triangles(area, band.mesh_size) - _triangles(area, fb.mesh_size))
-    for hole, (_, segments) in zip(case.geometry.holes, _hole_borders(case)):
-        total += _graded(segments, hole.mesh_size, fb.mesh_size)
+        if band.mesh_size < hc:  # the band's border is a fine border too: the mesh grades outside it
+            x0, x1, y0, y1 = sb.bounds
+            loop = (grading.arc(sb.center, sb.radius + m, 0.0, 2 * math.pi, band.mesh_size) if sb.shape == "circle"
+                    else grading.polygon([(x0 - m, y0 - m), (x1 + m, y0 - m), (x1 + m, y1 + m), (x0 - m, y1 + m)],
+                                         band.mesh_size))
+            total += grading.extra_triangles(loop, hc, bounds)
     if case.has_structure and case.effects.indicator == "conforming":
         # the structure is meshed inside D at its own size, and the fluid grades away from its sides
-        sb = case.geometry.structure
-        total += _triangles(sb.size[0] * sb.size[1], sb.mesh_size)
-        total += _graded(math.ceil(2 * (sb.size[0] + sb.size[1]) / sb.mesh_size), sb.mesh_size, fb.mesh_size)
-    return total
-
-
-def _graded(segments: int, fine: float, coarse: float) -> float:
-    """Triangles of the layers through which the mesh grades from a border's size to the box's:
-    about four per boundary segment per halving (fitted on FSI1: 6 400 estimated before, 23 914 meshed)."""
-    return 4 * segments * max(1.0, math.log2(coarse / fine))
+        loop, merged = _structure_loop(case)
+        inside = _area(loop) - (_area(loops.pop(merged)) if merged is not None else 0.0)
+        fluid_area -= inside
+        total += _triangles(inside, case.geometry.structure.mesh_size)
+        total += grading.extra_triangles(loop, hc, bounds)
+    for loop in loops.values():
+        total += grading.extra_triangles(loop, hc, bounds)
+    return max(0.0, total + _triangles(fluid_area, hc))
 
 
 def _hole_borders(case: Case) -> list[tuple[str, int]]:
