@@ -294,7 +294,7 @@ def _complete_keys(ctx, param, incomplete: str):
     from .case import schema
 
     names: dict[str, list[str]] = {}
-    case_file = (ctx.params or {}).get("case_file")
+    case_file = (getattr(ctx, "params", None) or {}).get("case_file")
     if case_file:
         try:  # completion must never fail: an unreadable or broken file offers indices only
             import tomllib
