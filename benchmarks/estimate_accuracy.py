@@ -5,7 +5,7 @@
 For each case (the validation cases, the tall building, and coarse variants with other hole,
 structure and box mesh sizes) it renders the mesh script, runs it with FreeFem++, and prints
 the estimated and the meshed fluid and structure triangles and their ratios. Only the mesh
-step runs, so the whole table takes well under a minute.
+step runs.
 """
 
 from __future__ import annotations

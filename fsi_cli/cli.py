@@ -596,7 +596,8 @@ def sweep_eps(ctx, case_file, eps, out, jobs, force, quiet, as_json, assignments
 @click.option("--coarse", is_flag=True,
               help="The mesh levels end at the case's mesh sizes (coarsened N times) instead of starting there.")
 @click.option("--vary", "varies", multiple=True, metavar="KEY=V1,V2,...",
-              help="Another accuracy knob, one run per value: --vary penalization.epsilon=1e-3,1e-4,1e-5 (repeatable).")
+              help="Another accuracy knob, one run per value: --vary penalization.epsilon=1e-3,1e-4,1e-5, "
+                   "keys as --set names them (repeatable).", shell_complete=_complete_keys)
 @_batch_options("Study folder.", "Runs at once.",
                  "Run every level again (by default levels already run are reused); lift the mesh-size limit.",
                  "Print only the table.")
@@ -636,7 +637,8 @@ def study(ctx, case_file, refine, coarse, varies, out, jobs, force, quiet, assig
 @main.command(epilog=EXIT_CODES_HELP)
 @click.argument("case_file", required=False, type=click.Path(dir_okay=False))
 @click.option("--vary", "varies", multiple=True, required=True, metavar="KEY=V1,V2,...",
-              help="Values of one case key (repeatable: the sweep is the Cartesian product).")
+              help="Values of one case key, as --set names it (geometry.holes.cylinder.mesh_size=0.004,0.002); "
+                   "repeatable: the sweep is the Cartesian product.", shell_complete=_complete_keys)
 @_batch_options("Sweep folder.", "Points at once.",
                 "Run finished points again (by default they are skipped); lift the mesh-size limit.",
                 "Print only the final line.")

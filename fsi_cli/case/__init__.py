@@ -6,7 +6,9 @@
     schema.py     the other tables and the Case holding them
     checks.py     cross-checks between tables, formulas checked where they apply
     estimates.py  triangles, unknowns, memory, and the size limits
+    grading.py    the triangles where the mesh grades from a fine border to the box
     loading.py    reading a file, error messages naming their key
+    paths.py      key paths of --set and --vary, through arrays of tables by name or index
     assign.py     `key=value` and `key=v1,v2` from the command line
 
 Loading either returns a fully validated Case or raises CaseError naming the key.
