@@ -297,8 +297,14 @@ def _complete_keys(ctx, param, incomplete: str):
     case_file = (getattr(ctx, "params", None) or {}).get("case_file")
     if case_file:
         try:  # completion must never fail: an unreadable or broken file offers indices only
+            import stat
             import tomllib
 
+            from .case import MAX_CASE_BYTES
+
+            info = Path(case_file).stat()
+            if not stat.S_ISREG(info.st_mode) or info.st_size > MAX_CASE_BYTES:  # a FIFO would hang the shell
+                raise ValueError(case_file)
             data = tomllib.loads(Path(case_file).read_text())
             holes = data.get("geometry", {}).get("holes", [])
             names["geometry.holes."] = [h["name"] for h in holes if isinstance(h.get("name"), str)]
