@@ -146,7 +146,9 @@ def _load(case_path: str | None, force: bool = False, assignments: tuple[str, ..
     return case
 
 
-_SET_HELP = "Override a case value: --set penalization.epsilon=1e-4 (repeatable; validated like the file)."
+_SET_HELP = ("Override a case value: --set penalization.epsilon=1e-4; an array's entry by name or index: "
+             "--set geometry.holes.cylinder.mesh_size=0.002, geometry.holes.0.mesh_size or geometry.holes[0].mesh_size "
+             "(repeatable; validated like the file).")
 
 
 def _progress_printer(quiet: bool):
@@ -290,15 +292,41 @@ def _set_debug(ctx: click.Context, param, value: bool) -> None:
 
 
 def _complete_keys(ctx, param, incomplete: str):
-    """Shell completion of --set and --vary: the case's dotted keys (docs/case-file.md)."""
+    """Shell completion of --set and --vary: the case's dotted keys (docs/case-file.md); an array
+    of tables by index (geometry.holes.0.mesh_size=) and by the names the case file gives it."""
     from .case import schema
+
+    names: dict[str, list[str]] = {}
+    case_file = (getattr(ctx, "params", None) or {}).get("case_file")
+    if case_file:
+        try:  # completion must never fail: an unreadable or broken file offers indices only
+            import stat
+            import tomllib
+
+            from .case import MAX_CASE_BYTES
+
+            info = Path(case_file).stat()
+            if not stat.S_ISREG(info.st_mode) or info.st_size > MAX_CASE_BYTES:  # a FIFO would hang the shell
+                raise ValueError(case_file)
+            data = tomllib.loads(Path(case_file).read_text())
+            holes = data.get("geometry", {}).get("holes", [])
+            names["geometry.holes."] = [h["name"] for h in holes if isinstance(h.get("name"), str)]
+        except Exception:
+            pass
+
+    def model_of(annotation):
+        args = getattr(annotation, "__args__", ()) or (annotation,)
+        return next((a for a in args if isinstance(a, type) and hasattr(a, "model_fields")), None)
 
     def walk(model, prefix=""):
         for name, field in model.model_fields.items():
-            inner = [a for a in (getattr(field.annotation, "__args__", ()) or (field.annotation,))
-                     if isinstance(a, type) and hasattr(a, "model_fields")]
-            if inner:
-                yield from walk(inner[0], f"{prefix}{name}.")
+            inner = model_of(field.annotation)
+            if inner is not None and getattr(field.annotation, "__origin__", None) is list:
+                path = f"{prefix}{name}."
+                for entry in ["0", *names.get(path, [])]:
+                    yield from walk(inner, f"{path}{entry}.")
+            elif inner is not None:
+                yield from walk(inner, f"{prefix}{name}.")
             else:
                 yield f"{prefix}{name}="
     return [key for key in walk(schema.Case) if key.startswith(incomplete)]
@@ -608,7 +636,8 @@ def sweep_eps(ctx, case_file, eps, out, jobs, force, quiet, as_json, assignments
 @click.option("--coarse", is_flag=True,
               help="The mesh levels end at the case's mesh sizes (coarsened N times) instead of starting there.")
 @click.option("--vary", "varies", multiple=True, metavar="KEY=V1,V2,...",
-              help="Another accuracy knob, one run per value: --vary penalization.epsilon=1e-3,1e-4,1e-5 (repeatable).")
+              help="Another accuracy knob, one run per value: --vary penalization.epsilon=1e-3,1e-4,1e-5, "
+                   "keys as --set names them (repeatable).", shell_complete=_complete_keys)
 @_batch_options("Study folder.", "Runs at once.",
                  "Run every level again (by default levels already run are reused); lift the mesh-size limit.",
                  "Print only the table.")
@@ -648,7 +677,8 @@ def study(ctx, case_file, refine, coarse, varies, out, jobs, force, quiet, assig
 @main.command(epilog=EXIT_CODES_HELP)
 @click.argument("case_file", required=False, type=click.Path(dir_okay=False))
 @click.option("--vary", "varies", multiple=True, required=True, metavar="KEY=V1,V2,...",
-              help="Values of one case key (repeatable: the sweep is the Cartesian product).")
+              help="Values of one case key, as --set names it (geometry.holes.cylinder.mesh_size=0.004,0.002); "
+                   "repeatable: the sweep is the Cartesian product.", shell_complete=_complete_keys)
 @_batch_options("Sweep folder.", "Points at once.",
                 "Run finished points again (by default they are skipped); lift the mesh-size limit.",
                 "Print only the final line.")
