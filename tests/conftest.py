@@ -11,9 +11,9 @@ import tomli_w
 
 from fsi_cli.resources import default_case_path
 
-# Coarse tall building: ~1 000 fluid triangles, 2 x 12 structure squares; a run takes ~1 s.
+# Coarse tall building: a few thousand fluid triangles, 2 x 12 structure squares.
 COARSE = {
-    ("geometry", "fluid", "mesh_size"): 30.0,
+    ("geometry", "fluid", "mesh_size"): 10.0,  # three triangles across the building: resolved (validity)
     ("geometry", "structure", "mesh_size"): 15.0,
 }
 

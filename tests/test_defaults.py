@@ -61,9 +61,9 @@ def test_a_key_the_user_gives_is_obeyed_and_not_listed_as_chosen():
 
 
 def test_chosen_keys_are_written_back_as_left_out_so_a_changed_scene_is_chosen_for_again():
-    case = case_mod.validate(plain("fsi1_plain"))
+    case = case_mod.validate(plain("cantilever"))
     dump = case.model_dump(mode="json")
-    assert dump["effects"]["indicator"] is None and dump["structure"]["law"] is None and dump["coupling"] is None
+    assert dump["effects"]["indicator"] is None and dump["structure"]["law"] is None and dump["structure"]["element"] is None
     again = case_mod.with_overrides(case, **{"effects.transport": "full"})
     # full transport rules the conforming mesh out: the indicator is chosen again, with that reason
     reason = next(c.reason for c in again.choices if c.key == "effects.indicator")
@@ -115,7 +115,7 @@ def test_the_linear_law_error_leaves_out_components_that_are_noise():
 
 # ------------------------------------------------------------------ through FreeFem++
 CSM1_COARSE = ["--set", "geometry.structure.mesh_size=0.004", "--set", "geometry.fluid.mesh_size=0.04",
-               "--set", "geometry.holes=[{name = 'cylinder', center = [0.2, 0.2], radius = 0.05, mesh_size = 0.004}]"]
+               "--set", "geometry.holes.cylinder.mesh_size=0.004"]
 BEAM_COARSE = ["--set", "geometry.structure.mesh_size=0.01", "--set", "geometry.fluid.mesh_size=0.1"]
 
 
