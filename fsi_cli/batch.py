@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import json
+import os
 import queue as queues
 from concurrent.futures import wait as wait_futures
 from dataclasses import dataclass, field
@@ -21,7 +22,7 @@ from typing import Callable
 
 from . import executors, pipeline
 from .case import Case
-from .errors import EXIT_FREEFEM, EXIT_NOT_CONVERGED, EXIT_OK, FsiError
+from .errors import EXIT_FREEFEM, EXIT_NOT_CONVERGED, EXIT_OK, CaseError, FsiError
 from .runner.loop import DIVERGED
 
 FINISHED = ("converged", "not_converged") + DIVERGED
@@ -109,6 +110,11 @@ def run_point(point: Point, skip_finished: bool, force: bool, threads: int | Non
         return ("not_shared", executors.host(), why)
     if executors.stopping():
         return ("not_started",)
+    try:
+        check_point_folder(point)  # again where it runs: the folder may have been replaced since
+    except FsiError as exc:
+        return ("done", {"status": "freefem_failed", "converged": False, "error": str(exc).splitlines()[0],
+                         "exit_code": exc.exit_code}, False)
     if skip_finished:
         previous = finished_summary(point)
         if previous is not None:
@@ -139,6 +145,19 @@ def _interrupted_summary(point: Point) -> dict:
 WINDOW = 4  # points handed out per slot at once: enough to keep workers busy, few to drain on an interrupt
 
 
+def check_point_folder(point: Point) -> None:
+    """A point's folder is missing, empty, or one fsi made for a run: never a link (to another run
+    it would clear and rewrite), a file, or a folder without fsi's mark (CaseError under --out)."""
+    folder = Path(point.folder)
+    if folder.is_symlink():
+        raise CaseError("--out", f"{folder} is a symbolic link (to {os.readlink(folder)}); a point writes only "
+                                 "in a folder fsi made for it: remove the link")
+    pipeline.inspect_folder(folder, "--out")
+    if (folder.parent / MESH_CACHE).is_symlink():
+        raise CaseError("--out", f"{folder.parent / MESH_CACHE} is a symbolic link; fsi keeps its mesh cache "
+                                 "only in a folder of its own: remove it")
+
+
 def run_points(points: list[Point], *, jobs: int = 1, skip_finished: bool = False, force: bool = False,
                progress: Callable[[dict], None] | None = None, mesh_cache_dir: Path | None = None,
                spec: executors.Spec | None = None, folder: Path | None = None,
@@ -152,6 +171,8 @@ def run_points(points: list[Point], *, jobs: int = 1, skip_finished: bool = Fals
     total = len(points)
     if not points:
         return []
+    for point in points:  # before any point runs: a refused folder leaves the batch unstarted
+        check_point_folder(point)
     folder = Path(folder or (mesh_cache_dir.parent if mesh_cache_dir else points[0].folder.parent))
     backend = executors.open_backend(spec, jobs, folder)
     token_file = None

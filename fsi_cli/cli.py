@@ -467,9 +467,12 @@ def render(ctx, case_file, out, assignments):
 
         case = _load(case_file, assignments=assignments)
         ff = freefem.locate()
-        paths = templates.write(templates.render(case), Path(out))
+        rendered = templates.render(case, ff.plugin_dir or "")
+        by_hand = templates.render_by_hand(case, ff.executable, ff.plugin_dir or "")
+        templates.prepare_render_folder(Path(out))
+        paths = templates.write(rendered, Path(out))
         templates.write_input_meshes(case, Path(out))
-        for name, text in templates.render_by_hand(case, ff.executable, ff.plugin_dir).items():
+        for name, text in by_hand.items():
             paths[name] = templates.write_file(Path(out) / name, text, executable=name.endswith(".sh"))
         for p in paths.values():
             click.echo(str(p))

@@ -11,8 +11,10 @@ import ctypes
 import ctypes.util
 import glob
 import os
+import re
 import shutil
 import signal
+import stat
 import subprocess
 import threading
 import time
@@ -102,8 +104,49 @@ def find_plugin_dir() -> str | None:
     return None
 
 
+# a folder name that can stand inside a FreeFEM string and a shell's double quotes as it is
+_PLAIN_PATH = re.compile(r"/[A-Za-z0-9_.+/-]{0,4000}")
+
+
+def trusted_plugin_dir(folder: str | None) -> str:
+    """The plugin folder FreeFEM may load from, as the real absolute path the scripts name it by.
+    FreeFem++ loads a plugin as native code: a folder (or a plugin in it) another user can change
+    would run their code as ours, so one that is group- or world-writable, or owned by a user
+    other than root and us, is refused (FreeFemError naming it)."""
+    if not folder:
+        raise FreeFemError("FreeFEM's plugin folder (the one holding iovtk.so) was not found: install libfreefem++ "
+                           "(as root: apt-get install -y libfreefem++), or set FF_LOADPATH to it")
+    real = os.path.realpath(folder)
+    if not _PLAIN_PATH.fullmatch(real) or any(part in (".", "..") for part in real.split("/")):
+        raise FreeFemError(f"FreeFEM's plugin folder {folder!r} is not a plain absolute path "
+                           "([A-Za-z0-9_.+/-] only): fsi names plugins by it inside the scripts")
+    for path in [real] + [os.path.join(real, f"{name}.so") for name in PLUGINS]:
+        try:
+            st = os.stat(path)
+        except FileNotFoundError:
+            continue  # a missing plugin fails where it is loaded, with FreeFEM's own message
+        except OSError as exc:
+            raise FreeFemError(f"cannot inspect FreeFEM's plugin folder {path}: {exc.strerror}") from None
+        if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+            raise FreeFemError(f"FreeFEM's plugin folder {path} is writable by other users "
+                               f"(mode {stat.filemode(st.st_mode)}): fsi loads no code another user can change")
+        if st.st_uid not in (0, os.geteuid()):
+            raise FreeFemError(f"FreeFEM's plugin folder {path} is owned by another user (uid {st.st_uid}): "
+                               "fsi loads no code another user can change")
+    return real
+
+
+def plugin(ff: "FreeFem | str | None", name: str) -> str:
+    """What a script's `load` names: the plugin by its absolute path in the trusted folder,
+    without `.so` (FreeFEM adds it). A bare name would be looked for in the working directory
+    first, where a run's files live."""
+    folder = ff.plugin_dir if isinstance(ff, FreeFem) else ff
+    return f"{trusted_plugin_dir(folder)}/{name}"
+
+
 def locate() -> FreeFem:
-    return FreeFem(find_executable(), find_plugin_dir())
+    folder = find_plugin_dir()
+    return FreeFem(find_executable(), trusted_plugin_dir(folder) if folder else None)
 
 
 def tail(path: Path, lines: int = TAIL_LINES) -> str:
@@ -268,8 +311,13 @@ def start_script(
     if _stopping:
         raise KeyboardInterrupt
     start = time.perf_counter()
-    # never through a link planted in the run folder: its target is not ours to overwrite
-    with open(os.open(log_file, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o644), "wb") as log:
+    # a new file, never an old one opened for writing: through a symbolic or a hard link (a `cp -al`
+    # snapshot of the run) the log would overwrite a file outside the run
+    try:
+        log_file.unlink()
+    except FileNotFoundError:
+        pass
+    with open(os.open(log_file, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644), "wb") as log:
         log.write(("$ " + " ".join(argv) + "\n").encode())
         log.flush()
         try:
@@ -326,7 +374,13 @@ def probe(ff: FreeFem, workdir: Path) -> dict:
         report["error"] = str(exc)
     for name in PLUGINS:
         script = workdir / f"load_{name}.edp"
-        script.write_text(f'load "{name}"\ncout << "LOADED" << endl;\n')
+        # by its absolute path, as the run's scripts load it (never from the working directory)
+        try:
+            script.write_text(f'load "{plugin(ff, name)}"\ncout << "LOADED" << endl;\n')
+        except FreeFemError as exc:
+            report["plugins"][name] = False
+            report.setdefault("error", str(exc))
+            continue
         try:
             run_script(ff, script, workdir, workdir / f"load_{name}.log", timeout=60, step=f"load {name}")
             report["plugins"][name] = "LOADED" in (workdir / f"load_{name}.log").read_text(errors="replace")

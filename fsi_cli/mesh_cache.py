@@ -5,18 +5,29 @@ tolerance, the coupling...) render the same mesh script: its outputs are the
 same files, so only the first point runs it. The key is the script's text and
 the bytes of the input meshes it reads, so a different mesh can never be taken
 for the cached one.
+
+A cache entry is input like any other: its manifest.json lists the files the
+mesh step wrote, with their sizes and SHA-256. A point restores only those
+names (protocol.MESH_STEP_FILES), only real files matching the manifest; a file
+planted in an entry (a plugin FreeFem++ would load from the point's work/) is
+never copied, and an entry that does not match is not used.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
+import stat
 from pathlib import Path
 
-from .fields import replacing
+from .files import atomic_write_text, replacing
+from .protocol import MESH_STEP_FILES
 
 INPUT_MESHES = ("fluid_input.msh", "structure_input.msh")
+MANIFEST = "manifest.json"
+MAX_FILE_BYTES = 1 << 31
 
 
 def key(script: Path, work: Path) -> str:
@@ -28,19 +39,55 @@ def key(script: Path, work: Path) -> str:
     return digest.hexdigest()[:24]
 
 
+def _read_regular(path: Path) -> bytes:
+    """The bytes of a regular file, never through a link (OSError otherwise)."""
+    fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    with open(fd, "rb") as f:
+        st = os.fstat(f.fileno())
+        if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_FILE_BYTES:
+            raise OSError(f"{path} is not a regular file fsi stored")
+        return f.read()
+
+
+def _manifest(entry: Path) -> dict[str, dict] | None:
+    """The entry's files as stored (name -> size, sha256), or None when it is not one fsi wrote."""
+    try:
+        data = json.loads(_read_regular(entry / MANIFEST))
+    except (OSError, ValueError, RecursionError):
+        return None
+    files = data.get("files") if isinstance(data, dict) else None
+    if not isinstance(files, dict) or not files or not set(files) <= set(MESH_STEP_FILES):
+        return None
+    for meta in files.values():
+        if not (isinstance(meta, dict) and type(meta.get("size")) is int and isinstance(meta.get("sha256"), str)):
+            return None
+    return files
+
+
 def restore(cache: Path, mesh_key: str, work: Path, log: Path) -> bool:
     """Copy a cached mesh step's outputs into `work` (and its log); False when there is none,
-    or when it cannot be read: the point then runs its own mesh step, which rewrites them all."""
+    when it cannot be read or does not match its manifest: the point then runs its own mesh step,
+    which rewrites them all."""
     entry = Path(cache) / mesh_key
     try:
-        if not (entry / "complete").is_file():
+        if entry.is_symlink() or (entry / "work").is_symlink():
             return False
-        for path in (entry / "work").iterdir():
-            shutil.copyfile(path, Path(work) / path.name)
-        with replacing(Path(log)) as tmp:
-            tmp.write_text((entry / "mesh.log").read_text(errors="replace")
-                           + f"\n[fsi] this mesh step was not run again: its outputs come from {entry}\n"
-                           "[fsi] (the same mesh script and input meshes as the point that ran it)\n")
+        files = _manifest(entry)
+        if files is None:
+            return False
+        contents = {}
+        for name, meta in files.items():
+            data = _read_regular(entry / "work" / name)
+            if len(data) != meta["size"] or hashlib.sha256(data).hexdigest() != meta["sha256"]:
+                return False
+            contents[name] = data
+        for name, data in contents.items():
+            with replacing(Path(work) / name) as tmp:  # a new file: never written through a link at the name
+                tmp.write_bytes(data)
+        stored_log = _read_regular(entry / "mesh.log").decode(errors="replace")
+        atomic_write_text(Path(log), stored_log
+                          + f"\n[fsi] this mesh step was not run again: its outputs come from {entry}\n"
+                          "[fsi] (the same mesh script and input meshes as the point that ran it)\n")
     except OSError:
         return False
     return True
@@ -52,15 +99,21 @@ def store(cache: Path, mesh_key: str, work: Path, log: Path) -> None:
     entry = Path(cache) / mesh_key
     staging = Path(cache) / f".{mesh_key}.{os.getpid()}.{id(work)}"
     try:
-        if (entry / "complete").is_file():
+        if (entry / MANIFEST).is_file():
             return
         shutil.rmtree(staging, ignore_errors=True)
         (staging / "work").mkdir(parents=True)
-        for path in Path(work).iterdir():
-            if path.is_file() and path.name not in INPUT_MESHES:
-                shutil.copyfile(path, staging / "work" / path.name)
+        files = {}
+        for name in MESH_STEP_FILES:
+            path = Path(work) / name
+            if not path.is_file():
+                continue
+            data = _read_regular(path)
+            (staging / "work" / name).write_bytes(data)
+            files[name] = {"size": len(data), "sha256": hashlib.sha256(data).hexdigest()}
         shutil.copyfile(log, staging / "mesh.log")
-        (staging / "complete").write_text("")
+        # the manifest last: an entry without one is never restored
+        (staging / MANIFEST).write_text(json.dumps({"files": files}, indent=1))
         staging.rename(entry)
     except OSError:  # unwritable, or another point stored the same mesh meanwhile
         shutil.rmtree(staging, ignore_errors=True)

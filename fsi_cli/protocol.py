@@ -7,6 +7,8 @@ numbers back to the names of the case.
 
 from __future__ import annotations
 
+import re
+
 
 def hole_force(index: int) -> tuple[str, str]:
     """Scalar keys of the fluid's force on the hole at `index` of geometry.holes."""
@@ -62,6 +64,31 @@ def indicator(k: int) -> str:
 def load(k: int) -> str:
     """The fluid's load on the structure, read only by the structure step."""
     return f"load_{k}.txt"
+
+
+# ------------------------------------------------------------------ what work/ may hold
+# FreeFem++ runs in work/ and looks there first for what it loads: `load "/x/MUMPS_seq"` opens
+# ./x/MUMPS_seq.so if it exists, and a freefem++.pref there rewrites its load path. So work/ holds
+# only the files above (and fsi's temporaries on their way to one of them): nothing else, no folder.
+MESH_STEP_FILES = (FLUID_MESH, STRUCTURE_MESH, FLUID_VERTEX_DOFS, STRUCTURE_VERTICES, MASS, DOFS, "u_0.txt")
+WORK_FILE = re.compile(
+    r"(fluid|structure)(_input)?\.msh|fluid_vertex_dofs\.txt|structure_vertices\.txt|mass\.txt|dofs\.txt"
+    r"|(u|utilde|load|rejected_u)_\d{1,9}\.txt|(fluid|structure)_\d{1,9}\.scalars|(flow|chi)_\d{1,9}\.bin"
+    r"|checkpoint\.(json|npz)"
+    r"|\.[A-Za-z0-9_]{1,64}\.tmp\d{1,10}(-[0-9a-f]{8})?\.(txt|msh|scalars|bin|json|npz)"  # files.replacing's
+)
+
+
+def step_outputs(name: str, k: int | None) -> tuple[str, ...]:
+    """The files FreeFEM writes in the step `name` run with -k k: removed before it runs, so that
+    FreeFEM creates each anew and never writes through a hard link into a file outside the run."""
+    if name == "mesh":
+        return MESH_STEP_FILES
+    if name == "fluid":
+        return (flow(k), indicator(k), load(k), fluid_scalars(k))
+    if name == "structure":
+        return (proposal(k + 1), structure_scalars(k + 1))
+    return ()
 
 
 # ------------------------------------------------------------------ scalar keys of the fluid and structure steps

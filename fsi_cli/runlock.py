@@ -14,6 +14,7 @@ import errno
 import fcntl
 import os
 import re
+import stat
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -46,6 +47,11 @@ def hold(lock_file: Path, key: str, wait: bool = False):
             raise CaseError(key, f"{lock_file} is a symbolic link; fsi writes only real files there: remove it") from None
         raise IOFailure.from_os(exc, lock_file) from None
     try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode) or st.st_nlink > 1:
+            # the holder's name is written into it: through a hard link, into a file outside the folder
+            raise CaseError(key, f"{lock_file} is not a plain file of its own (a hard link or a device); "
+                                 "fsi writes only its own files there: remove it")
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
         except BlockingIOError:

@@ -192,11 +192,21 @@ def _band(case: Case) -> dict | None:
             "nx": max(1, math.ceil(lx / h)), "ny": max(1, math.ceil(ly / h))}
 
 
-def render(case: Case) -> dict[str, str]:
-    """The scripts of a case (no structure script for a fluid-only scene), name -> FreeFEM source."""
+def plugins(plugin_dir: str | None = None) -> dict[str, str]:
+    """What the scripts' `load` lines name: each plugin by its absolute path in the trusted plugin
+    folder (`plugin_dir`, or the one found on this machine); FreeFemError when there is none."""
+    from . import freefem
+
+    folder = freefem.trusted_plugin_dir(plugin_dir if plugin_dir is not None else freefem.find_plugin_dir())
+    return {name: f"{folder}/{name}" for name in freefem.PLUGINS}
+
+
+def render(case: Case, plugin_dir: str | None = None) -> dict[str, str]:
+    """The scripts of a case (no structure script for a fluid-only scene), name -> FreeFEM source,
+    loading their plugins from `plugin_dir` (default: the one found here)."""
     env = _environment()
     names = SCRIPTS if case.has_structure else ("mesh", "fluid")
-    base = context(case)
+    base = {**context(case), "plugins": plugins(plugin_dir)}
     return {name: env.get_template(f"{name}.edp.j2").render(**script_context(base, name)) for name in names}
 
 
@@ -219,7 +229,7 @@ def render_by_hand(case: Case, freefem_executable: str, plugin_dir: str | None) 
 
     env = _environment()
     plan = scene.plan(case)
-    ctx = {**context(case), "iterate": plan.iterate,
+    ctx = {**context(case), "iterate": plan.iterate, "plugins": plugins(plugin_dir),
            "plugin_dir": path(plugin_dir, ""), "freefem": path(freefem_executable, "FreeFem++"),
            "max_iterations": case.coupling.max_iterations if case.coupling else 1,
            "tolerance": number(case.coupling.tolerance) if case.coupling else "0",
@@ -238,6 +248,33 @@ def write_input_meshes(case: Case, folder: Path) -> None:
             from . import meshfiles  # numpy: only for a case that has gmsh meshes
 
             meshfiles.write_freefem_mesh(folder / name, meshfiles.load(Path(box.mesh_file)).mesh)
+
+
+RENDER_MARK = ".fsi-render"  # in a folder `fsi render` made: it may render there again
+
+
+def prepare_render_folder(folder: Path) -> None:
+    """`fsi render --out` writes into a new or empty folder, or one an earlier `fsi render` made
+    (its mark): never into a folder of the user's, whose run.sh or scripts it would overwrite."""
+    import os
+
+    from .errors import CaseError, IOFailure
+
+    folder = Path(folder)
+    try:
+        if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
+            raise CaseError("--out", f"{folder} is not a folder fsi render made (a link or a file): choose a new folder")
+        if folder.is_dir() and os.listdir(folder):
+            mark = folder / RENDER_MARK
+            if mark.is_symlink() or not mark.is_file():
+                raise CaseError("--out", f"{folder} is not empty and was not made by fsi render (no {RENDER_MARK}); "
+                                         "fsi render overwrites only its own files: choose an empty or new folder")
+        folder.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(folder / RENDER_MARK, f"made by fsi render {__version__}: it may render here again\n")
+    except ValueError:
+        raise CaseError("--out", f"{folder!r}: a folder name cannot hold a NUL character") from None
+    except OSError as exc:
+        raise IOFailure.from_os(exc, folder) from None
 
 
 def write_file(path: Path, text: str, executable: bool = False) -> Path:

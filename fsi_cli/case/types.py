@@ -74,6 +74,14 @@ def folder_text(value: str) -> str:
         raise ValueError("holds control characters (NUL, newline, ...)")
     if any(len(part.encode()) > 255 for part in value.split("/")):
         raise ValueError("a path component is longer than 255 bytes")
+    # a case file names a folder under the one fsi runs in, never another: with --force fsi clears
+    # the run it finds there (the command line's --out may name any folder, it is the user's own)
+    if value.startswith("/"):
+        raise ValueError("must be a relative path (a case file writes under the folder fsi runs in; "
+                         "give another folder with --out)")
+    if ".." in value.split("/"):
+        raise ValueError("must not hold a '..' component (a case file writes under the folder fsi runs in; "
+                         "give another folder with --out)")
     return value
 
 

@@ -51,7 +51,7 @@ class Run:
     # -------------------------------------------------------------- start
     def _start_files(self) -> None:
         if self.early is None:
-            prelude.write_scripts(self.case, self.folder, self.timer)
+            prelude.write_scripts(self.case, self.folder, self.timer, self.ff)
 
     def _geometry(self) -> None:
         g = self.steps.geometry(self.state)

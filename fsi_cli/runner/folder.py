@@ -21,7 +21,7 @@ import re
 import shutil
 from pathlib import Path
 
-from .. import __version__, runlock
+from .. import __version__, protocol, runlock
 from ..files import write_json
 from ..case import Case
 from ..errors import CaseError, IOFailure
@@ -120,12 +120,63 @@ def symlinks(folder: Path) -> list[Path]:
     return found
 
 
+def hard_links(folder: Path) -> list[Path]:
+    """Files of a run folder that are also linked from outside it (a `cp -al` snapshot, a link
+    someone made): more names than the folder itself holds. Links fsi makes inside the folder (a
+    reused fluid solution shares its predecessor's file) are counted and allowed."""
+    seen: dict[tuple[int, int], list] = {}
+    for name in RUN_ENTRIES + (LOCK_FILE,):
+        path = Path(folder) / name
+        paths = [path]
+        if name in RESULT_FOLDERS and path.is_dir() and not path.is_symlink():
+            paths = [Path(root) / n for root, _, files in os.walk(path) for n in sorted(files)]
+        for entry in paths:
+            try:
+                st = entry.lstat()
+            except OSError:
+                continue
+            if os.path.isfile(entry) and not entry.is_symlink() and st.st_nlink > 1:
+                seen.setdefault((st.st_dev, st.st_ino), [st.st_nlink]).append(entry)
+    return [found[1] for found in seen.values() if found[0] > len(found) - 1]
+
+
 def refuse_links(folder: Path, key: str) -> None:
     links = symlinks(folder)
     if links:
         more = f" (and {len(links) - 1} more)" if len(links) > 1 else ""
         raise CaseError(key, f"{links[0]} is a symbolic link (to {os.readlink(links[0])}){more}; fsi writes only "
                              "real files in a run folder, never through a link: remove it")
+    linked = hard_links(folder)
+    if linked:
+        more = f" (and {len(linked) - 1} more)" if len(linked) > 1 else ""
+        raise CaseError(key, f"{linked[0]} is a hard link to a file outside the run folder{more} (a `cp -al` copy?); "
+                             "fsi writes only files of its own there: copy the run with `cp -a` instead")
+    refuse_strangers(Path(folder) / "work", key)
+
+
+def strangers(work: Path) -> list[Path]:
+    """Entries of a run's work/ that are not files fsi or its scripts write (protocol.WORK_FILE):
+    a folder, a link, a plugin, a freefem++.pref."""
+    try:
+        with os.scandir(work) as entries:
+            return sorted(Path(e.path) for e in entries
+                          if not (e.is_file(follow_symlinks=False) and protocol.WORK_FILE.fullmatch(e.name)))
+    except FileNotFoundError:
+        return []
+    except NotADirectoryError:
+        return [Path(work)]
+    except OSError as exc:
+        raise IOFailure.from_os(exc, work, "read") from None
+
+
+def refuse_strangers(work: Path, key: str) -> None:
+    """CaseError naming the first entry of work/ fsi did not write: FreeFem++ runs there, and would
+    load a plugin or read a preference file (its load path) planted there."""
+    found = strangers(work)
+    if found:
+        more = f" (and {len(found) - 1} more)" if len(found) > 1 else ""
+        raise CaseError(key, f"{found[0]} was not written by fsi{more}: FreeFem++ runs in {Path(work).name}/ and "
+                             "could load it as a plugin or a preference file; remove it")
 
 
 def clear(folder: Path) -> None:

@@ -7,19 +7,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .. import freefem, templates
+from .. import freefem, protocol, templates
 from ..case import Case
 from ..errors import FsiError, IOFailure
 from ..timing import Timer
-from .folder import RESULT_FOLDERS, make_folder
+from .folder import RESULT_FOLDERS, make_folder, refuse_strangers
 
 
-def write_scripts(case: Case, folder: Path, timer: Timer) -> None:
+def write_scripts(case: Case, folder: Path, timer: Timer, ff: freefem.FreeFem) -> None:
     """The run folder's subfolders, the rendered scripts and the case's input meshes."""
     for name in RESULT_FOLDERS:
         make_folder(folder / name)
     with timer.measure("render"):
-        templates.write(templates.render(case), folder / "scripts")
+        templates.write(templates.render(case, ff.plugin_dir or ""), folder / "scripts")
         templates.write_input_meshes(case, folder / "work")
 
 
@@ -34,7 +34,13 @@ def step_files(folder: Path, name: str, iteration: int | None) -> tuple[Path, Pa
 def start_step(case: Case, ff: freefem.FreeFem, folder: Path, name: str, iteration: int | None = None,
                threads: int | None = None) -> freefem.Started:
     script, log, args, where = step_files(folder, name, iteration)
+    work = folder / "work"
+    # checked before every step, not once: FreeFem++ looks in its working directory first
+    refuse_strangers(work, "output.folder")
     try:
+        for output in protocol.step_outputs(name, None if iteration is None else iteration - 1):
+            # FreeFEM opens its outputs in place: a new file each time, never one linked elsewhere
+            (work / output).unlink(missing_ok=True)
         return freefem.start_script(ff, script, folder / "work", log, args=args, timeout=case.run.step_timeout,
                                     step=where, threads=threads)
     except OSError as exc:  # FreeFEM's failures are FreeFemErrors; what is left is the log it writes
@@ -51,7 +57,7 @@ class Prelude:
         self._started: freefem.Started | None = None
         self._error: FsiError | None = None
         try:
-            write_scripts(case, folder, self.timer)
+            write_scripts(case, folder, self.timer, ff)
             self._started = start_step(case, ff, folder, "mesh", threads=threads)
         except FsiError as exc:
             self._error = exc
