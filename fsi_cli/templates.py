@@ -59,9 +59,10 @@ def _environment() -> jinja2.Environment:
     )
 
 
-def context(case: Case) -> dict:
+def context(case: Case, plugin_dir: str | None = None) -> dict:
     """Everything the templates need, as FreeFEM-ready strings: the scene's geometry and
-    boundary conditions here, and what each effect adds (fsi_cli/physics)."""
+    boundary conditions here, and what each effect adds (fsi_cli/physics); the plugins from
+    `plugin_dir` (default: the one found here)."""
     fb, sb = case.geometry.fluid, case.geometry.structure
     fnx, fny = fb.segments()
     labels = fb.boundary_names()
@@ -95,6 +96,7 @@ def context(case: Case) -> dict:
             velocity_bcs.append({"label": label, "x": "0", "y": "0", "kind": "no-slip"})
     ctx = {
         "version": __version__,
+        "plugins": plugins(plugin_dir),
         "holes": holes,
         "band": None,
         "fluid_element": case.fluid.element,
@@ -206,7 +208,7 @@ def render(case: Case, plugin_dir: str | None = None) -> dict[str, str]:
     loading their plugins from `plugin_dir` (default: the one found here)."""
     env = _environment()
     names = SCRIPTS if case.has_structure else ("mesh", "fluid")
-    base = {**context(case), "plugins": plugins(plugin_dir)}
+    base = context(case, plugin_dir)
     return {name: env.get_template(f"{name}.edp.j2").render(**script_context(base, name)) for name in names}
 
 
@@ -229,7 +231,7 @@ def render_by_hand(case: Case, freefem_executable: str, plugin_dir: str | None) 
 
     env = _environment()
     plan = scene.plan(case)
-    ctx = {**context(case), "iterate": plan.iterate, "plugins": plugins(plugin_dir),
+    ctx = {**context(case, plugin_dir), "iterate": plan.iterate,
            "plugin_dir": path(plugin_dir, ""), "freefem": path(freefem_executable, "FreeFem++"),
            "max_iterations": case.coupling.max_iterations if case.coupling else 1,
            "tolerance": number(case.coupling.tolerance) if case.coupling else "0",

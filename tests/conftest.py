@@ -41,13 +41,29 @@ def case_with(**changes):
     return case_mod.validate(data)
 
 
+@pytest.fixture(autouse=True)
+def _in_tmp_path(tmp_path, monkeypatch):
+    """Every test runs in its own tmp_path: a case file's output.folder is relative to the folder
+    fsi runs in (it may not name another), so the cases the helpers write name folders under it."""
+    monkeypatch.chdir(tmp_path)
+
+
+def relative_folder(folder: Path) -> str:
+    """`folder` as a case file's output.folder: relative to the current folder, without '..'."""
+    import os
+
+    rel = os.path.relpath(folder)
+    assert not rel.startswith(".."), f"{folder} is not under the current folder {os.getcwd()}"
+    return rel
+
+
 def make_case(folder: Path, coarse: bool = True, name: str = "case.toml", **overrides) -> Path:
     """Write a case file: the default case, coarse, with dotted-key overrides (a__b for a.b)."""
     data = copy.deepcopy(default_case_dict())
     if coarse:
         for key, value in COARSE.items():
             set_key(data, key, value)
-    set_key(data, "output.folder", str(folder / "run"))
+    set_key(data, "output.folder", relative_folder(folder / "run"))
     for key, value in overrides.items():
         set_key(data, key.replace("__", "."), value)
     path = folder / name

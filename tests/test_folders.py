@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from conftest import make_case, make_fake_freefem
+from conftest import make_case, make_fake_freefem, relative_folder
 from fsi_cli import case as case_mod
 from fsi_cli import fields, output, pipeline, sweep
 from fsi_cli.cli import main
@@ -219,7 +219,7 @@ def resumable_copy(stopped_run: Path, tmp_path: Path, max_iterations: int = 1) -
     shutil.copytree(stopped_run, run)
     meta = json.loads((run / "run.json").read_text())
     meta["case"]["coupling"]["max_iterations"] = max_iterations
-    meta["case"]["output"]["folder"] = str(run)
+    meta["case"]["output"]["folder"] = relative_folder(run)
     (run / "run.json").write_text(json.dumps(meta))
     s = json.loads((run / "summary.json").read_text())
     (run / "summary.json").write_text(json.dumps({**s, "status": "interrupted"}))

@@ -11,6 +11,7 @@ from fsi_cli import case as case_mod
 from fsi_cli import fields, norms, pipeline, sweep
 from fsi_cli.cli import main
 from fsi_cli.resources import cases_dir
+from conftest import relative_folder
 
 COARSE = {"geometry.fluid.mesh_size": 30.0, "geometry.structure.mesh_size": 15.0,
           "output.pictures": False, "output.vtk_every_iteration": False}
@@ -125,7 +126,7 @@ def test_nan_in_a_field_stops_the_run_and_keeps_the_last_good_iterate(tmp_path, 
     import tomli_w
 
     path.write_text(tomli_w.dumps(hard("second_guess", **{"coupling.initial_displacement.x": "0",
-                                                           "output.folder": str(tmp_path / "run")}).model_dump(mode="json", exclude_none=True)))
+                                                           "output.folder": relative_folder(tmp_path / "run")}).model_dump(mode="json", exclude_none=True)))
     res = CliRunner().invoke(main, ["run", str(path), "--quiet"])
     assert res.exit_code == 3, res.output
     s = json.loads((tmp_path / "run" / "summary.json").read_text())

@@ -12,6 +12,7 @@ import tomli_w
 from fsi_cli import case as case_mod
 from fsi_cli import fields, meshfiles, pipeline
 from fsi_cli.errors import CaseError
+from conftest import relative_folder
 
 
 def rectangle_gmsh(path: Path, x0, y0, lx, ly, nx, ny, names: dict[str, str]) -> Path:
@@ -87,7 +88,7 @@ def poiseuille_case(folder: Path, mesh_name: str, **boundary) -> Path:
             "outlet": {"type": "outflow"}, "walls": {"type": "no_slip"}}},
         "probes": {"centre": {"point": [3.0, 0.5], "field": "velocity"},
                    "quarter": {"point": [3.0, 0.25], "field": "velocity"}},
-        "output": {"folder": str(folder / "run"), "pictures": False},
+        "output": {"folder": relative_folder(folder / "run"), "pictures": False},
     }
     path = folder / "case.toml"
     path.write_text(tomli_w.dumps(data))
@@ -130,7 +131,7 @@ def test_a_structure_from_gmsh_clamped_by_name(tmp_path):
         "structure": {"young_modulus": 1e7, "poisson_ratio": 0.3, "density": 1000.0},
         "penalization": {"epsilon": 1e-3},
         "probes": {"top": {"point": [1.0, 10.0], "field": "displacement"}},
-        "output": {"folder": str(tmp_path / "run"), "pictures": False},
+        "output": {"folder": relative_folder(tmp_path / "run"), "pictures": False},
     }
     (tmp_path / "case.toml").write_text(tomli_w.dumps(data))
     s = pipeline.run(case_mod.load(tmp_path / "case.toml"), tmp_path / "run").summary

@@ -10,6 +10,7 @@ from fsi_cli import physics, pipeline, scene
 from fsi_cli.case import schema
 from fsi_cli.errors import CaseError
 from fsi_cli.formula import number
+from conftest import relative_folder
 
 FRAGMENT = """
 {% macro fluid_declarations() %}{% if toy_force %}real toyFx = {{ toy_force.x }}, toyFy = {{ toy_force.y }};{% endif %}{% endmacro %}
@@ -46,7 +47,7 @@ def cavity(on: bool, folder: Path) -> case_mod.Case:
             "top": {"type": "outflow"}}},
         "probes": {"floor": {"point": [1.0, 0.0], "field": "pressure"},
                    "middle": {"point": [1.0, 0.5], "field": "pressure"}},
-        "output": {"folder": str(folder), "pictures": False},
+        "output": {"folder": relative_folder(folder), "pictures": False},
     })
 
 

@@ -16,7 +16,7 @@ import pytest
 import tomli_w
 from click.testing import CliRunner
 
-from conftest import processes_running, make_case, make_fake_freefem
+from conftest import processes_running, make_case, make_fake_freefem, relative_folder
 from fsi_cli import batch, freefem
 from fsi_cli import case as case_mod
 from fsi_cli.cli import main
@@ -49,7 +49,7 @@ def _kill_leftovers(marker: str) -> None:
 
 def _fsi(args: list[str], fake: str) -> subprocess.Popen:
     env = {**os.environ, "FREEFEM": fake, "PYTHONPATH": str(ROOT)}
-    return subprocess.Popen([sys.executable, "-m", "fsi_cli", *args], env=env, cwd=ROOT,
+    return subprocess.Popen([sys.executable, "-m", "fsi_cli", *args], env=env, cwd=os.getcwd(),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
 
 
@@ -233,7 +233,7 @@ def _hard_case(tmp_path: Path, **changes) -> Path:
     c = case_mod.with_overrides(
         case_mod.load(cases_dir() / "hard" / "second_guess.toml"),
         **{"geometry.fluid.mesh_size": 30.0, "geometry.structure.mesh_size": 15.0, "output.pictures": False,
-           "output.folder": str(tmp_path / "run"), **changes})
+           "output.folder": relative_folder(tmp_path / "run"), **changes})
     path = tmp_path / "hard.toml"
     path.write_text(tomli_w.dumps(c.model_dump(mode="json", exclude_none=True)))
     return path

@@ -134,6 +134,10 @@ cases.update({
  "step_timeout_1e300": ({"run.step_timeout": 1e300}, "run.step_timeout", "less than or equal to 1e+06"),
  "folder_nul": ({"output.folder": "runs/a\x00b"}, "output.folder", "control characters"),
  "folder_300_chars": ({"output.folder": "r" * 300}, "output.folder", "longer than 255 bytes"),
+ # a case file may not name another folder, which --force would clear (issue #19)
+ "folder_absolute": ({"output.folder": "/tmp/someone-elses-run"}, "output.folder", "must be a relative path"),
+ "folder_dot_dot": ({"output.folder": "../../x"}, "output.folder", "must not hold a '..' component"),
+ "folder_dot_dot_inside": ({"output.folder": "runs/../../x"}, "output.folder", "must not hold a '..' component"),
  "formula_700_parentheses": ({"fluid.boundary.left.x": "(" * 700 + "y" + ")" * 700}, "fluid.boundary.left.x", "nested more than"),
  "formula_power_tower": ({"fluid.boundary.left.x": "y" + "^y" * 999}, "fluid.boundary.left.x", "invalid formula"),
  "formula_999_terms": ({"fluid.boundary.left.x": "+".join(["y"] * 999)}, "fluid.boundary.left.x", "more than 400 operations"),
