@@ -48,13 +48,14 @@ def _in_tmp_path(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
 
 
-def relative_folder(folder: Path) -> str:
-    """`folder` as a case file's output.folder: relative to the current folder, without '..'."""
+def relative_folder(folder: Path) -> str | None:
+    """`folder` as a case file's output.folder: relative to the current folder, without '..';
+    None (no output.folder: the caller names the folder, with --out or pipeline.run) for a folder
+    elsewhere, such as a module fixture's, made before the test's chdir."""
     import os
 
     rel = os.path.relpath(folder)
-    assert not rel.startswith(".."), f"{folder} is not under the current folder {os.getcwd()}"
-    return rel
+    return None if rel.split(os.sep)[0] == ".." else rel
 
 
 def make_case(folder: Path, coarse: bool = True, name: str = "case.toml", **overrides) -> Path:
@@ -63,7 +64,8 @@ def make_case(folder: Path, coarse: bool = True, name: str = "case.toml", **over
     if coarse:
         for key, value in COARSE.items():
             set_key(data, key, value)
-    set_key(data, "output.folder", relative_folder(folder / "run"))
+    if relative_folder(folder / "run") is not None:
+        set_key(data, "output.folder", relative_folder(folder / "run"))
     for key, value in overrides.items():
         set_key(data, key.replace("__", "."), value)
     path = folder / name

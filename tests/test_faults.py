@@ -119,7 +119,7 @@ def test_interrupt_ends_the_child_keeps_results_and_resumes(tmp_path, uninterrup
     os.kill(proc.pid, sig)
     out, err = proc.communicate(timeout=30)
     assert proc.returncode == 130, err
-    assert err.decode().rstrip().endswith(f"interrupted; continue with: fsi run --resume {tmp_path / 'run'}")
+    assert err.decode().rstrip().endswith("interrupted; continue with: fsi run --resume run")  # output.folder is relative
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["status"] == "interrupted" and s["iterations"] == 2
     # the sleeping FreeFem++ stand-in was ended with the run

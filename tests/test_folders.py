@@ -209,8 +209,10 @@ def test_writes_replace_a_link_never_its_target(tmp_path):
 def stopped_run(tmp_path_factory):
     """A run stopped after its first iteration, as --resume finds it (an Aitken state in the npz)."""
     folder = tmp_path_factory.mktemp("stopped")
-    path = make_case(folder, coupling__max_iterations=1, coupling__method="aitken", **TINY)
-    assert cli("run", path, "--quiet").exit_code == 3
+    with pytest.MonkeyPatch.context() as mp:  # a module's fixture: before the tests' own folder
+        mp.chdir(folder)
+        path = make_case(folder, coupling__max_iterations=1, coupling__method="aitken", **TINY)
+        assert cli("run", path, "--quiet").exit_code == 3
     return folder / "run"
 
 
@@ -276,7 +278,7 @@ def test_a_full_disk_at_the_summary_is_exit_5(tmp_path, monkeypatch):
     _failing_write(monkeypatch, lambda name: os.path.basename(name).startswith(".summary."), errno.ENOSPC)
     res = cli("run", path, "--quiet")
     assert res.exit_code == 5, res.output
-    one_line_error(res, f"cannot write {tmp_path / 'run' / 'summary.json'}: No space left on device")
+    one_line_error(res, "cannot write run/summary.json: No space left on device")  # output.folder is relative
     assert not (tmp_path / "run" / "summary.json").exists()
     assert [n for n in os.listdir(tmp_path / "run") if n.startswith(".")] == []
 

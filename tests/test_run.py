@@ -353,7 +353,7 @@ def test_a_freefem_that_cannot_start_is_recorded_in_the_summary(tmp_path):
     still ends the run as a failed step with its summary, not with a traceback."""
     from fsi_cli.errors import FreeFemError
 
-    missing = freefem.FreeFem(str(tmp_path / "no-freefem"), None)
+    missing = freefem.FreeFem(str(tmp_path / "no-freefem"), freefem.find_plugin_dir())
     with pytest.raises(FreeFemError, match="cannot start"):
         pipeline.run(case_mod.load(make_case(tmp_path)), tmp_path / "run", ff=missing)
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
