@@ -41,13 +41,31 @@ def case_with(**changes):
     return case_mod.validate(data)
 
 
+@pytest.fixture(autouse=True)
+def _in_tmp_path(tmp_path, monkeypatch):
+    """Every test runs in its own tmp_path: a case file's output.folder is relative to the folder
+    fsi runs in (it may not name another), so the cases the helpers write name folders under it."""
+    monkeypatch.chdir(tmp_path)
+
+
+def relative_folder(folder: Path) -> str | None:
+    """`folder` as a case file's output.folder: relative to the current folder, without '..';
+    None (no output.folder: the caller names the folder, with --out or pipeline.run) for a folder
+    elsewhere, such as a module fixture's, made before the test's chdir."""
+    import os
+
+    rel = os.path.relpath(folder)
+    return None if rel.split(os.sep)[0] == ".." else rel
+
+
 def make_case(folder: Path, coarse: bool = True, name: str = "case.toml", **overrides) -> Path:
     """Write a case file: the default case, coarse, with dotted-key overrides (a__b for a.b)."""
     data = copy.deepcopy(default_case_dict())
     if coarse:
         for key, value in COARSE.items():
             set_key(data, key, value)
-    set_key(data, "output.folder", str(folder / "run"))
+    if relative_folder(folder / "run") is not None:
+        set_key(data, "output.folder", relative_folder(folder / "run"))
     for key, value in overrides.items():
         set_key(data, key.replace("__", "."), value)
     path = folder / name
@@ -114,7 +132,7 @@ def processes_running(marker, *more) -> list[int]:
 FREEFEM_MODULES = {
     "test_run", "test_faults", "test_examples", "test_hard_cases", "test_signals", "test_executors", "test_fsi1",
     "test_physics", "test_render", "test_freefem", "test_folders", "test_study", "test_meshfiles", "test_pictures",
-    "test_report", "test_install", "test_mesh_estimates",
+    "test_report", "test_install", "test_mesh_estimates", "test_shared_folders",
 }
 
 
