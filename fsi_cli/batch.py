@@ -12,14 +12,13 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
-import json
 import queue as queues
 from concurrent.futures import wait as wait_futures
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from . import executors, pipeline
+from . import executors, files, pipeline
 from .case import Case
 from .errors import EXIT_FREEFEM, EXIT_NOT_CONVERGED, EXIT_OK, FsiError
 from .runner.loop import DIVERGED
@@ -69,11 +68,11 @@ class Interrupted(KeyboardInterrupt):
 def finished_summary(point: Point) -> dict | None:
     """The summary of a previous run of this very point (same case), if it ran to an end."""
     try:
-        summary = json.loads((point.folder / "summary.json").read_text())
-        started = json.loads((point.folder / "run.json").read_text())["case"]
-    except (OSError, ValueError, KeyError):
+        summary = files.read_json(point.folder / "summary.json")
+        started = files.read_json(point.folder / "run.json")["case"]
+    except (OSError, ValueError, KeyError, TypeError, RecursionError):
         return None
-    if summary.get("status") in FINISHED and _identity(started) == _identity(point.case.model_dump(mode="json")):
+    if isinstance(summary, dict) and summary.get("status") in FINISHED and _identity(started) == _identity(point.case.model_dump(mode="json")):
         return summary
     return None
 
@@ -128,10 +127,10 @@ def run_point(point: Point, skip_finished: bool, force: bool, threads: int | Non
 def _interrupted_summary(point: Point) -> dict:
     """What a point the interrupt caught mid-run wrote: its summary.json says so and keeps its iterations."""
     try:
-        written = json.loads((point.folder / "summary.json").read_text())
+        written = files.read_json(point.folder / "summary.json")
         if isinstance(written, dict) and written.get("status") == "interrupted":
             return written
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         pass
     return {"status": "interrupted", "converged": False}
 

@@ -19,9 +19,10 @@ from pathlib import Path
 
 import click
 
-from . import __version__
+from . import __version__, files
 from .errors import (EXIT_BAD_INPUT, EXIT_FREEFEM, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_IO, EXIT_NOT_CONVERGED,
                      EXIT_OK, CaseError, FsiError)
+from .escaping import printable
 
 # fsi's case models need no pydantic plugin, and looking for one reads the metadata of every
 # installed package: 30 ms of every command's start. A user's own setting stands.
@@ -38,7 +39,7 @@ Exit codes:
        and shows its last lines
   {EXIT_IO}    a file or folder could not be written (read-only, full disk);
        the message names it
-  {EXIT_INTERRUPTED}  interrupted (Ctrl-C, SIGTERM): children ended, finished
+  {EXIT_INTERRUPTED}  interrupted (Ctrl-C, SIGTERM, SIGHUP): children ended, finished
        results kept; continue a run with fsi run --resume DIR
 """
 # commands that do not iterate (render, check, report, doctor) say so for 0 and 3
@@ -47,8 +48,17 @@ EXIT_CODES_HELP = EXIT_CODES_HELP.replace("ZERO", "converged (every run or point
 
 
 
+def _say(text: str) -> None:
+    """A line on stderr, its text escaped: much of what fsi prints (warnings, statuses, notes) was
+    read back from files anyone may have edited. A terminal that hung up takes no more lines."""
+    try:
+        click.echo("\n".join(printable(line) for line in str(text).split("\n")), err=True)
+    except OSError:
+        pass
+
+
 def _err(message: str) -> None:
-    click.echo(f"fsi: error: {message}", err=True)
+    _say(f"fsi: error: {message}")
 
 
 class _Context:
@@ -57,8 +67,15 @@ class _Context:
 
 
 def _terminate(signum, frame):
-    # a batch system's SIGTERM stops the run like Ctrl-C: child ended, summary says interrupted
+    # a batch system's SIGTERM, or the terminal closing (SIGHUP), stops the run like Ctrl-C:
+    # child ended, summary says interrupted
     raise KeyboardInterrupt
+
+
+def _stop_on_signals() -> None:
+    signal.signal(signal.SIGTERM, _terminate)
+    if signal.getsignal(signal.SIGHUP) is not signal.SIG_IGN:  # under nohup a hang-up is to be ignored
+        signal.signal(signal.SIGHUP, _terminate)
 
 
 def _guard(ctx: click.Context, func, *args, as_json: bool = False, **kwargs):
@@ -66,7 +83,7 @@ def _guard(ctx: click.Context, func, *args, as_json: bool = False, **kwargs):
     `as_json` the error is also one JSON object on stdout, for a batch script to read."""
     debug = ctx.find_object(_Context).debug if ctx.find_object(_Context) else False
     if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _terminate)
+        _stop_on_signals()
     try:
         return _closing_displays(func, *args, **kwargs)
     except FsiError as exc:
@@ -152,10 +169,10 @@ def _progress_printer(quiet: bool):
             return
         kind = event["event"]
         if kind == "start":
-            click.echo(f"fsi: case {event['case']} -> {event['folder']}", err=True)
+            _say(f"fsi: case {event['case']} -> {event['folder']}")
         elif kind == "meshes":
-            click.echo(f"meshes: fluid {_fmt(event.get('fluid_triangles'), 'd')} triangles, "
-                       f"structure {_fmt(event.get('structure_triangles'), 'd')} triangles", err=True)
+            _say(f"meshes: fluid {_fmt(event.get('fluid_triangles'), 'd')} triangles, "
+                 f"structure {_fmt(event.get('structure_triangles'), 'd')} triangles")
         elif kind == "iteration":
             # a rejected iterate (inverted elements, left the box) is reported before its row is
             # timed, and a failed fluid step leaves its columns empty: any number may be None
@@ -165,18 +182,17 @@ def _progress_printer(quiet: bool):
             tested = f"{measure} change {f('convergence_measure', '.3e')} (tol {f('tolerance', '.1e')})"
             if measure != "absolute":
                 tested += f", absolute {f('displacement_change', '.3e')}"
-            click.echo(
+            _say(
                 f"iter {f('iteration', '3d')}  {tested}"
                 f"  max|u| {f('max_displacement', '.5g')} m  ||v||_S {f('v_structure_l2', '.4e')}"
                 f"  {f('elapsed_seconds', '7.1f')} s" + (f"  ({event['note']})" if event.get("note") else ""),
-                err=True,
             )
         elif kind == "single":
-            click.echo(f"single pass ({event['note'].removeprefix('single pass: ')})", err=True)
+            _say(f"single pass ({event['note'].removeprefix('single pass: ')})")
         elif kind == "resumed":
-            click.echo(f"resuming after iteration {event['iteration']}", err=True)
+            _say(f"resuming after iteration {event['iteration']}")
         elif kind == "stopped":
-            click.echo(f"stopped at iteration {event['iteration']}: {event['status']}: {event['diagnosis']}", err=True)
+            _say(f"stopped at iteration {event['iteration']}: {event['status']}: {event['diagnosis']}")
         elif kind in ("batch_start", "point_submitted", "point"):
             batch.update(event)
     batch = _BatchDisplay(quiet)
@@ -216,8 +232,8 @@ class _BatchDisplay:
             self.finished[event["label"]] = event["status"]
             if self.live is None and not self.quiet:
                 state = ("already done, " if event.get("skipped") else "") + event["status"]
-                click.echo(f"{self._counts()}  {event['label']}: {state}"
-                           + (f", {event['seconds']:.1f} s" if event.get("seconds") is not None else ""), err=True)
+                _say(f"{self._counts()}  {event['label']}: {state}"
+                     + (f", {event['seconds']:.1f} s" if event.get("seconds") is not None else ""))
             if len(self.finished) >= self.total:
                 self.close()
 
@@ -236,7 +252,7 @@ class _BatchDisplay:
             if label in self.finished or not (folder / "logs").is_dir():
                 continue  # queued, not started
             try:
-                iteration = max(0, sum(1 for _ in open(folder / "history.csv")) - 1)
+                iteration = max(0, files.read_bytes(folder / "history.csv", files.JSON_LIMIT).count(b"\n") - 1)
             except OSError:
                 iteration = 0
             out.append((label, iteration))
@@ -245,7 +261,7 @@ class _BatchDisplay:
     def _render(self):
         from rich.text import Text
 
-        lines = [self._counts()] + [f"  {label}: iteration {it + 1} running" for label, it in self._running()]
+        lines = [self._counts()] + [printable(f"  {label}: iteration {it + 1} running") for label, it in self._running()]
         return Text("\n".join(lines))
 
     def close(self) -> None:
@@ -436,7 +452,7 @@ def run(ctx, case_file, out, force, quiet, as_json, assignments, resume_dir):
                 result = pipeline.run(case, folder, force=force, progress=progress)
         s = result.summary
         for w in s["warnings"]:
-            click.echo(f"fsi: warning: {w}", err=True)
+            _say(f"fsi: warning: {w}")
         balance = s.get("force_balance")
         if balance and not quiet and not as_json:
             (fx, fy), (lx, ly), (hx, hy) = (balance[k] for k in ("fluid_on_structure", "applied_to_structure",
@@ -447,7 +463,7 @@ def run(ctx, case_file, out, force, quiet, as_json, assignments, resume_dir):
         if as_json:
             click.echo(json.dumps(s, indent=2))
         else:
-            click.echo(_final_line(result))
+            click.echo(printable(_final_line(result)))
         ctx.exit(EXIT_OK if result.converged else EXIT_NOT_CONVERGED)
 
     _guard(ctx, body, as_json=as_json)
@@ -558,7 +574,7 @@ def sweep_eps(ctx, case_file, eps, out, jobs, force, quiet, as_json, assignments
         if as_json:
             click.echo(json.dumps(result.rows, indent=2))
         else:
-            click.echo(sweep.table(result))
+            click.echo("\n".join(printable(line) for line in sweep.table(result).splitlines()))
             click.echo(f"results in {result.folder}/ (sweep.csv, sweep.png)")
         if result.any_freefem_failure:
             ctx.exit(EXIT_FREEFEM)
@@ -602,9 +618,9 @@ def study(ctx, case_file, refine, coarse, varies, out, jobs, force, quiet, assig
             rows = study_mod.run_study(case, knobs, Path(out), jobs=jobs, force=force,
                                        progress=_progress_printer(quiet or as_json))
         if as_json:
-            click.echo((Path(out) / "study.json").read_text())
+            click.echo(files.read_text(Path(out) / "study.json"))
         else:
-            click.echo(study_mod.table(rows))
+            click.echo("\n".join(printable(line) for line in study_mod.table(rows).splitlines()))
             click.echo(f"results in {out}/ (study.csv, study.png)")
         ctx.exit(EXIT_OK if all(r["converged"] for r in rows) else EXIT_NOT_CONVERGED)
 
@@ -640,12 +656,12 @@ def sweep(ctx, case_file, varies, out, jobs, force, quiet, assignments, as_json,
         bad = [o for o in outcomes if o.status != "converged"]
         skipped = sum(o.skipped for o in outcomes)
         if as_json:
-            click.echo((Path(out) / "manifest.json").read_text())
+            click.echo(files.read_text(Path(out) / "manifest.json"))
         else:
             click.echo(f"{len(outcomes) - len(bad)}/{len(outcomes)} points converged ({skipped} already done); "
                        f"results in {out}/ (manifest.json, sweep.csv)")
         for o in bad:
-            click.echo(f"  not converged: {o.point.label}: {o.status}", err=True)
+            _say(f"  not converged: {o.point.label}: {o.status}")
         ctx.exit(batch.exit_code(outcomes))
 
     _guard(ctx, body, as_json=as_json)
@@ -666,7 +682,10 @@ def report(ctx, folders, fmt, output_file):
         from . import report as report_mod
         from .fields import atomic_write_text
 
-        rows, columns = report_mod.collect([Path(f) for f in folders])
+        notes: list[str] = []
+        rows, columns = report_mod.collect([Path(f) for f in folders], notes)
+        for note in notes:
+            _say(f"fsi: warning: report: {note}")
         text = report_mod.render(rows, columns, fmt)
         if output_file:
             atomic_write_text(Path(output_file), text)

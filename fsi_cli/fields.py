@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import files
 from .errors import FieldFileError, NonFiniteFieldError
 from .files import atomic_write_text, link_or_copy, replacing  # noqa: F401  (their home was here)
 
@@ -49,12 +50,12 @@ class TriMesh:
 
 def _read_bytes(path: Path) -> bytes:
     path = Path(path)
-    if not path.is_file():
-        raise FieldFileError(f"field file missing: {path}")
     try:
-        return path.read_bytes()
+        return files.read_bytes(path, files.FIELD_LIMIT)
+    except FileNotFoundError:
+        raise FieldFileError(f"field file missing: {path}") from None
     except OSError as exc:
-        raise FieldFileError(f"field file unreadable: {path}: {exc}") from None
+        raise FieldFileError(f"field file unreadable: {path}: {exc.strerror or exc}") from None
 
 
 def _read_text(path: Path) -> str:

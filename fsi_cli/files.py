@@ -1,6 +1,8 @@
 """Writing files so that a killed run never leaves half of one: every file is written under a
-new temporary name beside it and renamed into place. No numpy here: the start of a run (the
-folder, the scripts) writes through these before the numerical modules are imported."""
+new temporary name beside it and renamed into place. Reading back what fsi (or FreeFEM) wrote,
+bounded: a results file may have been replaced since by a FIFO, a link to /dev/zero or a huge
+file. No numpy here: the start of a run (the folder, the scripts) writes through these before
+the numerical modules are imported."""
 
 from __future__ import annotations
 
@@ -9,6 +11,7 @@ import json
 import os
 import secrets
 import shutil
+import stat
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -89,11 +92,73 @@ def link_or_copy(source: Path, target: Path) -> None:
         raise IOFailure.from_os(exc, target) from None
 
 
+# what a results file read back may weigh: JSON and CSV files fsi writes stay far below the first;
+# field files FreeFEM writes scale with the mesh (the size limit of case/estimates.py allows meshes
+# whose files stay below the second)
+JSON_LIMIT = 64 * 2**20
+FIELD_LIMIT = 2 * 2**30
+_READ_FLAGS = os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
+_KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a device"),
+          (stat.S_ISBLK, "a device"), (stat.S_ISSOCK, "a socket"))
+
+
+class NotAResultsFile(OSError):
+    """A file read back is a link, not a regular file, or larger than its limit. An OSError, so
+    that every reader's handling of an unreadable file covers it; strerror says which."""
+
+    def __init__(self, path, reason: str):
+        super().__init__(errno.EINVAL, reason, str(path))
+
+
+def read_bytes(path: Path, limit: int = JSON_LIMIT) -> bytes:
+    """The bytes of a regular file of at most `limit` bytes, never through a link at its name.
+    Opened without blocking (a FIFO answers at once) and checked on the open descriptor, so the
+    file cannot be swapped between the check and the read; read at most limit + 1 bytes, so a
+    file that grows meanwhile is refused too."""
+    try:
+        fd = os.open(path, _READ_FLAGS)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise NotAResultsFile(path, "is a symbolic link (fsi reads back only real files)") from None
+        raise
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            kind = next((what for test, what in _KINDS if test(info.st_mode)), "not a regular file")
+            raise NotAResultsFile(path, f"is {kind}, not a regular file")
+        if info.st_size > limit:
+            raise NotAResultsFile(path, f"is {info.st_size:,} bytes (limit {limit:,})")
+        os.set_blocking(fd, True)
+        chunks, left = [], limit + 1
+        while left > 0:
+            chunk = os.read(fd, min(left, 1 << 20))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            left -= len(chunk)
+        if left <= 0:
+            raise NotAResultsFile(path, f"grew beyond {limit:,} bytes while read")
+        return b"".join(chunks)
+    finally:
+        os.close(fd)
+
+
+def read_text(path: Path, limit: int = JSON_LIMIT, encoding: str = "utf-8") -> str:
+    """read_bytes, decoded (UnicodeDecodeError, a ValueError, for bytes that are not `encoding`)."""
+    return read_bytes(path, limit).decode(encoding)
+
+
+def read_json(path: Path, limit: int = JSON_LIMIT):
+    """A JSON file read back, bounded: OSError (NotAResultsFile among them) or ValueError
+    (not UTF-8, not JSON), RecursionError when nested too deeply."""
+    return json.loads(read_text(path, limit))
+
+
 def write_json(path: Path, data: dict) -> None:
-    atomic_write_text(path, json.dumps(data, indent=2, sort_keys=False, default=_jsonable) + "\n")
+    atomic_write_text(path, json.dumps(data, indent=2, sort_keys=False, default=jsonable) + "\n")
 
 
-def _jsonable(value):
+def jsonable(value):
     # numpy's scalars and arrays, recognised without importing numpy
     if hasattr(value, "tolist") and hasattr(value, "dtype"):
         return value.tolist()

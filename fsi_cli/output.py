@@ -14,6 +14,7 @@ from html import escape
 
 import numpy as np
 
+from .escaping import csv_cell
 from .fields import TriMesh, atomic_write_text, replacing
 from .files import write_json  # noqa: F401  (its home was here)
 
@@ -29,14 +30,9 @@ def write_csv(path: Path, rows: list[dict], columns: list[str] | None = None) ->
 
 
 def _csv_value(value):
-    # numbers as numbers (every digit), booleans as a spreadsheet and pandas read them
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value)
-    if value is None:
-        return ""
-    return value
+    # numbers as numbers (every digit), booleans as a spreadsheet and pandas read them, user text
+    # (titles, names, formulas, notes) never as a formula a spreadsheet would run
+    return csv_cell(value)
 
 
 def _points3d(mesh: TriMesh) -> np.ndarray:

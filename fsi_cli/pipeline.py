@@ -100,7 +100,8 @@ def resume(folder: Path, *, progress: Progress | None = None, ff: freefem.FreeFe
         except CaseError as exc:
             raise CaseError("--resume", str(exc)) from None
         ff = ff or freefem.locate()
-        if not (folder / "work" / CHECKPOINT[0]).is_file():
+        checkpoint = folder / "work" / CHECKPOINT
+        if not (checkpoint.exists() or checkpoint.is_symlink()):  # anything else there is read, and refused
             prepare_folder(folder, force=True, key="--resume")  # stopped before the first iteration ended: start again
             write_marker(folder, case)
             return _execute(_new_run(case, folder, ff, progress, threads, early=Prelude(case, folder, ff, threads)),

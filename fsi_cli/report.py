@@ -4,6 +4,12 @@
 A folder is recognised by what fsi wrote in it: a run (run.json with fsi's mark and
 summary.json), a sweep (manifest.json), a sweep-eps (sweep.json) or a study (study.json).
 Each row is results.RESULT_COLUMNS, after the folder, its kind, the point and what it varied.
+
+What a batch's index says is not believed: it only names the point folders, and each must be
+inside the batch (no link on the way), carry fsi's mark, and hold a summary of the case its mark
+names, with the values the index says it varied. A point folder that fails is left out with a
+note; the row's results always come from the point's own summary. A run still going (its lock
+held, or no summary yet) is a row with the status "running".
 """
 
 from __future__ import annotations
@@ -11,80 +17,158 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
+import re
+import stat
 from pathlib import Path
 
+from . import files, runlock
 from .errors import CaseError
+from .escaping import csv_cell, markdown_cell, printable
 from .results import RESULT_COLUMNS, SCHEMA_VERSION, result_row
+from .runner.folder import LOCK_FILE, read_marker
 
 LEAD_COLUMNS = ["folder", "kind", "point"]
 FORMATS = ("csv", "json", "markdown")
+RUNNING, NOT_RUN = "running", "not_run"
+# a point folder as sweeps and studies name it, relative to the batch: at most two plain components
+_COMPONENT = re.compile(r"[A-Za-z0-9][A-Za-z0-9._=+-]{0,254}")
 
 
 def _json(path: Path):
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        return files.read_json(path)
     except (OSError, ValueError, RecursionError):
         return None
 
 
-def _run_row(folder: Path, kind: str = "run", point: str = "", params: dict | None = None) -> dict | None:
-    summary = _json(folder / "summary.json")
+class _Skip(Exception):
+    """A point folder the report does not read from, and why."""
+
+
+def _inside(batch: Path, name) -> Path:
+    """`batch`/`name`, checked to be a folder of the batch reached without a link."""
+    parts = name.split("/") if isinstance(name, str) else []
+    if not 1 <= len(parts) <= 2 or not all(_COMPONENT.fullmatch(p) for p in parts):
+        raise _Skip(f"{name!r} is not the name of a point folder of the batch")
+    path = batch
+    for part in parts:
+        path = path / part
+        try:
+            mode = os.lstat(path).st_mode
+        except FileNotFoundError:
+            return batch.joinpath(*parts)  # never created: the point has not run
+        except OSError as exc:
+            raise _Skip(f"{path}: {exc.strerror}") from None
+        if stat.S_ISLNK(mode) or not stat.S_ISDIR(mode):
+            raise _Skip(f"{path} is {'a symbolic link' if stat.S_ISLNK(mode) else 'not a folder'}")
+    if batch.resolve() not in path.resolve().parents:
+        raise _Skip(f"{path} is outside the batch {batch}")
+    return path
+
+
+def _lookup(case, dotted: str):
+    node = case
+    for part in dotted.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return None
+        node = node[part]
+    return node
+
+
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _run_row(folder: Path, kind: str = "run", point: str = "", params: dict | None = None) -> dict:
+    """The row of one run folder; _Skip when fsi did not write what it holds."""
+    lead = {"folder": str(folder), "kind": kind, "point": point, **(params or {})}
+    if not folder.exists():
+        return {**lead, "status": NOT_RUN, "converged": False}
+    marker = read_marker(folder)
+    if marker is None:
+        raise _Skip(f"{folder} holds no run.json written by fsi")
+    case = marker.get("case")
+    for key, value in (params or {}).items():
+        # the index's values against the case the run started with, where both are numbers
+        found = _lookup(case, key)
+        if _number(value) and _number(found) and float(found) != float(value):
+            raise _Skip(f"{folder}: the index says {key} = {value!r}, its run.json says {found!r}")
+    if runlock.is_held(folder / LOCK_FILE):
+        return {**lead, "status": RUNNING, "converged": False}
+    path = folder / "summary.json"
+    try:
+        summary = files.read_json(path)
+    except FileNotFoundError:
+        return {**lead, "status": RUNNING, "converged": False}  # started, no summary yet
+    except OSError as exc:
+        raise _Skip(f"cannot read {path}: {exc.strerror or exc}") from None
+    except (ValueError, RecursionError):
+        raise _Skip(f"{path} is not JSON") from None
     if not isinstance(summary, dict) or not isinstance(summary.get("status"), str):
-        return None
-    return {"folder": str(folder), "kind": kind, "point": point, **(params or {}), **result_row(summary)}
+        raise _Skip(f"{path} is not a run summary (no status)")
+    if "case" in summary and summary["case"] != case:
+        raise _Skip(f"{path} is not the summary of the case in its run.json")
+    return {**lead, **result_row(summary)}
 
 
-def rows_of(folder: Path) -> list[dict]:
-    """The rows of one folder; a CaseError naming it when fsi wrote nothing there it can read."""
+def _batch_rows(folder: Path, entries: list, kind: str, notes: list[str], describe) -> list[dict]:
+    out = []
+    for entry in entries:
+        try:
+            if not isinstance(entry, dict):
+                raise _Skip("an index entry is not an object")
+            point, params = describe(entry)
+            out.append(_run_row(_inside(folder, entry.get("folder")), kind, point, params))
+        except _Skip as why:
+            notes.append(printable(f"{folder}: left out: {why}"))
+    return out
+
+
+def _sweep_point(entry: dict) -> tuple[str, dict]:
+    params = entry.get("params") if isinstance(entry.get("params"), dict) else {}
+    label = entry.get("label")
+    return (label if isinstance(label, str) else entry.get("folder", "")), params
+
+
+def _sweep_eps_point(entry: dict) -> tuple[str, dict]:
+    eps = entry.get("penalization.epsilon")
+    return f"penalization.epsilon={eps}", {"penalization.epsilon": eps}
+
+
+def _study_point(entry: dict) -> tuple[str, dict]:
+    knob, level, value = entry.get("knob"), entry.get("level"), entry.get("value")
+    return f"{knob}[{level}]={value}", {"knob": knob, "level": level, "value": value}
+
+
+def rows_of(folder: Path, notes: list[str] | None = None) -> list[dict]:
+    """The rows of one folder; a CaseError naming it when fsi wrote nothing there it can read.
+    Point folders left out of a batch add a line to `notes`."""
     folder = Path(folder)
+    notes = [] if notes is None else notes
     if not folder.is_dir():
         raise CaseError("DIR", f"{folder} is not a folder")
     manifest = _json(folder / "manifest.json")
     if isinstance(manifest, dict) and isinstance(manifest.get("points"), list):
-        out = []
-        for entry in manifest["points"]:
-            if not isinstance(entry, dict) or not isinstance(entry.get("folder"), str):
-                continue
-            params = entry.get("params") if isinstance(entry.get("params"), dict) else {}
-            row = _run_row(folder / entry["folder"], "sweep", entry.get("label", entry["folder"]), params)
-            out.append(row or {"folder": str(folder / entry["folder"]), "kind": "sweep",
-                               "point": entry.get("label", ""), **params, "status": entry.get("status")})
-        return out
-    for name, kind in (("sweep.json", "sweep-eps"), ("study.json", "study")):
+        return _batch_rows(folder, manifest["points"], "sweep", notes, _sweep_point)
+    for name, kind, describe in (("sweep.json", "sweep-eps", _sweep_eps_point), ("study.json", "study", _study_point)):
         index = _json(folder / name)
         if isinstance(index, dict) and isinstance(index.get("rows"), list):
-            out = []
-            for r in index["rows"]:
-                if not isinstance(r, dict) or not isinstance(r.get("folder"), str):
-                    continue
-                point = (f"{r.get('knob')}[{r.get('level')}]={r.get('value')}" if kind == "study"
-                         else f"penalization.epsilon={r.get('penalization.epsilon')}")
-                params = ({"knob": r.get("knob"), "level": r.get("level"), "value": r.get("value")} if kind == "study"
-                          else {"penalization.epsilon": r.get("penalization.epsilon")})
-                out.append(_run_row(folder / r["folder"], kind, point, params)
-                           or {"folder": str(folder / r["folder"]), "kind": kind, "point": point, **params,
-                               "status": r.get("status")})
-            return out
-    row = _run_row(folder)
-    if row is None:
-        raise CaseError("DIR", f"{folder} holds no fsi run, sweep or study results (no summary.json, "
+            return _batch_rows(folder, index["rows"], kind, notes, describe)
+    if read_marker(folder) is None:
+        raise CaseError("DIR", f"{folder} holds no fsi run, sweep or study results (no run.json written by fsi, "
                                "manifest.json, sweep.json or study.json)")
-    return [row]
+    try:
+        return [_run_row(folder)]
+    except _Skip as why:
+        raise CaseError("DIR", str(why)) from None
 
 
-def collect(folders: list[Path]) -> tuple[list[dict], list[str]]:
+def collect(folders: list[Path], notes: list[str] | None = None) -> tuple[list[dict], list[str]]:
     """Rows of every folder, and the columns: the lead ones, every varied key, the results."""
-    rows = [r for folder in folders for r in rows_of(folder)]
+    rows = [r for folder in folders for r in rows_of(folder, notes)]
     varied = [k for k in dict.fromkeys(k for r in rows for k in r) if k not in LEAD_COLUMNS and k not in RESULT_COLUMNS]
     return rows, LEAD_COLUMNS + varied + RESULT_COLUMNS
-
-
-def _cell(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value)
-    return "" if value is None else str(value)
 
 
 def render(rows: list[dict], columns: list[str], fmt: str) -> str:
@@ -93,13 +177,15 @@ def render(rows: list[dict], columns: list[str], fmt: str) -> str:
     if fmt == "csv":
         buf = io.StringIO()
         writer = csv.writer(buf, lineterminator="\n")
-        writer.writerow(columns)
-        writer.writerows([[_cell(r.get(c)) for c in columns] for r in rows])
+        # printable too: the table may go to a terminal
+        writer.writerow([csv_cell(printable(c)) for c in columns])
+        writer.writerows([[csv_cell(printable(v) if isinstance(v, str) else v) for v in (r.get(c) for c in columns)]
+                          for r in rows])
         return buf.getvalue()
     if fmt == "markdown":
         def short(v):
-            return f"{v:.6g}" if isinstance(v, float) else _cell(v)
-        lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+            return f"{v:.6g}" if isinstance(v, float) else markdown_cell(csv_cell(v) if not isinstance(v, str) else v)
+        lines = ["| " + " | ".join(markdown_cell(c) for c in columns) + " |", "|" + "---|" * len(columns)]
         lines += ["| " + " | ".join(short(r.get(c)) for c in columns) + " |" for r in rows]
         return "\n".join(lines) + "\n"
     raise CaseError("--format", f"{fmt!r} is not one of {', '.join(FORMATS)}")

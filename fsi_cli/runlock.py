@@ -14,9 +14,11 @@ import errno
 import fcntl
 import os
 import re
+import stat
 from contextlib import contextmanager
 from pathlib import Path
 
+from . import files
 from .errors import CaseError, IOFailure
 
 _FLAGS = os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC
@@ -26,12 +28,41 @@ _HOLDER = re.compile(r"pid (\d{1,10}) since ([0-9T:.+\-]{10,40})")
 def holder(lock_file: Path) -> str:
     """Who holds the lock, as its holder wrote it ('pid N since TIME'), or a vaguer phrase."""
     try:
-        with open(lock_file, encoding="ascii", errors="replace") as f:
-            found = _HOLDER.match(f.read(200))
+        found = _HOLDER.match(files.read_bytes(lock_file, 200).decode("ascii", errors="replace"))
     except OSError:
         found = None
     # the holder may be between taking the lock and writing its name
     return f"pid {found[1]} since {found[2]}" if found else "another process"
+
+
+def is_held(lock_file: Path) -> bool:
+    """Whether an fsi process holds the lock, asked without taking it: a reader that took the lock
+    even for an instant could make a run starting then refuse its folder. The kernel lists every
+    flock in /proc/locks by device and inode; where it cannot be read, the lock is tried after all."""
+    try:
+        fd = os.open(lock_file, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError:
+        return False  # no lock file (or not one fsi made): nobody holds it
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            return False
+        key = f"{os.major(info.st_dev):02x}:{os.minor(info.st_dev):02x}:{info.st_ino}"
+        try:
+            with open("/proc/locks", encoding="ascii", errors="replace") as f:
+                table = f.read(1 << 22)
+        except OSError:
+            table = None
+        if table is not None:
+            return any(len(fields) > 5 and fields[1] == "FLOCK" and fields[5] == key
+                       for fields in (line.split() for line in table.splitlines()))
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        return False
+    finally:
+        os.close(fd)
 
 
 @contextmanager

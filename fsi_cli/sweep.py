@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from . import batch, output, pipeline, runlock
+from . import batch, files, output, pipeline, runlock
 from .case import Case, parse_values, with_overrides
 from .results import RESULT_COLUMNS, SCHEMA_VERSION, result_row
 from .errors import EXIT_OK, CaseError
@@ -301,7 +301,7 @@ def _results(folder: Path) -> dict | None:
     if pipeline.read_marker(folder) is None:
         return None
     try:
-        summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+        summary = files.read_json(folder / "summary.json")
     except (OSError, ValueError, RecursionError):
         return None
     return summary if isinstance(summary, dict) and isinstance(summary.get("status"), str) else None

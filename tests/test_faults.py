@@ -138,7 +138,8 @@ def test_a_killed_run_resumes_to_the_uninterrupted_result(tmp_path, uninterrupte
     for pid in _processes_running(fake):  # the stand-in, orphaned by the SIGKILL
         os.kill(pid, signal.SIGKILL)
     assert not (tmp_path / "run" / "summary.json").exists()  # killed: no summary, but checkpoints
-    assert json.loads((tmp_path / "run" / "work" / "checkpoint.json").read_text())["iteration"] == 3
+    with np.load(tmp_path / "run" / "work" / "checkpoint.npz") as checkpoint:
+        assert json.loads(checkpoint["meta"].tobytes())["iteration"] == 3
     res = CliRunner().invoke(main, ["run", "--resume", str(tmp_path / "run")])
     assert res.exit_code == 0, res.output
     assert "resuming after iteration 3" in res.stderr

@@ -321,6 +321,28 @@ def _edit_json(change):
     return damage
 
 
+def _edit_checkpoint(change=None, arrays=None):
+    """Rewrite work/checkpoint.npz: `change` edits its records (the JSON of its meta entry),
+    `arrays` replaces its other entries."""
+    def damage(path: Path):
+        with np.load(path) as data:
+            entries = {k: data[k] for k in data.files}
+        meta = json.loads(entries.pop("meta").tobytes())
+        if change is not None:
+            change(meta)
+        if arrays is not None:
+            entries = dict(arrays)
+        np.savez(path, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8), **entries)
+    return damage
+
+
+def _raw_meta(text: bytes):
+    def damage(path: Path):
+        np.savez(path, meta=np.frombuffer(text, dtype=np.uint8))
+    return damage
+
+
+CHECKPOINT = "work/checkpoint.npz"
 DAMAGES = {
     "run-json-garbage": ("run.json", lambda p: p.write_text("{not json")),
     "run-json-list": ("run.json", lambda p: p.write_text("[1, 2]")),
@@ -329,21 +351,26 @@ DAMAGES = {
     "run-json-deep": ("run.json", lambda p: p.write_text("[" * 100000)),
     "summary-garbage": ("summary.json", lambda p: p.write_bytes(b"\xff\xfe garbage")),
     "summary-no-status": ("summary.json", lambda p: p.write_text('{"status": 7}')),
-    "checkpoint-garbage": ("work/checkpoint.json", lambda p: p.write_text("}")),
-    "checkpoint-list": ("work/checkpoint.json", lambda p: p.write_text("[]")),
-    "checkpoint-no-history": ("work/checkpoint.json", _edit_json(lambda d: d.pop("history"))),
-    "checkpoint-iteration-str": ("work/checkpoint.json", _edit_json(lambda d: d.update(iteration="1"))),
-    "checkpoint-iteration-big": ("work/checkpoint.json", _edit_json(lambda d: d.update(iteration=10**9))),
-    "checkpoint-changes-str": ("work/checkpoint.json", _edit_json(lambda d: d.update(changes=["x"]))),
-    "checkpoint-history-row": ("work/checkpoint.json", _edit_json(lambda d: d["history"][0].update(fluid_residual="x"))),
-    "checkpoint-vtk-path": ("work/checkpoint.json", _edit_json(lambda d: d.update(vtk_series={"fluid": [[1, "../x"]], "structure": []}))),
-    "checkpoint-warnings": ("work/checkpoint.json", _edit_json(lambda d: d.update(warnings=[1]))),
-    "npz-missing": ("work/checkpoint.npz", lambda p: p.unlink()),
-    "npz-garbage": ("work/checkpoint.npz", lambda p: p.write_bytes(b"PK\x03\x04 garbage")),
-    "npz-pickle": ("work/checkpoint.npz", _npz(iteration=np.array([1]), updater_omega=np.array([object()]))),
-    "npz-no-iteration": ("work/checkpoint.npz", _npz(updater_omega=np.array([0.5]))),
-    "npz-wrong-shape": ("work/checkpoint.npz", _npz(iteration=np.array([1]), updater_omega=np.array([0.5]),
-                                                    updater_previous_residual=np.ones(7))),
+    "checkpoint-garbage": (CHECKPOINT, _raw_meta(b"}")),
+    "checkpoint-list": (CHECKPOINT, _raw_meta(b"[]")),
+    "checkpoint-deep": (CHECKPOINT, _raw_meta(b"[" * 100000)),
+    "checkpoint-no-history": (CHECKPOINT, _edit_checkpoint(lambda d: d.pop("history"))),
+    "checkpoint-iteration-str": (CHECKPOINT, _edit_checkpoint(lambda d: d.update(iteration="1"))),
+    "checkpoint-iteration-big": (CHECKPOINT, _edit_checkpoint(lambda d: d.update(iteration=10**9))),
+    "checkpoint-changes-str": (CHECKPOINT, _edit_checkpoint(lambda d: d.update(changes=["x"]))),
+    "checkpoint-history-row": (CHECKPOINT, _edit_checkpoint(lambda d: d["history"][0].update(fluid_residual="x"))),
+    "checkpoint-vtk-path": (CHECKPOINT, _edit_checkpoint(lambda d: d.update(vtk_series={"fluid": [[1, "../x"]], "structure": []}))),
+    "checkpoint-warnings": (CHECKPOINT, _edit_checkpoint(lambda d: d.update(warnings=[1]))),
+    "npz-garbage": (CHECKPOINT, lambda p: p.write_bytes(b"PK\x03\x04 garbage")),
+    "npz-pickle": (CHECKPOINT, _npz(meta=np.array([object()]))),
+    "npz-no-records": (CHECKPOINT, _npz(updater_omega=np.array([0.5]))),
+    "npz-wrong-shape": (CHECKPOINT, _edit_checkpoint(arrays={"updater_omega": np.array([0.5]),
+                                                             "updater_previous_residual": np.ones(7)})),
+    "npz-fifo": (CHECKPOINT, lambda p: (p.unlink(), os.mkfifo(p))),
+    "npz-dev-zero": (CHECKPOINT, lambda p: (p.unlink(), p.symlink_to("/dev/zero"))),
+    "summary-fifo": ("summary.json", lambda p: (p.unlink(), os.mkfifo(p))),
+    "summary-dev-zero": ("summary.json", lambda p: (p.unlink(), p.symlink_to("/dev/zero"))),
+    "run-json-fifo": ("run.json", lambda p: (p.unlink(), os.mkfifo(p))),
     "u-missing": ("work/u_1.txt", lambda p: p.unlink()),
     "u-garbage": ("work/u_0.txt", lambda p: p.write_text("3\n1 2\n")),
     "scalars-missing": ("work/fluid_0.scalars", lambda p: p.unlink()),
@@ -357,8 +384,8 @@ DAMAGES = {
 def test_resume_of_a_damaged_folder_is_exit_2_naming_the_file(stopped_run, tmp_path, damage):
     run = resumable_copy(stopped_run, tmp_path)
     name, do = DAMAGES[damage]
-    do(run / name)
     before = (run / "summary.json").read_bytes()
+    do(run / name)
     res = cli("run", "--resume", run, "--quiet")
     assert res.exit_code == 2, res.output
     line = one_line_error(res, "--resume: ", Path(name).name)

@@ -1,40 +1,42 @@
 """The checkpoint a run leaves after each accepted iteration, and --resume reading it back.
 
-work/checkpoint.json holds the records (iteration, changes, history, VTK series, warnings),
-work/checkpoint.npz the coupling method's state; the iterates and the last fluid step are the
-work files themselves. All of it is checked like input before anything is restored from it.
+work/checkpoint.npz is the whole checkpoint, one file replaced in one rename: the records
+(iteration, changes, history, VTK series, warnings) as JSON text in its "meta" entry, the coupling
+method's state in the others. A run killed at any instant therefore leaves the previous checkpoint
+or the new one, never half of each. The iterates and the last fluid step are the work files
+themselves, which later iterations never overwrite. All of it is checked like input before
+anything is restored from it.
 """
 
 from __future__ import annotations
 
+import io
+import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .. import coupling, fields, output, protocol as p
+from .. import coupling, fields, files, protocol as p
 from ..errors import CaseError
-from .folder import CHECKPOINT, read_json
+from .folder import CHECKPOINT
 from .records import HISTORY_COLUMNS
 from .state import FluidResult, Geometry
 from .steps import Steps
 
-META, ARRAYS = CHECKPOINT
+META = "meta"  # the entry of checkpoint.npz holding the records
 
 
 def save(work: Path, iteration: int, changes: list[float], updater: coupling.Update, history: list[dict],
          vtk_series: dict, warnings: list[str]) -> None:
-    """What the next iteration needs, each file replaced atomically; the arrays first, stamped with
-    the iteration, so that a run killed between the two leaves files that disagree, never a mix."""
+    """What the next iteration needs, in one file replaced atomically."""
+    meta = json.dumps({"iteration": iteration, "changes": changes, "history": history,
+                       "vtk_series": vtk_series, "warnings": warnings}, default=files.jsonable)
     arrays = {f"updater_{k}": v for k, v in updater.state().items()}
-    arrays["iteration"] = np.array([iteration])
-    with fields.replacing(work / ARRAYS) as tmp:
+    arrays[META] = np.frombuffer(meta.encode("utf-8"), dtype=np.uint8)
+    with fields.replacing(work / CHECKPOINT) as tmp:
         np.savez(tmp, **arrays)
-    output.write_json(work / META, {
-        "iteration": iteration, "changes": changes, "history": history,
-        "vtk_series": vtk_series, "warnings": warnings,
-    })
 
 
 @dataclass
@@ -54,10 +56,11 @@ def restore(steps: Steps, g: Geometry, updater: coupling.Update, method: str) ->
     """The checkpoint is input like a case file: any file of it missing or malformed is a
     CaseError under --resume naming the file, never a crash halfway. `updater` gets its state."""
     work = steps.work
-    meta_file, npz = work / META, work / ARRAYS
-    meta = _checkpoint_meta(read_json(meta_file, "--resume"), meta_file)
+    npz = work / CHECKPOINT
+    arrays = _checkpoint_file(npz)
+    meta = _checkpoint_meta(arrays.pop(META, None), npz)
     n = meta["iteration"]
-    state = _checkpoint_arrays(npz, n, g.n_u)
+    state = _checkpoint_arrays(arrays, npz, g.n_u)
     try:
         updater.restore(state)
     except (KeyError, IndexError, TypeError, ValueError) as exc:
@@ -83,11 +86,32 @@ def _number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
 
 
-def _checkpoint_meta(meta, path: Path) -> dict:
-    """checkpoint.json, checked to be what save writes (restore then cannot trip on it)."""
+def _checkpoint_file(path: Path) -> dict[str, np.ndarray]:
+    """The entries of checkpoint.npz, read bounded and without pickles."""
+    try:
+        data = files.read_bytes(path, files.FIELD_LIMIT)
+    except FileNotFoundError:
+        raise CaseError("--resume", f"{path} is missing (the checkpoint is incomplete)") from None
+    except OSError as exc:
+        raise CaseError("--resume", f"cannot read {path}: {exc.strerror or exc}") from None
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+            return {k: npz[k] for k in npz.files}
+    except Exception as exc:  # noqa: BLE001  (np.load of a damaged file raises from zipfile, pickle, format...)
+        raise CaseError("--resume", f"{path} is not a checkpoint ({type(exc).__name__}: {exc})") from None
+
+
+def _checkpoint_meta(entry, path: Path) -> dict:
+    """The records of the checkpoint, checked to be what save writes (restore then cannot trip on it)."""
     def bad(what: str):
         return CaseError("--resume", f"{path}: {what} (the checkpoint is damaged)")
 
+    if entry is None or entry.dtype != np.uint8 or entry.ndim != 1:
+        raise bad("no records (an older fsi's checkpoint, or not fsi's)")
+    try:
+        meta = json.loads(entry.tobytes().decode("utf-8"))
+    except (ValueError, RecursionError) as exc:
+        raise bad(f"its records are not JSON ({type(exc).__name__})") from None
     if not isinstance(meta, dict):
         raise bad("not a JSON object")
     n = meta.get("iteration")
@@ -116,20 +140,8 @@ def _checkpoint_meta(meta, path: Path) -> dict:
     return meta
 
 
-def _checkpoint_arrays(path: Path, iteration: int, n_u: int) -> dict[str, np.ndarray]:
-    """The coupling method's state in checkpoint.npz, from the same iteration as checkpoint.json."""
-    if not path.is_file():
-        raise CaseError("--resume", f"{path} is missing (the checkpoint is incomplete)")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except Exception as exc:  # noqa: BLE001  (np.load of a damaged file raises from zipfile, pickle, format...)
-        raise CaseError("--resume", f"{path} is not a checkpoint ({type(exc).__name__}: {exc})") from None
-    stamp = arrays.pop("iteration", None)
-    if stamp is None or stamp.shape != (1,) or stamp.dtype.kind not in "iu":
-        raise CaseError("--resume", f"{path} has no iteration number (the checkpoint is damaged)")
-    if int(stamp[0]) != iteration:
-        raise CaseError("--resume", "the checkpoint files disagree (a run killed while writing them?)")
+def _checkpoint_arrays(arrays: dict[str, np.ndarray], path: Path, n_u: int) -> dict[str, np.ndarray]:
+    """The coupling method's state among the entries of checkpoint.npz."""
     state = {}
     for name, a in arrays.items():
         if not name.startswith("updater_") or a.dtype.kind != "f" or not np.all(np.isfinite(a)) \

@@ -22,6 +22,7 @@ import shutil
 from pathlib import Path
 
 from .. import __version__, runlock
+from .. import files
 from ..files import write_json
 from ..case import Case
 from ..errors import CaseError, IOFailure
@@ -31,7 +32,8 @@ RESULT_FOLDERS = ("scripts", "logs", "work", "vtk", "figures")
 LOCK_FILE = "run.lock"
 RUN_MARKER = 1  # run.json's "fsi_run": the version of this folder layout
 RESUMABLE = ("interrupted", "freefem_failed", "io_failed")
-CHECKPOINT = ("checkpoint.json", "checkpoint.npz")  # in work/
+CHECKPOINT = "checkpoint.npz"  # in work/: the whole checkpoint, one file (runner/checkpoint.py)
+_OLD_CHECKPOINT = "checkpoint.json"  # beside it, from fsi before the checkpoint was one file
 # what fields.replacing leaves of summary.json, history.csv or run.json when killed mid-write
 _TEMP_LEFTOVER = re.compile(r"\.(summary|history|run)\.tmp\d+(-[0-9a-f]{8})?\.(json|csv)")
 
@@ -43,7 +45,7 @@ def holds_run(folder: Path) -> bool:
 def read_json(path: Path, key: str):
     """An untrusted JSON file (one fsi wrote, perhaps since damaged): CaseError under `key` naming it."""
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        text = files.read_text(path)
     except FileNotFoundError:
         raise CaseError(key, f"{path} is missing") from None
     except (OSError, UnicodeDecodeError) as exc:
@@ -63,8 +65,6 @@ def is_marker(data) -> bool:
 def read_marker(folder: Path) -> dict | None:
     """The run.json of an fsi run folder, or None when the folder has none fsi wrote."""
     path = Path(folder) / "run.json"
-    if path.is_symlink() or not path.is_file():
-        return None
     try:
         data = read_json(path, "run.json")
     except CaseError:
@@ -130,7 +130,7 @@ def refuse_links(folder: Path, key: str) -> None:
 
 def clear(folder: Path) -> None:
     # the checkpoint first: a run killed while clearing must not leave one for --resume to pair with the next case
-    targets = [folder / "work" / name for name in CHECKPOINT]
+    targets = [folder / "work" / name for name in (CHECKPOINT, _OLD_CHECKPOINT)]
     targets += [folder / name for name in RUN_ENTRIES if name != "run.json"]  # run.json: replaced by the next mark
     targets += [folder / name for name in sorted(os.listdir(folder)) if _TEMP_LEFTOVER.fullmatch(name)]
     for target in targets:
