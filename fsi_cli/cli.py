@@ -48,17 +48,20 @@ EXIT_CODES_HELP = EXIT_CODES_HELP.replace("ZERO", "converged (every run or point
 
 
 
-def _say(text: str) -> None:
-    """A line on stderr, its text escaped: much of what fsi prints (warnings, statuses, notes) was
-    read back from files anyone may have edited. A terminal that hung up takes no more lines."""
+def _say(text: str, lines: bool = False) -> None:
+    """One line on stderr (with `lines`, each of its lines), escaped: much of what fsi prints
+    (warnings, statuses, notes) was read back from files anyone may have edited, and a newline in
+    it must not forge a line of its own. A terminal that hung up takes no more lines."""
+    text = "\n".join(printable(line) for line in str(text).split("\n")) if lines else printable(text)
     try:
-        click.echo("\n".join(printable(line) for line in str(text).split("\n")), err=True)
+        click.echo(text, err=True)
     except OSError:
         pass
 
 
 def _err(message: str) -> None:
-    _say(f"fsi: error: {message}")
+    # an error's message may end with the last lines of a FreeFem++ log
+    _say(f"fsi: error: {message}", lines=True)
 
 
 class _Context:
