@@ -81,9 +81,9 @@ def test_report_reads_no_folder_outside_the_sweep(tmp_path):
     (sweep / "sub" / "up").symlink_to(outside)
     write_manifest(sweep, ("p1", {}, "converged"), ("../secret", {}, "converged"), (str(outside), {}, "converged"),
                    ("link", {}, "converged"), ("sub/up", {}, "converged"), ("p1/../../secret", {}, "converged"))
+    assert [Path(r["folder"]) for r in report.rows_of(sweep)] == [sweep / "p1"]
     notes = []
-    rows = report.rows_of(sweep, notes)
-    assert [Path(r["folder"]) for r in rows] == [sweep / "p1"]
+    report.rows_of(sweep, notes)
     assert len(notes) == 5 and all("left out" in n for n in notes)
     assert any("symbolic link" in n for n in notes)
 
@@ -138,9 +138,9 @@ def test_a_run_in_progress_is_a_running_row_not_a_failed_report(tmp_path):
     resuming = write_run(tmp_path / "resuming", status="interrupted")
     finished = write_run(tmp_path / "finished")
     with runlock.hold(resuming / "run.lock", "test"):
-        assert runlock.is_held(resuming / "run.lock")
         rows, _ = report.collect([started, resuming, finished])
         assert _statuses(rows) == {"started": "running", "resuming": "running", "finished": "converged"}
+        assert runlock.is_held(resuming / "run.lock")
         # the report only looked: the run holding the lock keeps it, nobody else can take it
         with pytest.raises(CaseError, match="in use by another fsi process"):
             with runlock.hold(resuming / "run.lock", "other"):
