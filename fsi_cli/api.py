@@ -15,12 +15,14 @@ Errors are the core's typed errors (fsi_cli.errors): CaseError (bad input, with 
 from __future__ import annotations
 
 import csv
+import io
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
 from .case import Case, check_size, validate, with_overrides
 from .case import load as _load_file
+from . import files
 from .results import SummaryView
 
 
@@ -42,8 +44,7 @@ class Result(SummaryView):
         """history.csv as numpy arrays by column (NaN where a row has no value)."""
         import numpy as np
 
-        with open(self.folder / "history.csv", newline="") as f:
-            rows = list(csv.DictReader(f))
+        rows = list(csv.DictReader(io.StringIO(files.read_text(self.folder / "history.csv"), newline="")))
         out = {}
         for column in (rows[0] if rows else {}):
             cells = [r[column] for r in rows]

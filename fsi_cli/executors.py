@@ -29,7 +29,7 @@ import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from . import freefem
+from . import files, freefem
 from .errors import CaseError, IOFailure
 
 KINDS = ("threads", "dask", "slurm")
@@ -111,7 +111,7 @@ def check_shared(token: tuple[str, str] | None) -> str | None:
         if value in _seen_tokens:
             return None
     try:
-        found = Path(path).read_text(encoding="ascii")
+        found = files.read_text(Path(path), 4096, encoding="ascii")
     except FileNotFoundError:
         return f"no {path}"
     except (OSError, UnicodeError) as exc:

@@ -110,25 +110,33 @@ class NotAResultsFile(OSError):
         super().__init__(errno.EINVAL, reason, str(path))
 
 
-def read_bytes(path: Path, limit: int = JSON_LIMIT) -> bytes:
-    """The bytes of a regular file of at most `limit` bytes, never through a link at its name.
-    Opened without blocking (a FIFO answers at once) and checked on the open descriptor, so the
-    file cannot be swapped between the check and the read; read at most limit + 1 bytes, so a
-    file that grows meanwhile is refused too."""
+def _open_regular(path: Path) -> int:
+    """A descriptor of the regular file at `path` itself (no link followed), opened for reading."""
     try:
         fd = os.open(path, _READ_FLAGS)
     except OSError as exc:
         if exc.errno == errno.ELOOP:
             raise NotAResultsFile(path, "is a symbolic link (fsi reads back only real files)") from None
         raise
+    mode = os.fstat(fd).st_mode
+    if not stat.S_ISREG(mode):
+        os.close(fd)
+        kind = next((what for test, what in _KINDS if test(mode)), "not a regular file")
+        raise NotAResultsFile(path, f"is {kind}, not a regular file")
+    os.set_blocking(fd, True)
+    return fd
+
+
+def read_bytes(path: Path, limit: int = JSON_LIMIT) -> bytes:
+    """The bytes of a regular file of at most `limit` bytes, never through a link at its name.
+    Opened without blocking (a FIFO answers at once) and checked on the open descriptor, so the
+    file cannot be swapped between the check and the read; read at most limit + 1 bytes, so a
+    file that grows meanwhile is refused too."""
+    fd = _open_regular(path)
     try:
         info = os.fstat(fd)
-        if not stat.S_ISREG(info.st_mode):
-            kind = next((what for test, what in _KINDS if test(info.st_mode)), "not a regular file")
-            raise NotAResultsFile(path, f"is {kind}, not a regular file")
         if info.st_size > limit:
             raise NotAResultsFile(path, f"is {info.st_size:,} bytes (limit {limit:,})")
-        os.set_blocking(fd, True)
         chunks, left = [], limit + 1
         while left > 0:
             chunk = os.read(fd, min(left, 1 << 20))
@@ -139,6 +147,16 @@ def read_bytes(path: Path, limit: int = JSON_LIMIT) -> bytes:
         if left <= 0:
             raise NotAResultsFile(path, f"grew beyond {limit:,} bytes while read")
         return b"".join(chunks)
+    finally:
+        os.close(fd)
+
+
+def read_tail(path: Path, size: int = 1 << 16) -> bytes:
+    """The last `size` bytes of a regular file (a log's end), with the checks of read_bytes."""
+    fd = _open_regular(path)
+    try:
+        os.lseek(fd, max(0, os.fstat(fd).st_size - size), os.SEEK_SET)
+        return os.read(fd, size)
     finally:
         os.close(fd)
 

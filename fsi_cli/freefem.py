@@ -19,6 +19,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from . import files
 from .errors import FreeFemError
 
 PLUGINS = ("iovtk", "gmsh", "medit", "MUMPS_seq", "bfstream")
@@ -108,7 +109,7 @@ def locate() -> FreeFem:
 
 def tail(path: Path, lines: int = TAIL_LINES) -> str:
     try:
-        text = Path(path).read_text(errors="replace")
+        text = files.read_tail(Path(path)).decode(errors="replace")
     except OSError:
         return ""
     return "\n".join(text.rstrip().splitlines()[-lines:])

@@ -14,6 +14,7 @@ import os
 import shutil
 from pathlib import Path
 
+from . import files
 from .fields import replacing
 
 INPUT_MESHES = ("fluid_input.msh", "structure_input.msh")
@@ -36,9 +37,13 @@ def restore(cache: Path, mesh_key: str, work: Path, log: Path) -> bool:
         if not (entry / "complete").is_file():
             return False
         for path in (entry / "work").iterdir():
-            shutil.copyfile(path, Path(work) / path.name)
+            # bounded, regular files only: a FIFO or a link to /dev/zero planted in a shared cache
+            # must not hang the point or fill its disk
+            data = files.read_bytes(path, files.FIELD_LIMIT)
+            with replacing(Path(work) / path.name) as tmp:
+                tmp.write_bytes(data)
         with replacing(Path(log)) as tmp:
-            tmp.write_text((entry / "mesh.log").read_text(errors="replace")
+            tmp.write_text(files.read_bytes(entry / "mesh.log", files.JSON_LIMIT).decode(errors="replace")
                            + f"\n[fsi] this mesh step was not run again: its outputs come from {entry}\n"
                            "[fsi] (the same mesh script and input meshes as the point that ran it)\n")
     except OSError:

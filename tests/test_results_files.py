@@ -214,3 +214,22 @@ def test_report_prints_a_tampered_summary_escaped(tmp_path):
     res = _report(run, "--format", "markdown")
     assert res.returncode == 3, res.stderr
     assert "\x1b" not in res.stdout and "\\x1b[31mconverged\\x1b[0m" in res.stdout
+
+
+# a link to the outside stands for one to /dev/zero, which the old code copied until the disk was full
+@pytest.mark.parametrize("plant", [lambda p: os.mkfifo(p), lambda p: p.symlink_to(p.parents[3] / "secret")],
+                         ids=["fifo", "link"])
+def test_a_planted_file_in_a_shared_mesh_cache_is_not_copied(tmp_path, plant):
+    (tmp_path / "secret").write_text("not the cache's")
+    from fsi_cli import mesh_cache
+
+    entry = tmp_path / "cache" / "k"
+    (entry / "work").mkdir(parents=True)
+    (entry / "complete").write_text("")
+    (entry / "mesh.log").write_text("meshed\n")
+    plant(entry / "work" / "fluid.msh")
+    work = tmp_path / "work"
+    work.mkdir()
+    # the point runs its own mesh step instead, which rewrites every file
+    assert mesh_cache.restore(tmp_path / "cache", "k", work, tmp_path / "mesh.log") is False
+    assert not (work / "fluid.msh").exists()
