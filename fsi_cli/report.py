@@ -84,7 +84,7 @@ def _run_row(folder: Path, kind: str = "run", point: str = "", params: dict | No
     """The row of one run folder; _Skip when fsi did not write what it holds."""
     lead = {"folder": str(folder), "kind": kind, "point": point, **(params or {})}
     if not folder.exists():
-        return {**lead, "status": NOT_RUN, "converged": False}
+        return {**lead, **result_row({"status": NOT_RUN})}
     marker = read_marker(folder)
     if marker is None:
         raise _Skip(f"{folder} holds no run.json written by fsi")
@@ -95,12 +95,12 @@ def _run_row(folder: Path, kind: str = "run", point: str = "", params: dict | No
         if _number(value) and _number(found) and float(found) != float(value):
             raise _Skip(f"{folder}: the index says {key} = {value!r}, its run.json says {found!r}")
     if runlock.is_held(folder / LOCK_FILE):
-        return {**lead, "status": RUNNING, "converged": False}
+        return {**lead, **result_row({"status": RUNNING})}
     path = folder / "summary.json"
     try:
         summary = files.read_json(path)
     except FileNotFoundError:
-        return {**lead, "status": RUNNING, "converged": False}  # started, no summary yet
+        return {**lead, **result_row({"status": RUNNING})}  # started, no summary yet
     except OSError as exc:
         raise _Skip(f"cannot read {path}: {exc.strerror or exc}") from None
     except (ValueError, RecursionError):

@@ -17,7 +17,7 @@ from click.testing import CliRunner
 
 from conftest import make_fake_freefem, processes_running
 from fsi_cli import case as case_mod
-from fsi_cli import fields, pipeline
+from fsi_cli import fields, pipeline, report
 from fsi_cli.cli import main
 from fsi_cli.resources import cases_dir
 
@@ -85,6 +85,8 @@ def test_a_kill_at_a_checkpoint_write_resumes_to_the_uninterrupted_result(tmp_pa
     res = CliRunner().invoke(main, ["run", "--resume", str(tmp_path / "run")])
     assert res.exit_code == 0, res.output
     _same_result(tmp_path / "run", uninterrupted)
+    # the resumed run's summary is of the case its run.json names: the report takes it
+    assert [r["status"] for r in report.rows_of(tmp_path / "run")] == ["converged"]
 
 
 def test_sighup_ends_a_run_like_sigterm_and_it_resumes(tmp_path, uninterrupted):
