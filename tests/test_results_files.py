@@ -233,3 +233,77 @@ def test_a_planted_file_in_a_shared_mesh_cache_is_not_copied(tmp_path, plant):
     # the point runs its own mesh step instead, which rewrites every file
     assert mesh_cache.restore(tmp_path / "cache", "k", work, tmp_path / "mesh.log") is False
     assert not (work / "fluid.msh").exists()
+
+
+# ------------------------------------------------------------------ as another user
+TEST_USER = "fsi-report-test"
+
+
+@pytest.fixture(scope="module")
+def other_user():
+    """(uid, gid) of an unprivileged user, created here when the tests run as root; the current
+    user when they do not (then every file is already someone else's to read)."""
+    if os.geteuid() != 0:
+        return None
+    import pwd
+
+    try:
+        entry = pwd.getpwnam(TEST_USER)
+    except KeyError:
+        subprocess.run(["useradd", "--system", "--no-create-home", "--shell", "/usr/sbin/nologin", TEST_USER],
+                       check=True, capture_output=True)
+        entry = pwd.getpwnam(TEST_USER)
+    return entry.pw_uid, entry.pw_gid
+
+
+def _report_as(user, *args) -> subprocess.CompletedProcess:
+    """`fsi report` as `user` (None: as this process's user). The venv's interpreter may live where
+    another user cannot reach it (pyenv under /root): the system's Python 3.11 then runs the same
+    packages, found through PYTHONPATH."""
+    python, env = sys.executable, {**os.environ, "HOME": "/tmp"}
+    extra = {}
+    if user is not None:
+        import site
+        import sysconfig
+
+        python = f"/usr/bin/python{sys.version_info.major}.{sys.version_info.minor}"
+        env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).resolve().parent.parent),
+                                             sysconfig.get_paths()["purelib"], *site.getsitepackages()])
+        extra = {"user": user[0], "group": user[1], "extra_groups": []}
+    return subprocess.run([python, "-m", "fsi_cli", "report", *map(str, args)], capture_output=True,
+                          text=True, timeout=ENDED, env=env, cwd="/", **extra)
+
+
+def test_another_users_report_sees_a_held_lock_and_skips_what_it_cannot_read(other_user):
+    import tempfile
+
+    base = Path(tempfile.mkdtemp(prefix="fsi-report-"))
+    try:
+        base.chmod(0o755)
+        running = write_run(base / "running", status="interrupted")  # a resume holds it now
+        sweep = base / "sweep"
+        write_run(sweep / "open")
+        write_run(sweep / "closed")
+        write_manifest(sweep, ("open", {}, "converged"), ("closed", {}, "converged"))
+        for path in [base, *base.rglob("*")]:
+            path.chmod(0o755 if path.is_dir() else 0o644)
+        (sweep / "closed" / "summary.json").chmod(0o600)
+        with runlock.hold(running / "run.lock", "test"):
+            (running / "run.lock").chmod(0o644)
+            res = _report_as(other_user, running, sweep, "--format", "json")
+        assert res.returncode == 3, res.stderr
+        statuses = {Path(r["folder"]).name: r["status"] for r in json.loads(res.stdout)["rows"]}
+        # the lock is seen without write access to it, and without taking it
+        assert statuses["running"] == "running"
+        if other_user is not None:
+            # closed/summary.json is not the other user's to read: a note, not a failed report
+            assert statuses == {"running": "running", "open": "converged"}
+            assert "closed/summary.json: Permission denied" in res.stderr
+        # its owner reads every file: the same folders give every row
+        mine = _report_as(None, sweep, "--format", "json")
+        assert {Path(r["folder"]).name: r["status"] for r in json.loads(mine.stdout)["rows"]} == {
+            "open": "converged", "closed": "converged"}
+    finally:
+        import shutil
+
+        shutil.rmtree(base, ignore_errors=True)
