@@ -140,8 +140,11 @@ def _resumable(folder: Path):
 def _json_error(code: int, key: str | None, reason: str, source: str | None = None) -> None:
     from .results import SCHEMA_VERSION
 
-    click.echo(json.dumps({"schema_version": SCHEMA_VERSION, "status": "error", "exit_code": code, "key": key,
-                           "reason": reason, "source": source}))
+    try:
+        click.echo(json.dumps({"schema_version": SCHEMA_VERSION, "status": "error", "exit_code": code, "key": key,
+                               "reason": reason, "source": source}))
+    except OSError:  # the terminal hung up (SIGHUP): the exit code still tells
+        pass
 
 
 def _closing_displays(func, *args, **kwargs):
