@@ -19,9 +19,10 @@ from pathlib import Path
 
 import click
 
-from . import __version__
+from . import __version__, files
 from .errors import (EXIT_BAD_INPUT, EXIT_FREEFEM, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_IO,
                      EXIT_NOT_CONVERGED, EXIT_OK, CaseError, FsiError)
+from .escaping import printable
 
 # fsi's case models need no pydantic plugin, and looking for one reads the metadata of every
 # installed package: 30 ms of every command's start. A user's own setting stands.
@@ -41,7 +42,7 @@ Exit codes:
   {EXIT_INVALID}    converged, but a validity check failed (status "converged_invalid"):
        not the answer the case asks for; the check names the key to change
        (--accept-invalid exits 0 for such runs)
-  {EXIT_INTERRUPTED}  interrupted (Ctrl-C, SIGTERM): children ended, finished
+  {EXIT_INTERRUPTED}  interrupted (Ctrl-C, SIGTERM, SIGHUP): children ended, finished
        results kept; continue a run with fsi run --resume DIR
 """
 # commands that do not iterate (render, check, report, doctor) say so for 0 and 3
@@ -50,8 +51,20 @@ EXIT_CODES_HELP = EXIT_CODES_HELP.replace("ZERO", "converged (every run or point
 
 
 
+def _say(text: str, lines: bool = False) -> None:
+    """One line on stderr (with `lines`, each of its lines), escaped: much of what fsi prints
+    (warnings, statuses, notes) was read back from files anyone may have edited, and a newline in
+    it must not forge a line of its own. A terminal that hung up takes no more lines."""
+    text = "\n".join(printable(line) for line in str(text).split("\n")) if lines else printable(text)
+    try:
+        click.echo(text, err=True)
+    except OSError:
+        pass
+
+
 def _err(message: str) -> None:
-    click.echo(f"fsi: error: {message}", err=True)
+    # an error's message may end with the last lines of a FreeFem++ log
+    _say(f"fsi: error: {message}", lines=True)
 
 
 class _Context:
@@ -60,8 +73,15 @@ class _Context:
 
 
 def _terminate(signum, frame):
-    # a batch system's SIGTERM stops the run like Ctrl-C: child ended, summary says interrupted
+    # a batch system's SIGTERM, or the terminal closing (SIGHUP), stops the run like Ctrl-C:
+    # child ended, summary says interrupted
     raise KeyboardInterrupt
+
+
+def _stop_on_signals() -> None:
+    signal.signal(signal.SIGTERM, _terminate)
+    if signal.getsignal(signal.SIGHUP) is not signal.SIG_IGN:  # under nohup a hang-up is to be ignored
+        signal.signal(signal.SIGHUP, _terminate)
 
 
 def _guard(ctx: click.Context, func, *args, as_json: bool = False, **kwargs):
@@ -69,7 +89,7 @@ def _guard(ctx: click.Context, func, *args, as_json: bool = False, **kwargs):
     `as_json` the error is also one JSON object on stdout, for a batch script to read."""
     debug = ctx.find_object(_Context).debug if ctx.find_object(_Context) else False
     if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _terminate)
+        _stop_on_signals()
     try:
         return _closing_displays(func, *args, **kwargs)
     except FsiError as exc:
@@ -123,8 +143,11 @@ def _resumable(folder: Path):
 def _json_error(code: int, key: str | None, reason: str, source: str | None = None) -> None:
     from .results import SCHEMA_VERSION
 
-    click.echo(json.dumps({"schema_version": SCHEMA_VERSION, "status": "error", "exit_code": code, "key": key,
-                           "reason": reason, "source": source}))
+    try:
+        click.echo(json.dumps({"schema_version": SCHEMA_VERSION, "status": "error", "exit_code": code, "key": key,
+                               "reason": reason, "source": source}))
+    except OSError:  # the terminal hung up (SIGHUP): the exit code still tells
+        pass
 
 
 def _closing_displays(func, *args, **kwargs):
@@ -157,10 +180,10 @@ def _progress_printer(quiet: bool):
             return
         kind = event["event"]
         if kind == "start":
-            click.echo(f"fsi: case {event['case']} -> {event['folder']}", err=True)
+            _say(f"fsi: case {event['case']} -> {event['folder']}")
         elif kind == "meshes":
-            click.echo(f"meshes: fluid {_fmt(event.get('fluid_triangles'), 'd')} triangles, "
-                       f"structure {_fmt(event.get('structure_triangles'), 'd')} triangles", err=True)
+            _say(f"meshes: fluid {_fmt(event.get('fluid_triangles'), 'd')} triangles, "
+                 f"structure {_fmt(event.get('structure_triangles'), 'd')} triangles")
         elif kind == "iteration":
             # a rejected iterate (inverted elements, left the box) is reported before its row is
             # timed, and a failed fluid step leaves its columns empty: any number may be None
@@ -170,18 +193,17 @@ def _progress_printer(quiet: bool):
             tested = f"{measure} change {f('convergence_measure', '.3e')} (tol {f('tolerance', '.1e')})"
             if measure != "absolute":
                 tested += f", absolute {f('displacement_change', '.3e')}"
-            click.echo(
+            _say(
                 f"iter {f('iteration', '3d')}  {tested}"
                 f"  max|u| {f('max_displacement', '.5g')} m  ||v||_S {f('v_structure_l2', '.4e')}"
                 f"  {f('elapsed_seconds', '7.1f')} s" + (f"  ({event['note']})" if event.get("note") else ""),
-                err=True,
             )
         elif kind == "single":
-            click.echo(f"single pass ({event['note'].removeprefix('single pass: ')})", err=True)
+            _say(f"single pass ({event['note'].removeprefix('single pass: ')})")
         elif kind == "resumed":
-            click.echo(f"resuming after iteration {event['iteration']}", err=True)
+            _say(f"resuming after iteration {event['iteration']}")
         elif kind == "stopped":
-            click.echo(f"stopped at iteration {event['iteration']}: {event['status']}: {event['diagnosis']}", err=True)
+            _say(f"stopped at iteration {event['iteration']}: {event['status']}: {event['diagnosis']}")
         elif kind in ("batch_start", "point_submitted", "point"):
             batch.update(event)
     batch = _BatchDisplay(quiet)
@@ -221,8 +243,8 @@ class _BatchDisplay:
             self.finished[event["label"]] = event["status"]
             if self.live is None and not self.quiet:
                 state = ("already done, " if event.get("skipped") else "") + event["status"]
-                click.echo(f"{self._counts()}  {event['label']}: {state}"
-                           + (f", {event['seconds']:.1f} s" if event.get("seconds") is not None else ""), err=True)
+                _say(f"{self._counts()}  {event['label']}: {state}"
+                     + (f", {event['seconds']:.1f} s" if event.get("seconds") is not None else ""))
             if len(self.finished) >= self.total:
                 self.close()
 
@@ -241,7 +263,7 @@ class _BatchDisplay:
             if label in self.finished or not (folder / "logs").is_dir():
                 continue  # queued, not started
             try:
-                iteration = max(0, sum(1 for _ in open(folder / "history.csv")) - 1)
+                iteration = max(0, files.read_bytes(folder / "history.csv", files.JSON_LIMIT).count(b"\n") - 1)
             except OSError:
                 iteration = 0
             out.append((label, iteration))
@@ -250,7 +272,7 @@ class _BatchDisplay:
     def _render(self):
         from rich.text import Text
 
-        lines = [self._counts()] + [f"  {label}: iteration {it + 1} running" for label, it in self._running()]
+        lines = [self._counts()] + [printable(f"  {label}: iteration {it + 1} running") for label, it in self._running()]
         return Text("\n".join(lines))
 
     def close(self) -> None:
@@ -484,7 +506,7 @@ def run(ctx, case_file, out, force, quiet, as_json, assignments, resume_dir, acc
                 result = pipeline.run(case, folder, force=force, progress=progress)
         s = result.summary
         for w in s["warnings"]:
-            click.echo(f"fsi: warning: {w}", err=True)
+            _say(f"fsi: warning: {w}")
         balance = s.get("force_balance")
         if balance and not quiet and not as_json:
             (fx, fy), (lx, ly), (hx, hy) = (balance[k] for k in ("fluid_on_structure", "applied_to_structure",
@@ -498,7 +520,7 @@ def run(ctx, case_file, out, force, quiet, as_json, assignments, resume_dir, acc
         if as_json:
             click.echo(json.dumps(s, indent=2))
         else:
-            click.echo(_final_line(result))
+            click.echo(printable(_final_line(result)))
         ctx.exit(_run_exit(s, accept_invalid))
 
     _guard(ctx, body, as_json=as_json)
@@ -623,7 +645,7 @@ def sweep_eps(ctx, case_file, eps, out, jobs, force, quiet, as_json, assignments
         if as_json:
             click.echo(json.dumps(result.rows, indent=2))
         else:
-            click.echo(sweep.table(result))
+            click.echo("\n".join(printable(line) for line in sweep.table(result).splitlines()))
             click.echo(f"results in {result.folder}/ (sweep.csv, sweep.png)")
         if result.any_freefem_failure:
             ctx.exit(EXIT_FREEFEM)
@@ -668,9 +690,9 @@ def study(ctx, case_file, refine, coarse, varies, out, jobs, force, quiet, assig
             rows = study_mod.run_study(case, knobs, Path(out), jobs=jobs, force=force,
                                        progress=_progress_printer(quiet or as_json))
         if as_json:
-            click.echo((Path(out) / "study.json").read_text())
+            click.echo(files.read_text(Path(out) / "study.json"))
         else:
-            click.echo(study_mod.table(rows))
+            click.echo("\n".join(printable(line) for line in study_mod.table(rows).splitlines()))
             click.echo(f"results in {out}/ (study.csv, study.png)")
         ctx.exit(EXIT_OK if all(r["converged"] for r in rows) else EXIT_NOT_CONVERGED)
 
@@ -707,12 +729,12 @@ def sweep(ctx, case_file, varies, out, jobs, force, quiet, assignments, as_json,
         bad = [o for o in outcomes if o.status != "converged"]
         skipped = sum(o.skipped for o in outcomes)
         if as_json:
-            click.echo((Path(out) / "manifest.json").read_text())
+            click.echo(files.read_text(Path(out) / "manifest.json"))
         else:
             click.echo(f"{len(outcomes) - len(bad)}/{len(outcomes)} points converged ({skipped} already done); "
                        f"results in {out}/ (manifest.json, sweep.csv)")
         for o in bad:
-            click.echo(f"  not converged: {o.point.label}: {o.status}", err=True)
+            _say(f"  not converged: {o.point.label}: {o.status}")
         ctx.exit(batch.exit_code(outcomes))
 
     _guard(ctx, body, as_json=as_json)
@@ -733,7 +755,10 @@ def report(ctx, folders, fmt, output_file):
         from . import report as report_mod
         from .fields import atomic_write_text
 
-        rows, columns = report_mod.collect([Path(f) for f in folders])
+        notes: list[str] = []
+        rows, columns = report_mod.collect([Path(f) for f in folders], notes)
+        for note in notes:
+            _say(f"fsi: warning: report: {note}")
         text = report_mod.render(rows, columns, fmt)
         if output_file:
             atomic_write_text(Path(output_file), text)
