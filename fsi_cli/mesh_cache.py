@@ -22,7 +22,7 @@ import shutil
 import stat
 from pathlib import Path
 
-from .files import atomic_write_text, replacing
+from .files import atomic_write_text, read_bytes, replacing
 from .protocol import MESH_STEP_FILES
 
 INPUT_MESHES = ("fluid_input.msh", "structure_input.msh")
@@ -40,13 +40,8 @@ def key(script: Path, work: Path) -> str:
 
 
 def _read_regular(path: Path) -> bytes:
-    """The bytes of a regular file, never through a link (OSError otherwise)."""
-    fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
-    with open(fd, "rb") as f:
-        st = os.fstat(f.fileno())
-        if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_FILE_BYTES:
-            raise OSError(f"{path} is not a regular file fsi stored")
-        return f.read()
+    """The bytes of a regular file, never through a link, never blocking on a FIFO (OSError otherwise)."""
+    return read_bytes(path, MAX_FILE_BYTES)
 
 
 def _manifest(entry: Path) -> dict[str, dict] | None:
