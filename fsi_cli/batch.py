@@ -22,10 +22,11 @@ from typing import Callable
 
 from . import executors, files, pipeline
 from .case import Case
-from .errors import EXIT_FREEFEM, EXIT_NOT_CONVERGED, EXIT_OK, CaseError, FsiError
+from .errors import EXIT_FREEFEM, CaseError, FsiError
+from .results import INVALID, status_exit_code, worst_exit_code
 from .runner.loop import DIVERGED
 
-FINISHED = ("converged", "not_converged") + DIVERGED
+FINISHED = ("converged", INVALID, "not_converged") + DIVERGED
 MESH_CACHE = ".meshes"  # in a sweep's or a study's folder: the mesh steps its points share
 EXIT_INTERRUPTED = 130  # what a shell reports for a command ended by SIGINT
 
@@ -48,13 +49,8 @@ class Outcome:
     def status(self) -> str:
         return self.summary.get("status", "freefem_failed")
 
-    @property
-    def exit_code(self) -> int:
-        if self.status == "converged":
-            return EXIT_OK
-        if self.status == "interrupted":
-            return EXIT_INTERRUPTED
-        return EXIT_FREEFEM if self.status == "freefem_failed" else EXIT_NOT_CONVERGED
+    def exit_code(self, accept_invalid: bool = False) -> int:
+        return status_exit_code(self.status, accept_invalid)
 
 
 class Interrupted(KeyboardInterrupt):
@@ -268,10 +264,5 @@ def _drain(backend, inflight: dict, outcomes: dict, points: list[Point], folder:
         backend.allow()
 
 
-def exit_code(outcomes: list[Outcome]) -> int:
-    codes = {o.exit_code for o in outcomes}
-    if EXIT_INTERRUPTED in codes:
-        return EXIT_INTERRUPTED
-    if EXIT_FREEFEM in codes:
-        return EXIT_FREEFEM
-    return EXIT_NOT_CONVERGED if EXIT_NOT_CONVERGED in codes else EXIT_OK
+def exit_code(outcomes: list[Outcome], accept_invalid: bool = False) -> int:
+    return worst_exit_code(o.exit_code(accept_invalid) for o in outcomes)

@@ -23,6 +23,7 @@ from . import __version__, files
 from .errors import (EXIT_BAD_INPUT, EXIT_FREEFEM, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_IO,
                      EXIT_NOT_CONVERGED, EXIT_OK, CaseError, FsiError)
 from .escaping import printable
+from .results import status_exit_code, worst_exit_code
 
 # fsi's case models need no pydantic plugin, and looking for one reads the metadata of every
 # installed package: 30 ms of every command's start. A user's own setting stands.
@@ -366,6 +367,11 @@ JOBS = click.option("--jobs", default=1, show_default=True, type=click.IntRange(
 QUIET = click.option("--quiet", is_flag=True, help="Print only the results.")
 
 
+ACCEPT_INVALID = click.option(
+    "--accept-invalid", is_flag=True,
+    help="Exit 0 for runs that converged but failed a validity check (status converged_invalid).")
+
+
 def _batch_options(out_help: str, jobs_help: str, force_help: str, quiet_help: str):
     """The options that study and sweep share."""
     options = [
@@ -373,7 +379,7 @@ def _batch_options(out_help: str, jobs_help: str, force_help: str, quiet_help: s
         click.option("--jobs", default=1, show_default=True, type=click.IntRange(1, 64), help=jobs_help),
         click.option("--force", is_flag=True, help=force_help),
         click.option("--quiet", is_flag=True, help=quiet_help),
-        SET, JSON, DEBUG,
+        SET, JSON, DEBUG, ACCEPT_INVALID,
         _executor_options,
         click.pass_context,
     ]
@@ -413,11 +419,7 @@ def _final_line(result) -> str:
 
 
 def _run_exit(summary: dict, accept_invalid: bool) -> int:
-    if summary["converged"]:
-        return EXIT_OK
-    if summary["status"] == "converged_invalid":
-        return EXIT_OK if accept_invalid else EXIT_INVALID
-    return EXIT_NOT_CONVERGED
+    return status_exit_code(summary["status"], accept_invalid)
 
 
 class _Group(click.Group):
@@ -480,8 +482,7 @@ def main(ctx: click.Context, debug: bool) -> None:
 @DEBUG
 @click.option("--resume", "resume_dir", type=click.Path(file_okay=False), metavar="DIR",
               help="Continue the interrupted or failed run in DIR from its last complete iteration.")
-@click.option("--accept-invalid", is_flag=True,
-              help="Exit 0 for a run that converged but failed a validity check (status converged_invalid).")
+@ACCEPT_INVALID
 @click.pass_context
 def run(ctx, case_file, out, force, quiet, as_json, assignments, resume_dir, accept_invalid):
     """Run CASE_FILE (default: the paper's tall building) to convergence."""
@@ -627,9 +628,10 @@ def check(ctx, case_file, assignments, as_json, as_toml):
 @JSON
 @SET
 @DEBUG
+@ACCEPT_INVALID
 @_executor_options
 @click.pass_context
-def sweep_eps(ctx, case_file, eps, out, jobs, force, quiet, as_json, assignments, executor, scheduler):
+def sweep_eps(ctx, case_file, eps, out, jobs, force, quiet, as_json, assignments, accept_invalid, executor, scheduler):
     """Run CASE_FILE for each penalization epsilon; write sweep.csv and sweep.png."""
 
     def body():
@@ -647,9 +649,7 @@ def sweep_eps(ctx, case_file, eps, out, jobs, force, quiet, as_json, assignments
         else:
             click.echo("\n".join(printable(line) for line in sweep.table(result).splitlines()))
             click.echo(f"results in {result.folder}/ (sweep.csv, sweep.png)")
-        if result.any_freefem_failure:
-            ctx.exit(EXIT_FREEFEM)
-        ctx.exit(EXIT_OK if result.all_converged else EXIT_NOT_CONVERGED)
+        ctx.exit(worst_exit_code(status_exit_code(r["status"], accept_invalid) for r in result.rows))
 
     _guard(ctx, body, as_json=as_json)
 
@@ -666,7 +666,8 @@ def sweep_eps(ctx, case_file, eps, out, jobs, force, quiet, as_json, assignments
 @_batch_options("Study folder.", "Runs at once.",
                  "Run every level again (by default levels already run are reused); lift the mesh-size limit.",
                  "Print only the table.")
-def study(ctx, case_file, refine, coarse, varies, out, jobs, force, quiet, assignments, as_json, executor, scheduler):
+def study(ctx, case_file, refine, coarse, varies, out, jobs, force, quiet, assignments, as_json, accept_invalid, executor,
+          scheduler):
     """What accuracy costs: run CASE_FILE on refined meshes (--refine N) and for other
     accuracy knobs (--vary), with errors, observed orders and wall times."""
 
@@ -694,7 +695,7 @@ def study(ctx, case_file, refine, coarse, varies, out, jobs, force, quiet, assig
         else:
             click.echo("\n".join(printable(line) for line in study_mod.table(rows).splitlines()))
             click.echo(f"results in {out}/ (study.csv, study.png)")
-        ctx.exit(EXIT_OK if all(r["converged"] for r in rows) else EXIT_NOT_CONVERGED)
+        ctx.exit(worst_exit_code(status_exit_code(r["status"], accept_invalid) for r in rows))
 
     _guard(ctx, body, as_json=as_json)
 
@@ -707,7 +708,7 @@ def study(ctx, case_file, refine, coarse, varies, out, jobs, force, quiet, assig
 @_batch_options("Sweep folder.", "Points at once.",
                 "Run finished points again (by default they are skipped); lift the mesh-size limit.",
                 "Print only the final line.")
-def sweep(ctx, case_file, varies, out, jobs, force, quiet, assignments, as_json, executor, scheduler):
+def sweep(ctx, case_file, varies, out, jobs, force, quiet, assignments, as_json, accept_invalid, executor, scheduler):
     """Run CASE_FILE on the Cartesian product of --vary values, one folder per point.
     Re-running the same command skips finished points and retries failed ones."""
 
@@ -735,7 +736,7 @@ def sweep(ctx, case_file, varies, out, jobs, force, quiet, assignments, as_json,
                        f"results in {out}/ (manifest.json, sweep.csv)")
         for o in bad:
             _say(f"  not converged: {o.point.label}: {o.status}")
-        ctx.exit(batch.exit_code(outcomes))
+        ctx.exit(batch.exit_code(outcomes, accept_invalid))
 
     _guard(ctx, body, as_json=as_json)
 
@@ -765,8 +766,7 @@ def report(ctx, folders, fmt, output_file):
             click.echo(f"{len(rows)} rows in {output_file}", err=True)
         else:
             click.echo(text, nl=False)
-        bad = [r for r in rows if r.get("status") != "converged"]
-        ctx.exit(EXIT_OK if not bad else EXIT_NOT_CONVERGED)
+        ctx.exit(worst_exit_code(status_exit_code(str(r.get("status"))) for r in rows))
 
     _guard(ctx, body, as_json=fmt == "json")
 

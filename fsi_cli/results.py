@@ -10,6 +10,28 @@ RESULT_COLUMNS = [
 ]
 SCHEMA_VERSION = 1  # of summary.json, manifest.json, sweep.json, study.json and `fsi report --format json`
 
+# converged, but a validity check failed (fsi_cli/validity.py): not the answer the case asks for
+INVALID = "converged_invalid"
+
+
+def status_exit_code(status: str, accept_invalid: bool = False) -> int:
+    """The exit code a run ending with `status` gives (the codes of errors.py)."""
+    from .errors import EXIT_FREEFEM, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_IO, EXIT_NOT_CONVERGED, EXIT_OK
+
+    if status == "converged" or (status == INVALID and accept_invalid):
+        return EXIT_OK
+    return {INVALID: EXIT_INVALID, "interrupted": EXIT_INTERRUPTED, "freefem_failed": EXIT_FREEFEM,
+            "io_failed": EXIT_IO}.get(status, EXIT_NOT_CONVERGED)
+
+
+def worst_exit_code(codes) -> int:
+    """The code of a batch: an interrupt over a failure over not converged over invalid over 0."""
+    from .errors import EXIT_FREEFEM, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_IO, EXIT_NOT_CONVERGED
+
+    order = [EXIT_INTERRUPTED, EXIT_FREEFEM, EXIT_IO, EXIT_NOT_CONVERGED, EXIT_INVALID]
+    codes = set(codes)
+    return next((c for c in order if c in codes), max(codes, default=0))
+
 
 def total_force(summary: dict) -> tuple[float | None, float | None]:
     """Drag and lift on every body of the scene together (the structure and the holes), as

@@ -19,7 +19,7 @@ from . import batch, output, pipeline
 from .case import Case, with_overrides
 from .errors import CaseError
 from . import error_estimates
-from .results import RESULT_COLUMNS, SCHEMA_VERSION, result_row, total_force
+from .results import INVALID, RESULT_COLUMNS, SCHEMA_VERSION, result_row, total_force
 
 QUANTITIES = ("max_displacement", "v_structure_l2")  # the table's columns; forces and probes join them in the CSV
 
@@ -135,7 +135,8 @@ def _study_rows(case: Case, knobs: list[Knob], points: list, outcomes: list[batc
         for r in krows:
             names += [q for q in r["_quantities"] if q not in names]
         for q in names:
-            good = [r for r in krows if r["converged"] and isinstance(r.get(q), (int, float))]
+            # a level a validity check refused still measures how the answer moves with the knob
+            good = [r for r in krows if r["status"] in ("converged", INVALID) and isinstance(r.get(q), (int, float))]
             if not good:
                 continue
             for r, e in zip(good, error_estimates.estimate([r[q] for r in good], [knob.params[r["level"]] for r in good])):

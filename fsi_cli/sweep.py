@@ -16,8 +16,8 @@ from typing import Callable
 
 from . import batch, files, output, pipeline, runlock
 from .case import Case, parse_values, paths, with_overrides
-from .results import RESULT_COLUMNS, SCHEMA_VERSION, result_row
-from .errors import EXIT_OK, CaseError
+from .results import RESULT_COLUMNS, SCHEMA_VERSION, result_row, worst_exit_code
+from .errors import CaseError
 
 # Table 1 of the paper (section 8): epsilon -> (||v|| in L2 of the deformed structure, ||v||/epsilon)
 PAPER_TABLE_1 = {
@@ -303,7 +303,7 @@ def _entry(params: dict, folder: str, summary: dict, skipped: bool, in_last_swee
         "label": ", ".join(f"{k}={v}" for k, v in params.items()),
         "folder": folder,
         "status": outcome.status,
-        "exit_code": outcome.exit_code,
+        "exit_code": outcome.exit_code(),
         "skipped": skipped,
         "in_last_sweep": in_last_sweep,
         "summary": {k: v for k, v in summary.items() if k not in ("case", "files", "freefem")},
@@ -336,7 +336,7 @@ def write_index(case: Case, varies: list[tuple[str, list]], outcomes: list[batch
             "schema_version": SCHEMA_VERSION,
             "case": case.name,
             "vary": vary,
-            "exit_code": max(codes, default=EXIT_OK),  # 4 (a failure) over 3 (not converged) over 0
+            "exit_code": worst_exit_code(codes),
             "not_converged": [e["label"] for e in entries if e["status"] != "converged"],
             "points": entries,
         }

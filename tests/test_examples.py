@@ -97,7 +97,7 @@ def test_plane_poiseuille_flow_matches_the_analytic_profile(tmp_path):
 
 
 def test_a_rigid_building_is_one_fluid_solve_with_its_drag(tmp_path):
-    result = _run(tmp_path, "tall_building", **{"structure.rigid": True, "geometry.fluid.mesh_size": 30.0,
+    result = _run(tmp_path, "tall_building", **{"structure.rigid": True, "geometry.fluid.mesh_size": 10.0,
                                                  "geometry.structure.mesh_size": 15.0})
     s = result.summary
     assert s["scene"]["steps"] == {"fluid": "solved", "structure": "skipped", "coupling": "skipped"}

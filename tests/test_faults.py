@@ -20,7 +20,7 @@ from fsi_cli.cli import main
 from fsi_cli.resources import cases_dir
 
 ROOT = Path(__file__).resolve().parent.parent
-COARSE = {"geometry.fluid.mesh_size": 30.0, "geometry.structure.mesh_size": 15.0,
+COARSE = {"geometry.fluid.mesh_size": 10.0, "geometry.structure.mesh_size": 15.0,
           "output.pictures": False}
 
 

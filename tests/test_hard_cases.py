@@ -22,6 +22,15 @@ def hard(name: str, **changes):
     return case_mod.with_overrides(c, **{**COARSE, **changes})
 
 
+def reached(s: dict) -> bool:
+    """The fixed point converged, whether or not its answer passed the validity checks."""
+    return s["status"] in ("converged", "converged_invalid")
+
+
+def failed_checks(s: dict) -> set:
+    return {c["name"] for c in s["validity"] if c["verdict"] == "fail"}
+
+
 def final_u(result):
     work = result.folder / "work"
     return fields.read_array(work / f"u_{result.summary['iterations']}.txt"), fields.read_matrix(work / "mass.txt")
@@ -41,7 +50,9 @@ def test_tiny_epsilon_converges_with_bounded_ratio(tmp_path):
 def test_soft_building_converges_with_aitken(tmp_path):
     result = pipeline.run(hard("soft_building"), tmp_path / "run")
     s = result.summary
-    assert s["converged"] and s["coupling_method"] == "aitken"
+    assert reached(s) and s["coupling_method"] == "aitken"
+    # 28 m of sway: the linear law is not the answer, and the run says so
+    assert s["status"] == "converged_invalid" and "small_strain" in failed_checks(s)
     # the structure moves across fluid triangles: chi changes and the fluid is solved again
     assert any(not r["fluid_reused"] for r in result.history[1:])
     relax = [r["relaxation"] for r in result.history]
@@ -53,7 +64,7 @@ def test_soft_building_converges_with_aitken(tmp_path):
 def test_near_incompressible_p2_differs_from_locking_p1(tmp_path):
     p2 = pipeline.run(hard("near_incompressible"), tmp_path / "p2").summary
     p1 = pipeline.run(hard("near_incompressible", **{"structure.element": "P1"}), tmp_path / "p1").summary
-    assert p1["converged"] and p2["converged"]
+    assert reached(p1) and reached(p2)
     assert p2["mesh"]["structure_unknowns"] > p1["mesh"]["structure_unknowns"]
     assert abs(p1["max_displacement"] - p2["max_displacement"]) / p2["max_displacement"] > 0.05
 
@@ -61,8 +72,9 @@ def test_near_incompressible_p2_differs_from_locking_p1(tmp_path):
 def test_thin_structure_warns_and_reports_the_area_ratio(tmp_path):
     c = hard("thin_structure", **{"geometry.structure.mesh_size": 2.0})
     s = pipeline.run(c, tmp_path / "run").summary
-    assert s["converged"]
+    assert reached(s)
     assert any("under-resolves" in w for w in s["warnings"])
+    assert "bending_locking" in failed_checks(s)  # 45 times longer than thick, in P1 triangles
     assert s["chi_area_ratio"] is not None and abs(s["chi_area_ratio"] - 1) > 0.05
 
 
@@ -97,7 +109,9 @@ def test_leaving_the_fluid_box_is_diagnosed_before_any_solve(tmp_path):
 
 
 def test_cycling_plain_iteration_is_diagnosed(tmp_path):
-    c = hard("soft_building", **{"structure.young_modulus": 2000.0, "coupling.method": "none"})
+    # on the coarser fluid mesh, where the plain iteration cycles between two chi
+    c = hard("soft_building", **{"structure.young_modulus": 2000.0, "coupling.method": "none",
+                                 "geometry.fluid.mesh_size": 30.0})
     result = pipeline.run(c, tmp_path / "run")
     assert result.status == "cycling" and "cycles among" in result.summary["diagnosis"]
     assert result.summary["stopped_at_iteration"] < c.coupling.max_iterations
@@ -162,7 +176,7 @@ def test_power_law_penalization_is_solved_by_picard(tmp_path):
     linear = pipeline.run(hard("second_guess", **{"coupling.initial_displacement.x": "0"}), tmp_path / "lin").summary
     power = pipeline.run(hard("second_guess", **{"coupling.initial_displacement.x": "0", "effects.penalty_law": "power",
                                                  "penalization.alpha": 1.5}), tmp_path / "pow").summary
-    assert power["converged"] and power["picard_iterations"] >= 2
+    assert reached(power) and power["picard_iterations"] >= 2
     assert "power-law penalization" in power["scene"]["effects"]
     # |v|^(alpha-1) > |v| for small v: the power law holds the fluid inside the structure far more still
     assert power["v_structure_l2"] < 0.1 * linear["v_structure_l2"]
@@ -177,7 +191,7 @@ def test_other_indicators_run_and_render_only_their_terms(tmp_path, indicator):
     result = pipeline.run(hard("second_guess", **{"coupling.initial_displacement.x": "0", "effects.indicator": indicator}),
                           tmp_path / "run")
     s = result.summary
-    assert s["converged"] and f"{indicator} indicator" in s["scene"]["effects"]
+    assert reached(s) and f"{indicator} indicator" in s["scene"]["effects"]
     fluid = (tmp_path / "run" / "scripts" / "fluid.edp").read_text()
     structure = (tmp_path / "run" / "scripts" / "structure.edp").read_text()
     assert "qft = qf9pT" in fluid and "chi(Td) * " in fluid.replace("(chi(Td)", "chi(Td)")
@@ -191,7 +205,7 @@ def test_other_indicators_run_and_render_only_their_terms(tmp_path, indicator):
 def test_full_transport_terms_of_22(tmp_path):
     small = pipeline.run(hard("soft_building"), tmp_path / "small").summary
     full = pipeline.run(hard("soft_building", **{"effects.transport": "full"}), tmp_path / "full").summary
-    assert small["converged"] and full["converged"]
+    assert reached(small) and reached(full)
     assert "full transport terms (22)" in full["scene"]["effects"]
     # metres of displacement but small strains: J and F change the answer by a little, not nothing
     rel = abs(full["max_displacement"] - small["max_displacement"]) / small["max_displacement"]

@@ -47,7 +47,7 @@ main(["run", sys.argv[3], "--quiet"])
 def soft_case(folder: Path, **changes) -> Path:
     """The soft building, coarse: six Aitken iterations, so the coupling state is not trivial."""
     c = case_mod.with_overrides(case_mod.load(cases_dir() / "hard" / "soft_building.toml"), **{
-        "geometry.fluid.mesh_size": 30.0, "geometry.structure.mesh_size": 15.0, "output.pictures": False,
+        "geometry.fluid.mesh_size": 10.0, "geometry.structure.mesh_size": 15.0, "output.pictures": False,
         "output.folder": str(folder / "run"), **changes})
     path = folder / "soft.toml"
     path.write_text(tomli_w.dumps(c.model_dump(mode="json", exclude_none=True)))

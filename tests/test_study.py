@@ -12,7 +12,7 @@ from conftest import make_case
 from fsi_cli import study
 from fsi_cli.cli import main
 
-TINY = {"geometry__fluid__mesh_size": 60.0, "geometry__structure__mesh_size": 15.0, "output__pictures": False,
+TINY = {"geometry__fluid__mesh_size": 15.0, "geometry__structure__mesh_size": 15.0, "output__pictures": False,
         "output__vtk_every_iteration": False}
 
 
@@ -78,14 +78,19 @@ def test_parse_vary():
 
 
 def test_study_levels_rows_and_plot(tmp_path):
-    path = make_case(tmp_path, **TINY)
+    # the coarsest level does not resolve the building (30 m of fluid mesh across 30 m): a study
+    # that wants such levels accepts them, and each row says what it is
+    path = make_case(tmp_path, **{**TINY, "geometry__fluid__mesh_size": 30.0})
     out = tmp_path / "study"
-    res = CliRunner().invoke(main, ["study", str(path), "--refine", "2", "--vary", "coupling.tolerance=1e-1,1e-2,1e-3",
-                                    "--out", str(out), "--jobs", "2", "--quiet"])
+    args = ["study", str(path), "--refine", "2", "--vary", "coupling.tolerance=1e-1,1e-2,1e-3", "--out", str(out)]
+    refused = CliRunner().invoke(main, args + ["--jobs", "2", "--quiet"])
+    assert refused.exit_code == 6, refused.output
+    res = CliRunner().invoke(main, args + ["--jobs", "2", "--quiet", "--accept-invalid"])
     assert res.exit_code == 0, res.output
     rows = json.loads((out / "study.json").read_text())["rows"]
     mesh = [r for r in rows if r["knob"] == "mesh"]
     assert [r["level"] for r in mesh] == [0, 1, 2] and [r["value"] for r in mesh] == [1, 0.5, 0.25]
+    assert [r["status"] for r in mesh] == ["converged_invalid", "converged", "converged"]
     # each level halves the mesh size: about four times the triangles
     t = [r["fluid_triangles"] for r in mesh]
     assert 3 < t[1] / t[0] < 5 and 3 < t[2] / t[1] < 5 and mesh[0]["dofs"] < mesh[1]["dofs"] < mesh[2]["dofs"]
@@ -103,8 +108,7 @@ def test_study_levels_rows_and_plot(tmp_path):
     assert (out / "study.png").read_bytes()[:4] == b"\x89PNG"
     assert "est. error" in res.stdout and "asymptotic" in res.stdout
     # the same study again reuses every level
-    again = CliRunner().invoke(main, ["study", str(path), "--refine", "2", "--vary", "coupling.tolerance=1e-1,1e-2,1e-3",
-                                      "--out", str(out)])
+    again = CliRunner().invoke(main, args + ["--accept-invalid"])
     assert again.exit_code == 0 and again.stderr.count("already done") == 6
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..results import SCHEMA_VERSION
+from ..results import INVALID, SCHEMA_VERSION
 from .. import __version__, fields, freefem, norms, protocol as p, scene, validity
 from ..case import Case
 from .loop import DIVERGED, Stop
@@ -202,10 +202,6 @@ def reynolds(case: Case, scalars: dict) -> dict | None:
     speed = scalars[p.INFLOW_MEAN_SPEED]
     return {"value": case.fluid.density * speed * length / case.fluid.viscosity,
             "speed": speed, "speed_is": "mean normal inflow speed", "length": length, "length_is": what}
-
-
-# a run that converged to an answer a validity check refuses (fsi_cli/validity.py)
-INVALID = "converged_invalid"
 
 
 def outcome(case: Case, plan: scene.Plan, st: RunState, balance: dict | None, folder: Path) -> validity.Outcome:
