@@ -10,7 +10,7 @@ from pathlib import Path
 import fsi_cli as fsi
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else "fsi-results/api-example")
-coarse = {"geometry.fluid.mesh_size": 30.0, "geometry.structure.mesh_size": 15.0, "output.pictures": False}
+coarse = {"geometry.fluid.mesh_size": 15.0, "geometry.structure.mesh_size": 15.0, "output.pictures": False}
 rows = []
 for eps in (1e-3, 1e-4):
     case = fsi.load_case(Path(__file__).resolve().parent.parent / "cases" / "tall_building.toml",

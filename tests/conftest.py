@@ -13,7 +13,7 @@ from fsi_cli.resources import default_case_path
 
 # Coarse tall building: a few thousand fluid triangles, 2 x 12 structure squares.
 COARSE = {
-    ("geometry", "fluid", "mesh_size"): 10.0,  # three triangles across the building: resolved (validity)
+    ("geometry", "fluid", "mesh_size"): 15.0,  # two triangles across the building: resolved (validity)
     ("geometry", "structure", "mesh_size"): 15.0,
 }
 

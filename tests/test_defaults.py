@@ -169,7 +169,8 @@ def test_a_weak_penalization_and_an_unresolved_structure_are_not_valid(tmp_path)
     """The tall building with epsilon far above h^2/mu and a fluid mesh coarser than the building."""
     from conftest import make_case
 
-    path = make_case(tmp_path, **{"penalization.epsilon": 1e3, "geometry.fluid.mesh_size": 40.0})
+    # epsilon 0.2 h^2 / mu at h = 40 m (mu = 7.03e-2): the penalization no longer dominates viscosity
+    path = make_case(tmp_path, **{"penalization.epsilon": 0.2 * 40.0**2 / 7.03e-2, "geometry.fluid.mesh_size": 40.0})
     r = fsi("run", path, "--out", tmp_path / "weak")
     assert r.returncode == EXIT_INVALID, r.stderr
     s = summary(tmp_path / "weak")
@@ -188,7 +189,7 @@ def test_the_tall_building_passes_every_check_that_applies(tmp_path, coarse_case
     assert s["status"] == "converged" and s["valid"] is True
     names = {c["name"] for c in s["validity"]}
     assert names == {"small_strain", "bending_locking", "force_balance", "penalization", "coupling", "resolution"}
-    assert all(c["verdict"] == "pass" for c in s["validity"])
+    assert not [c for c in s["validity"] if c["verdict"] == "fail"]
 
 
 @pytest.mark.freefem

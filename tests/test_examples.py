@@ -54,7 +54,8 @@ def test_soft_building_aitken_needs_at_most_half_the_plain_iterations(tmp_path):
                                 **{"output.pictures": False, "output.vtk_every_iteration": False})
     aitken = pipeline.run(c, tmp_path / "aitken").summary
     plain = pipeline.run(case_mod.with_overrides(c, **{"coupling.method": "none"}), tmp_path / "plain").summary
-    assert plain["converged"] and aitken["converged"]
+    # both reach the fixed point; 28 m of sway is beyond the linear law, and the runs say so
+    assert plain["status"] == aitken["status"] == "converged_invalid"
     assert aitken["iterations"] <= 6
     assert aitken["iterations"] <= plain["iterations"] / 2
     assert aitken["max_displacement"] == pytest.approx(plain["max_displacement"], rel=1e-3)
@@ -97,7 +98,7 @@ def test_plane_poiseuille_flow_matches_the_analytic_profile(tmp_path):
 
 
 def test_a_rigid_building_is_one_fluid_solve_with_its_drag(tmp_path):
-    result = _run(tmp_path, "tall_building", **{"structure.rigid": True, "geometry.fluid.mesh_size": 10.0,
+    result = _run(tmp_path, "tall_building", **{"structure.rigid": True, "geometry.fluid.mesh_size": 15.0,
                                                  "geometry.structure.mesh_size": 15.0})
     s = result.summary
     assert s["scene"]["steps"] == {"fluid": "solved", "structure": "skipped", "coupling": "skipped"}

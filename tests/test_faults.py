@@ -20,7 +20,7 @@ from fsi_cli.cli import main
 from fsi_cli.resources import cases_dir
 
 ROOT = Path(__file__).resolve().parent.parent
-COARSE = {"geometry.fluid.mesh_size": 10.0, "geometry.structure.mesh_size": 15.0,
+COARSE = {"geometry.fluid.mesh_size": 15.0, "geometry.structure.mesh_size": 15.0,
           "output.pictures": False}
 
 
@@ -100,7 +100,8 @@ def uninterrupted(tmp_path_factory):
 
 def _same_result(resumed: Path, reference) -> None:
     s = json.loads((resumed / "summary.json").read_text())
-    assert s["status"] == "converged" and s["iterations"] == reference.summary["iterations"]
+    # the soft building's linear law fails its small-strain check: the same status as uninterrupted
+    assert s["status"] == reference.summary["status"] and s["iterations"] == reference.summary["iterations"]
     assert s["max_displacement"] == pytest.approx(reference.summary["max_displacement"], rel=1e-12)
     n = s["iterations"]
     a = fields.read_array(resumed / "work" / f"u_{n}.txt")
@@ -124,7 +125,7 @@ def test_interrupt_ends_the_child_keeps_results_and_resumes(tmp_path, uninterrup
     assert s["status"] == "interrupted" and s["iterations"] == 2
     # the sleeping FreeFem++ stand-in was ended with the run
     assert _processes_running(fake) == []
-    res = CliRunner().invoke(main, ["run", "--resume", str(tmp_path / "run"), "--quiet"])
+    res = CliRunner().invoke(main, ["run", "--resume", str(tmp_path / "run"), "--quiet", "--accept-invalid"])
     assert res.exit_code == 0, res.output
     _same_result(tmp_path / "run", uninterrupted)
 
@@ -140,7 +141,7 @@ def test_a_killed_run_resumes_to_the_uninterrupted_result(tmp_path, uninterrupte
     assert not (tmp_path / "run" / "summary.json").exists()  # killed: no summary, but checkpoints
     with np.load(tmp_path / "run" / "work" / "checkpoint.npz") as checkpoint:
         assert json.loads(checkpoint["meta"].tobytes())["iteration"] == 3
-    res = CliRunner().invoke(main, ["run", "--resume", str(tmp_path / "run")])
+    res = CliRunner().invoke(main, ["run", "--resume", str(tmp_path / "run"), "--accept-invalid"])
     assert res.exit_code == 0, res.output
     assert "resuming after iteration 3" in res.stderr
     _same_result(tmp_path / "run", uninterrupted)

@@ -23,7 +23,7 @@ from fsi_cli import fields, output, pipeline, sweep
 from fsi_cli.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
-TINY = {"geometry__fluid__mesh_size": 60.0, "geometry__structure__mesh_size": 15.0, "output__pictures": False,
+TINY = {"geometry__fluid__mesh_size": 15.0, "geometry__structure__mesh_size": 15.0, "output__pictures": False,
         "output__vtk_every_iteration": False}
 
 

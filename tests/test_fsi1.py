@@ -7,7 +7,7 @@ import pytest
 
 from conftest import case_with
 from fsi_cli import case as case_mod
-from fsi_cli import fields, pipeline, templates
+from fsi_cli import fields, pipeline, scene, templates, validity
 from fsi_cli.errors import CaseError
 from fsi_cli.physics import conforming
 from fsi_cli.resources import cases_dir
@@ -74,8 +74,12 @@ def test_svk_is_the_linear_law_for_small_loads(tmp_path):
     lin = pipeline.run(case_mod.with_overrides(c, **base), tmp_path / "lin").summary
     svk = pipeline.run(case_mod.with_overrides(c, **base, **{"structure.law": "saint_venant_kirchhoff"}),
                        tmp_path / "svk").summary
-    assert lin["converged"] and svk["converged"]
+    assert svk["converged"] and lin["status"] in ("converged", "converged_invalid")
     assert svk["max_displacement"] == pytest.approx(lin["max_displacement"], rel=0.02)
+    # the linear run's small-strain check measured what St. Venant-Kirchhoff changes (its figure is
+    # one Newton step from the linear answer, the largest relative change of a component)
+    check = next(c for c in lin["validity"] if c["name"] == "small_strain")
+    assert 0 < check["figure"] < 0.05
     assert svk["max_displacement"] != lin["max_displacement"]
 
 
@@ -110,14 +114,17 @@ def test_epsilon_auto_is_resolved_from_the_mesh_size_at_the_structure():
     assert fsi1.penalization.epsilon == pytest.approx(1e-3 * 0.0018**2 / 1.0)  # the flap's mesh size
 
 
-def test_a_large_epsilon_is_warned_about_and_auto_is_not():
+def test_a_large_epsilon_is_refused_by_its_validity_check_and_auto_is_not():
+    def verdict(case):
+        checks = validity.evaluate(validity.Outcome(case, scene.plan(case), {}))
+        return next(c.verdict for c in checks if c.name == "penalization")
+
     c = case_with(penalization__epsilon="auto")
-    assert not any("penalization.epsilon" in w for w in c.warnings())
+    assert verdict(c) == "pass"
     h_mu = c.mesh_size_at_structure() ** 2 / c.fluid.viscosity
-    big = case_mod.with_overrides(c, **{"penalization.epsilon": 0.2 * h_mu})
-    assert any("does not dominate viscosity at the mesh scale" in w for w in big.warnings())
-    small = case_mod.with_overrides(c, **{"penalization.epsilon": 0.05 * h_mu})
-    assert not any("penalization.epsilon" in w for w in small.warnings())
+    assert verdict(case_mod.with_overrides(c, **{"penalization.epsilon": 0.2 * h_mu})) == "fail"
+    assert verdict(case_mod.with_overrides(c, **{"penalization.epsilon": 0.05 * h_mu})) == "warn"
+    assert verdict(case_mod.with_overrides(c, **{"penalization.epsilon": 0.005 * h_mu})) == "pass"
 
 
 @pytest.mark.parametrize("key, value, message", [
@@ -140,7 +147,11 @@ def test_conforming_needs_a_shape_and_small_transport():
 
 def test_svk_and_warm_start_reach_the_scripts_only_when_asked():
     plain = templates.render(case_with())
-    assert "PgradW" not in plain["structure"] and "svk_change" not in plain["structure"]
+    # the linear law solves A u = b; St. Venant-Kirchhoff's forms serve only its small-strain check
+    assert "svk_change" not in plain["structure"] and "for (int it = 0;" not in plain["structure"]
+    assert "svk_step_x" in plain["structure"]
+    rigid = templates.render(case_with(structure__rigid=True))
+    assert "PgradW" not in rigid["structure"]
     assert "flow_\" + (k - 1) + \".bin\");\n    f.read(vx[]);" not in plain["fluid"]
     svk = templates.render(case_with(structure__law="saint_venant_kirchhoff", structure__newton_tolerance=1e-9))
     assert "if (svkChange < 1e-09) break;" in svk["structure"] and "matrix A =" not in svk["structure"]
@@ -152,7 +163,8 @@ def test_conforming_building_standing_on_the_box_bottom(tmp_path):
     # the paper's tall building: its clamped side is a piece of the box's bottom, split at its
     # corners; p0 gives 0.1023 m on the paper's mesh (docs/validation.md)
     c = case_mod.with_overrides(case_mod.load(cases_dir() / "tall_building.toml"), **{
-        "effects.indicator": "conforming", "output.pictures": False, "output.vtk_every_iteration": False})
+        "effects.indicator": "conforming", "structure.law": "saint_venant_kirchhoff", "output.pictures": False,
+        "output.vtk_every_iteration": False})
     assert "fbottom2(4)" in templates.render(c)["mesh"]  # 30 m under the building at its mesh size 7.5 m
     s = pipeline.run(c, tmp_path / "run").summary
     assert s["converged"] and s["chi_area_ratio"] == pytest.approx(1.0, abs=1e-9)

@@ -13,7 +13,7 @@ from fsi_cli.cli import main
 from fsi_cli.resources import cases_dir
 from conftest import relative_folder
 
-COARSE = {"geometry.fluid.mesh_size": 10.0, "geometry.structure.mesh_size": 15.0,
+COARSE = {"geometry.fluid.mesh_size": 15.0, "geometry.structure.mesh_size": 15.0,
           "output.pictures": False, "output.vtk_every_iteration": False}
 
 

@@ -183,7 +183,7 @@ def test_body_weight_mode_runs_and_warns(tmp_path):
     path = make_case(tmp_path, effects__fluid_weight="body", output__pictures=False, coupling__max_iterations=3)
     res = CliRunner().invoke(main, ["run", str(path), "--quiet"])
     assert "gravity current" in res.stderr
-    assert res.exit_code in (0, 3)
+    assert res.exit_code in (0, 3, 6)
     assert "fFy" in (tmp_path / "run" / "scripts" / "fluid.edp").read_text()
 
 

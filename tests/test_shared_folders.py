@@ -28,7 +28,7 @@ from fsi_cli.cli import main
 from fsi_cli.runner import folder as run_folder
 from fsi_cli.runner import prelude
 
-TINY = {"geometry__fluid__mesh_size": 60.0, "geometry__structure__mesh_size": 15.0, "output__pictures": False,
+TINY = {"geometry__fluid__mesh_size": 15.0, "geometry__structure__mesh_size": 15.0, "output__pictures": False,
         "output__vtk_every_iteration": False}
 USER = "fsi-unpriv"
 

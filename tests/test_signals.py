@@ -232,7 +232,7 @@ def test_an_absurd_step_timeout_means_no_timer(tmp_path, monkeypatch, timeout):
 def _hard_case(tmp_path: Path, **changes) -> Path:
     c = case_mod.with_overrides(
         case_mod.load(cases_dir() / "hard" / "second_guess.toml"),
-        **{"geometry.fluid.mesh_size": 10.0, "geometry.structure.mesh_size": 15.0, "output.pictures": False,
+        **{"geometry.fluid.mesh_size": 15.0, "geometry.structure.mesh_size": 15.0, "output.pictures": False,
            "output.folder": relative_folder(tmp_path / "run"), **changes})
     path = tmp_path / "hard.toml"
     path.write_text(tomli_w.dumps(c.model_dump(mode="json", exclude_none=True)))

@@ -15,7 +15,7 @@ import pytest
 import tomli_w
 from click.testing import CliRunner
 
-from conftest import make_fake_freefem, processes_running
+from conftest import relative_folder, make_fake_freefem, processes_running
 from fsi_cli import case as case_mod
 from fsi_cli import fields, pipeline, report
 from fsi_cli.cli import main
@@ -47,8 +47,8 @@ main(["run", sys.argv[3], "--quiet"])
 def soft_case(folder: Path, **changes) -> Path:
     """The soft building, coarse: six Aitken iterations, so the coupling state is not trivial."""
     c = case_mod.with_overrides(case_mod.load(cases_dir() / "hard" / "soft_building.toml"), **{
-        "geometry.fluid.mesh_size": 10.0, "geometry.structure.mesh_size": 15.0, "output.pictures": False,
-        "output.folder": str(folder / "run"), **changes})
+        "geometry.fluid.mesh_size": 15.0, "geometry.structure.mesh_size": 15.0, "output.pictures": False,
+        "output.folder": relative_folder(folder / "run"), **changes})
     path = folder / "soft.toml"
     path.write_text(tomli_w.dumps(c.model_dump(mode="json", exclude_none=True)))
     return path
@@ -62,7 +62,8 @@ def uninterrupted(tmp_path_factory):
 
 def _same_result(resumed: Path, reference) -> None:
     s = json.loads((resumed / "summary.json").read_text())
-    assert s["status"] == "converged" and s["iterations"] == reference.summary["iterations"]
+    # the soft building's linear law fails its small-strain check: the same status as uninterrupted
+    assert s["status"] == reference.summary["status"] and s["iterations"] == reference.summary["iterations"]
     assert s["max_displacement"] == pytest.approx(reference.summary["max_displacement"], rel=1e-12)
     n = s["iterations"]
     a = fields.read_array(resumed / "work" / f"u_{n}.txt")
@@ -82,11 +83,11 @@ def test_a_kill_at_a_checkpoint_write_resumes_to_the_uninterrupted_result(tmp_pa
                              text=True, timeout=ENDED)
     assert crashed.returncode == -signal.SIGKILL, crashed.stderr  # the kill happened, midway
     assert not (tmp_path / "run" / "summary.json").exists()
-    res = CliRunner().invoke(main, ["run", "--resume", str(tmp_path / "run")])
+    res = CliRunner().invoke(main, ["run", "--resume", str(tmp_path / "run"), "--accept-invalid"])
     assert res.exit_code == 0, res.output
     _same_result(tmp_path / "run", uninterrupted)
     # the resumed run's summary is of the case its run.json names: the report takes it
-    assert [r["status"] for r in report.rows_of(tmp_path / "run")] == ["converged"]
+    assert [r["status"] for r in report.rows_of(tmp_path / "run")] == [uninterrupted.summary["status"]]
 
 
 def test_sighup_ends_a_run_like_sigterm_and_it_resumes(tmp_path, uninterrupted):
@@ -113,7 +114,7 @@ def test_sighup_ends_a_run_like_sigterm_and_it_resumes(tmp_path, uninterrupted):
     assert left == []  # the hanging step was ended with the run
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["status"] == "interrupted" and s["iterations"] == 2
-    res = CliRunner().invoke(main, ["run", "--resume", str(tmp_path / "run"), "--quiet"])
+    res = CliRunner().invoke(main, ["run", "--resume", str(tmp_path / "run"), "--quiet", "--accept-invalid"])
     assert res.exit_code == 0, res.output
     _same_result(tmp_path / "run", uninterrupted)
 
@@ -134,6 +135,6 @@ def test_text_from_a_tampered_checkpoint_is_printed_escaped(tmp_path):
     records["warnings"].append("\x1b]0;owned\x07\x1b[2J\rfake line\nsecond")
     np.savez(npz, meta=np.frombuffer(json.dumps(records).encode(), dtype=np.uint8), **entries)
     res = CliRunner().invoke(main, ["run", "--resume", str(run)])
-    assert res.exit_code in (0, 3), res.output
+    assert res.exit_code in (0, 3, 6), res.output
     assert "\x1b" not in res.stderr and "\r" not in res.stderr
     assert "fsi: warning: \\x1b]0;owned\\x07\\x1b[2J\\rfake line\\nsecond" in res.stderr

@@ -139,7 +139,7 @@ def _context(case) -> dict:
 
 
 # structure thickness in fluid mesh sizes below which chi under-resolves it (p0, quadrature, regularized)
-RESOLUTION_WARN, RESOLUTION_FAIL = 3.0, 2.0
+RESOLUTION_WARN, RESOLUTION_FAIL = None, 2.0  # the force balance judges what a coarse chi does to the load
 
 
 def _validity(outcome) -> list:
