@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 import tomli_w
 from click.testing import CliRunner
+from conftest import relative_folder
 
 from fsi_cli import case as case_mod
 from fsi_cli import sweep as sweep_mod
@@ -30,7 +31,7 @@ def two_holes(tmp_path: Path) -> Path:
     data["effects"]["indicator"] = "p0"
     data["geometry"]["holes"].append({"name": "plate", "shape": "polygon", "mesh_size": 0.01,
                                       "points": [[1.0, 0.15], [1.1, 0.15], [1.1, 0.25], [1.0, 0.25]]})
-    data["output"] = {"folder": str(tmp_path / "run")}
+    data["output"] = {"folder": relative_folder(tmp_path / "run") or "run"}
     path = tmp_path / "two.toml"
     path.write_text(tomli_w.dumps(data))
     return path

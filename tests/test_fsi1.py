@@ -68,7 +68,7 @@ def test_fsi1_elastic_flap_svk_on_a_moving_conforming_mesh(tmp_path):
 def test_svk_is_the_linear_law_for_small_loads(tmp_path):
     # the tall building's displacement is small against its size: St. Venant-Kirchhoff and linear
     # elasticity agree to the geometric nonlinearity's order, (u/L)
-    base = {"geometry.fluid.mesh_size": 20.0, "geometry.structure.mesh_size": 10.0,
+    base = {"geometry.fluid.mesh_size": 15.0, "geometry.structure.mesh_size": 10.0,
             "output.pictures": False, "output.vtk_every_iteration": False}
     c = case_mod.load(cases_dir() / "tall_building.toml")
     lin = pipeline.run(case_mod.with_overrides(c, **base), tmp_path / "lin").summary

@@ -70,11 +70,12 @@ def test_near_incompressible_p2_differs_from_locking_p1(tmp_path):
 
 
 def test_thin_structure_warns_and_reports_the_area_ratio(tmp_path):
-    c = hard("thin_structure", **{"geometry.structure.mesh_size": 2.0})
+    c = hard("thin_structure", **{"geometry.structure.mesh_size": 2.0, "geometry.fluid.mesh_size": 30.0})
     s = pipeline.run(c, tmp_path / "run").summary
     assert reached(s)
     assert any("under-resolves" in w for w in s["warnings"])
-    assert "bending_locking" in failed_checks(s)  # 45 times longer than thick, in P1 triangles
+    # 45 times longer than thick, in P1 triangles, and thinner than a fluid triangle: not the answer
+    assert {"bending_locking", "resolution"} <= failed_checks(s)
     assert s["chi_area_ratio"] is not None and abs(s["chi_area_ratio"] - 1) > 0.05
 
 
