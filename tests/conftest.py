@@ -140,3 +140,22 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.module.__name__.rsplit(".", 1)[-1] in FREEFEM_MODULES:
             item.add_marker(pytest.mark.freefem)
+
+
+def same_result(resumed: Path, reference) -> None:
+    """A resumed run's summary, last iterate and history are the uninterrupted run's."""
+    import json
+
+    import numpy as np
+
+    from fsi_cli import fields
+
+    s = json.loads((resumed / "summary.json").read_text())
+    assert s["status"] == reference.summary["status"] and s["iterations"] == reference.summary["iterations"]
+    assert s["max_displacement"] == pytest.approx(reference.summary["max_displacement"], rel=1e-12)
+    n = s["iterations"]
+    a = fields.read_array(resumed / "work" / f"u_{n}.txt")
+    b = fields.read_array(reference.folder / "work" / f"u_{n}.txt")
+    assert np.allclose(a, b, rtol=1e-12, atol=1e-14)
+    history = (resumed / "history.csv").read_text().splitlines()
+    assert len(history) == 1 + n  # no iteration counted twice or lost

@@ -13,9 +13,9 @@ import pytest
 import tomli_w
 from click.testing import CliRunner
 
-from conftest import processes_running, make_fake_freefem, relative_folder
+from conftest import same_result, processes_running, make_fake_freefem, relative_folder
 from fsi_cli import case as case_mod
-from fsi_cli import fields, pipeline
+from fsi_cli import pipeline
 from fsi_cli.cli import main
 from fsi_cli.resources import cases_dir
 
@@ -98,19 +98,6 @@ def uninterrupted(tmp_path_factory):
     return pipeline.run(c, folder / "run")
 
 
-def _same_result(resumed: Path, reference) -> None:
-    s = json.loads((resumed / "summary.json").read_text())
-    # the soft building's linear law fails its small-strain check: the same status as uninterrupted
-    assert s["status"] == reference.summary["status"] and s["iterations"] == reference.summary["iterations"]
-    assert s["max_displacement"] == pytest.approx(reference.summary["max_displacement"], rel=1e-12)
-    n = s["iterations"]
-    a = fields.read_array(resumed / "work" / f"u_{n}.txt")
-    b = fields.read_array(reference.folder / "work" / f"u_{n}.txt")
-    assert np.allclose(a, b, rtol=1e-12, atol=1e-14)
-    rows = (resumed / "history.csv").read_text().splitlines()
-    assert len(rows) == 1 + n
-
-
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
 def test_interrupt_ends_the_child_keeps_results_and_resumes(tmp_path, uninterrupted, sig):
     fake = make_fake_freefem(tmp_path, "fluid", 2, "time.sleep(120)")
@@ -127,7 +114,7 @@ def test_interrupt_ends_the_child_keeps_results_and_resumes(tmp_path, uninterrup
     assert _processes_running(fake) == []
     res = CliRunner().invoke(main, ["run", "--resume", str(tmp_path / "run"), "--quiet", "--accept-invalid"])
     assert res.exit_code == 0, res.output
-    _same_result(tmp_path / "run", uninterrupted)
+    same_result(tmp_path / "run", uninterrupted)
 
 
 def test_a_killed_run_resumes_to_the_uninterrupted_result(tmp_path, uninterrupted):
@@ -144,7 +131,7 @@ def test_a_killed_run_resumes_to_the_uninterrupted_result(tmp_path, uninterrupte
     res = CliRunner().invoke(main, ["run", "--resume", str(tmp_path / "run"), "--accept-invalid"])
     assert res.exit_code == 0, res.output
     assert "resuming after iteration 3" in res.stderr
-    _same_result(tmp_path / "run", uninterrupted)
+    same_result(tmp_path / "run", uninterrupted)
 
 
 def test_resume_refuses_finished_runs_and_other_folders(tmp_path, uninterrupted):

@@ -15,9 +15,9 @@ import pytest
 import tomli_w
 from click.testing import CliRunner
 
-from conftest import relative_folder, make_fake_freefem, processes_running
+from conftest import same_result, relative_folder, make_fake_freefem, processes_running
 from fsi_cli import case as case_mod
-from fsi_cli import fields, pipeline, report
+from fsi_cli import pipeline, report
 from fsi_cli.cli import main
 from fsi_cli.resources import cases_dir
 
@@ -60,19 +60,6 @@ def uninterrupted(tmp_path_factory):
     return pipeline.run(case_mod.load(soft_case(folder)), folder / "run")
 
 
-def _same_result(resumed: Path, reference) -> None:
-    s = json.loads((resumed / "summary.json").read_text())
-    # the soft building's linear law fails its small-strain check: the same status as uninterrupted
-    assert s["status"] == reference.summary["status"] and s["iterations"] == reference.summary["iterations"]
-    assert s["max_displacement"] == pytest.approx(reference.summary["max_displacement"], rel=1e-12)
-    n = s["iterations"]
-    a = fields.read_array(resumed / "work" / f"u_{n}.txt")
-    b = fields.read_array(reference.folder / "work" / f"u_{n}.txt")
-    assert np.allclose(a, b, rtol=1e-12, atol=1e-14)
-    history = (resumed / "history.csv").read_text().splitlines()
-    assert len(history) == 1 + n  # no iteration counted twice or lost
-
-
 # the k-th rename of a checkpoint file; the old pair (checkpoint.npz then checkpoint.json) made
 # "after 3" and "after 5" a kill between the two halves of iterations 2 and 3
 @pytest.mark.parametrize("when, at", [("after", 1), ("before", 3), ("after", 3), ("after", 5)],
@@ -85,7 +72,7 @@ def test_a_kill_at_a_checkpoint_write_resumes_to_the_uninterrupted_result(tmp_pa
     assert not (tmp_path / "run" / "summary.json").exists()
     res = CliRunner().invoke(main, ["run", "--resume", str(tmp_path / "run"), "--accept-invalid"])
     assert res.exit_code == 0, res.output
-    _same_result(tmp_path / "run", uninterrupted)
+    same_result(tmp_path / "run", uninterrupted)
     # the resumed run's summary is of the case its run.json names: the report takes it
     assert [r["status"] for r in report.rows_of(tmp_path / "run")] == [uninterrupted.summary["status"]]
 
@@ -116,7 +103,7 @@ def test_sighup_ends_a_run_like_sigterm_and_it_resumes(tmp_path, uninterrupted):
     assert s["status"] == "interrupted" and s["iterations"] == 2
     res = CliRunner().invoke(main, ["run", "--resume", str(tmp_path / "run"), "--quiet", "--accept-invalid"])
     assert res.exit_code == 0, res.output
-    _same_result(tmp_path / "run", uninterrupted)
+    same_result(tmp_path / "run", uninterrupted)
 
 
 def test_text_from_a_tampered_checkpoint_is_printed_escaped(tmp_path):
