@@ -21,7 +21,7 @@ import click
 
 from . import __version__
 from .errors import (EXIT_BAD_INPUT, EXIT_FREEFEM, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_IO, EXIT_NOT_CONVERGED,
-                     EXIT_OK, CaseError, FsiError)
+                     EXIT_OK, CaseError, FsiError, one_line)
 
 # fsi's case models need no pydantic plugin, and looking for one reads the metadata of every
 # installed package: 30 ms of every command's start. A user's own setting stands.
@@ -94,7 +94,7 @@ def _guard(ctx: click.Context, func, *args, as_json: bool = False, **kwargs):
     except Exception as exc:  # a bug of ours: say so briefly unless --debug
         if debug:
             traceback.print_exc()
-        _err(f"internal error: {type(exc).__name__}: {exc} (rerun with --debug for the traceback)")
+        _err(f"internal error: {type(exc).__name__}: {one_line(exc)} (rerun with --debug for the traceback)")
         ctx.exit(EXIT_INTERNAL)
 
 

@@ -15,11 +15,32 @@ class FsiError(Exception):
     exit_code = 1
 
 
-def _one_line(text: str) -> str:
+# fsi's own messages use this one symbol beyond ASCII; any other non-ASCII character comes from
+# the input and is shown escaped, so that a Cyrillic "\u0435" cannot pass for the "e" of "left"
+_OWN_SYMBOLS = frozenset("\u00b1")
+KEY_LIMIT, SOURCE_LIMIT, REASON_LIMIT = 120, 240, 480
+ELLIPSIS = "..."
+
+
+def _one_line(text, limit: int = REASON_LIMIT, middle: bool = False) -> str:
+    """Foreign text made safe for one terminal line: control characters, invisible and non-ASCII
+    characters escaped, and at most `limit` characters (a 100 KB key would otherwise be a 100 KB
+    line). `middle` keeps both ends of a key path, whose tail names the failing part."""
     text = str(text)
-    if text.isprintable():
+    if not (text.isascii() and text.isprintable()):
+        text = "".join(ch if (ch.isascii() and ch.isprintable()) or ch in _OWN_SYMBOLS else ascii(ch)[1:-1]
+                       for ch in text)
+    if len(text) <= limit:
         return text
-    return "".join(ch if ch.isprintable() else ascii(ch)[1:-1] for ch in text)
+    if middle:
+        head = (limit - len(ELLIPSIS)) * 2 // 3
+        return text[:head] + ELLIPSIS + text[len(text) - (limit - len(ELLIPSIS) - head):]
+    return text[: limit - len(ELLIPSIS)] + ELLIPSIS
+
+
+def one_line(text, limit: int = REASON_LIMIT) -> str:
+    """_one_line for the other modules (the CLI's internal-error line, meshfiles' quotes)."""
+    return _one_line(text, limit)
 
 
 class CaseError(FsiError):
@@ -30,9 +51,9 @@ class CaseError(FsiError):
     def __init__(self, key: str, reason: str, source: str | None = None):
         # a key or a reason may quote the input (a user's boundary name, a file name): escaped, so
         # the error stays one line and nothing in it can move a terminal's cursor
-        self.key = _one_line(key)
+        self.key = _one_line(key, KEY_LIMIT, middle=True)
         self.reason = _one_line(reason)
-        self.source = None if source is None else _one_line(source)
+        self.source = None if source is None else _one_line(source, SOURCE_LIMIT, middle=True)
         key, reason, source = self.key, self.reason, self.source
         where = f"{source}: " if source else ""
         super().__init__(f"{where}{key}: {reason}" if key else f"{where}{reason}")
@@ -45,12 +66,13 @@ class FreeFemError(FsiError):
 
     def __init__(self, message: str, log_file=None, log_tail: str = ""):
         self.log_file = log_file
-        self.log_tail = log_tail
-        text = message
-        if log_file is not None:
-            text += f" (log: {log_file})"
-        if log_tail:
-            text += "\n--- last lines of the log ---\n" + log_tail
+        # the log is FreeFem++'s output, which a script can fill with anything: each line escaped
+        # and bounded like the first
+        self.log_tail = "\n".join(_one_line(line, 200) for line in str(log_tail).splitlines())
+        text = _one_line(message) + (f" (log: {_one_line(log_file, SOURCE_LIMIT, middle=True)})"
+                                     if log_file is not None else "")
+        if self.log_tail:
+            text += "\n--- last lines of the log ---\n" + self.log_tail
         super().__init__(text)
 
 
@@ -75,8 +97,8 @@ class IOFailure(FsiError):
 
     def __init__(self, path, reason: str, action: str = "write"):
         self.path = path
-        self.reason = reason
-        super().__init__(f"cannot {action} {path}: {reason}")
+        self.reason = _one_line(reason)
+        super().__init__(f"cannot {action} {_one_line(path, SOURCE_LIMIT, middle=True)}: {self.reason}")
 
     @classmethod
     def from_os(cls, exc: OSError, path, action: str = "write") -> "IOFailure":

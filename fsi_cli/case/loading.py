@@ -145,6 +145,9 @@ def load(path: str | Path) -> Case:
         raise CaseError("", f"case file {path} is more than {MAX_CASE_BYTES:,} bytes")
     if "\x00" in text:
         raise CaseError("", f"case file {path} holds NUL characters: not a text file")
+    # editors on Windows start UTF-8 files with a byte-order mark, which TOML does not allow
+    # (tomllib says only "Invalid statement"); it carries no content, so it is dropped
+    text = text.removeprefix("\ufeff")
     return validate(parse_toml(text, str(path)), str(path), base_dir=path.resolve().parent)
 
 

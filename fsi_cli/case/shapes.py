@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import bisect
 import math
 
 
@@ -27,18 +28,82 @@ def simple_polygon(points) -> list[tuple[float, float]]:
     for i in range(n):
         if math.dist(pts[i], pts[(i + 1) % n]) <= tol:
             raise ValueError(f"point {i} repeats the next point")
-    for i in range(n):
-        a, b = pts[i], pts[(i + 1) % n]
-        for j in range(i + 1, n):
-            c, d = pts[j], pts[(j + 1) % n]
-            if j == i + 1 or (i == 0 and j == n - 1):  # neighbours share a vertex: they may only meet there
-                shared, p, q = (b, a, d) if j == i + 1 else (a, b, c)
-                if _orient(p, shared, q) == 0 and _dot(p, shared, q) > 0:
-                    raise ValueError(f"edges {i} and {j} double back on each other")
-                continue
-            if _segments_meet(a, b, c, d, tol):
-                raise ValueError(f"the polygon crosses itself or touches itself (edges {i} and {j})")
+    for i in range(n):  # neighbours share a vertex: they may only meet there
+        p, shared, q = pts[i - 1], pts[i], pts[(i + 1) % n]
+        if _orient(p, shared, q) == 0 and _dot(p, shared, q) > 0:
+            a, b = sorted(((i - 1) % n, i))
+            raise ValueError(f"edges {a} and {b} double back on each other")
+    met = first_meeting([(pts[i], pts[(i + 1) % n]) for i in range(n)],
+                        [(i, (i + 1) % n) for i in range(n)], tol)
+    if met is not None:
+        raise ValueError(f"the polygon crosses itself or touches itself (edges {met[0]} and {met[1]})")
     return pts
+
+
+def first_meeting(segments, ends, tol: float) -> tuple[int, int] | None:
+    """Two segments that cross, touch or overlap (to within tol), as (i, j) with i < j, or None.
+    Segments whose `ends` (ids of their end points) share an id are neighbours and may meet.
+
+    A sweep from left to right (Shamos and Hoey): segments that meet are next to each other in
+    the order by height at some position of the sweep before any other pair meets, so only
+    neighbours in that order are compared, in O(n log n) where comparing all pairs took O(n^2)
+    (a 10 000-point polygon took minutes)."""
+    segs = []
+    for a, b in segments:
+        a, b = (tuple(map(float, a)), tuple(map(float, b)))
+        segs.append((a, b) if a <= b else (b, a))
+    events = []
+    for i, (a, b) in enumerate(segs):
+        events.append((a[0] - tol, 0, min(a[1], b[1]), i))  # inserted before removed at one x
+        events.append((b[0] + tol, 1, 0.0, i))
+    events.sort()
+    here = [0.0]
+
+    def height(i):
+        (x0, y0), (x1, y1) = segs[i]
+        if x1 - x0 <= 0:
+            return (min(y0, y1), math.inf)
+        slope = (y1 - y0) / (x1 - x0)
+        x = min(max(here[0], x0), x1)
+        return (y0 + slope * (x - x0), slope)
+
+    def meet(i, j):
+        if i is None or j is None or set(ends[i]) & set(ends[j]):
+            return None
+        if _segments_meet(*segs[i], *segs[j], tol):
+            return (min(i, j), max(i, j))
+        return None
+
+    # a neighbour sharing an end point may sit between two segments that meet (and is skipped
+    # by meet): so a few places on either side of a change are compared, not only the next ones
+    reach = 3
+    active: list[int] = []
+    for x, kind, _, i in events:
+        here[0] = x
+        found = None
+        if kind == 0:
+            k = bisect.bisect_left(active, height(i), key=height)
+            active.insert(k, i)
+            for m in range(max(0, k - reach), min(len(active), k + reach + 1)):
+                found = found or (meet(i, active[m]) if m != k else None)
+            (x0, y0), (x1, y1) = segs[i]
+            if x1 <= x0 and not found:  # a vertical segment meets whatever lies along it at this x
+                top = max(y0, y1) + tol
+                for m in range(k + 1, len(active)):
+                    if height(active[m])[0] > top:
+                        break
+                    found = meet(i, active[m])
+                    if found:
+                        break
+        else:
+            k = active.index(i)
+            del active[k]
+            for a in range(max(0, k - reach), k):
+                for b in range(k, min(len(active), k + reach)):
+                    found = found or meet(active[a], active[b])
+        if found:
+            return found
+    return None
 
 
 def _orient(p, q, r) -> float:
