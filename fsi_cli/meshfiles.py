@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import one_line
 from .fields import TriMesh, atomic_write_text
 
 MAX_FILE_BYTES = 200 * 1024 * 1024
@@ -89,8 +90,7 @@ def resolve(path_text: str, base_dir: Path | None) -> Path:
 
 def _one_line(text: str, limit: int = 160) -> str:
     """Foreign text (meshio's messages, file contents) for a one-line message."""
-    text = " ".join(str(text).split())
-    return text if len(text) <= limit else text[: limit - 3] + "..."
+    return one_line(" ".join(str(text).split()), limit)
 
 
 def _label(path: Path) -> str:
@@ -103,6 +103,8 @@ class _Header:
     version: str
     binary: bool
     groups: list[tuple[int, int, str]]  # (dimension, tag, name) as written in $PhysicalNames
+    data_size: int = 8
+    nodes_at: int = -1  # offset just past the $Nodes line
 
 
 def _section(buf, name: bytes, start: int = 0) -> int:
@@ -140,10 +142,11 @@ def _scan(buf, label: str) -> _Header:
     if kind not in (b"0", b"1") or size not in (4, 8):
         raise MeshFileError(f"{label}: not a gmsh mesh (unreadable $MeshFormat line)")
     major = version.split(".")[0]
-    if major not in ("2", "4"):
+    if major not in ("2", "4") or (major == "4" and version != "4.1"):
         raise MeshFileError(f"{label}: gmsh format version {version} is not supported (save as version 2.2 or 4.1)")
     binary = kind == b"1"
     groups = _physical_names(buf, label)
+    nodes_at = _section(buf, b"Nodes", first)
     for section, limit, what in ((b"Nodes", MAX_VERTICES, "nodes"), (b"Elements", MAX_ELEMENTS, "elements")):
         pos = _section(buf, section, first)
         if pos < 0:
@@ -161,7 +164,50 @@ def _scan(buf, label: str) -> _Header:
             raise MeshFileError(f"{label}: the file announces {count:,} {what} (limit {limit:,})")
         if section == b"Elements" and major == "2" and not binary:
             _check_node_numbers_22(buf, pos, count, label)
-    return _Header(version, binary, groups)
+    return _Header(version, binary, groups, size, nodes_at)
+
+
+# gaps in the node numbers are allowed (gmsh leaves them when it saves a part of a model), but
+# meshio allocates an index by the largest number: a 2 KB file with node 1e9 took 4 GB
+NODE_TAG_RATIO = 4
+NODE_TAG_SLACK = 1000
+
+
+def _check_node_tags(f, header: _Header, label: str) -> None:
+    """The node numbers, read as meshio reads them, before meshio builds its index from them."""
+    if header.nodes_at < 0:
+        return
+    from meshio.gmsh import _gmsh22, _gmsh41
+
+    f.seek(header.nodes_at)
+    try:
+        if header.version.startswith("2"):
+            _, tags = _gmsh22._read_nodes(f, not header.binary)
+            tags = np.asarray(tags)
+        else:
+            _, tags, _ = _gmsh41._read_nodes(f, not header.binary, header.data_size)
+            tags = np.asarray(tags) + 1  # meshio 4.1 returns them from 0
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - as in _read_meshio: any failure means unreadable
+        reason = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        raise MeshFileError(f"{label}: not a readable gmsh mesh (the $Nodes section: {_one_line(reason)})") from None
+    if len(tags) == 0:
+        return
+    largest = NODE_TAG_RATIO * len(tags) + NODE_TAG_SLACK
+    finite = np.isfinite(tags)
+    broken = ~finite | (tags != np.round(np.where(finite, tags, 0)))
+    if np.any(broken):
+        raise MeshFileError(f"{label}: node number {_one_line(repr(tags[broken][0].item()), 40)} is not a whole number")
+    low, high = tags < 1, tags > largest
+    if np.any(low | high):
+        shown = int(tags[low | high][0])
+        why = ("node numbers start at 1" if shown < 1 else
+               f"at most {NODE_TAG_RATIO} times the {len(tags):,} nodes plus {NODE_TAG_SLACK:,}: "
+               "the reader allocates by the largest number")
+        raise MeshFileError(f"{label}: node number {shown:,} is out of range ({why})")
+    if len(np.unique(tags)) < len(tags):
+        raise MeshFileError(f"{label}: {len(tags) - len(np.unique(tags))} node number(s) given to two nodes")
 
 
 # a token 0 or a minus sign somewhere in $Elements: only then is the slow line-by-line check needed
@@ -286,6 +332,7 @@ def read_gmsh(path: Path) -> NamedMesh:
         with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
             header = _scan(buf, label)
         names = _check_groups(header.groups, label)
+        _check_node_tags(f, header, label)
         m = _read_meshio(f, label)
     return _convert(m, names, label)
 
@@ -371,6 +418,7 @@ def _convert(m, names: dict[str, int], label: str) -> NamedMesh:
     thin = mesh.areas() <= DEGENERATE * longest
     if np.any(thin):
         raise MeshFileError(f"{label}: {int(thin.sum())} degenerate triangle(s) (zero area)")
+    _check_cover(mesh, names, label)
     return NamedMesh(mesh, names)
 
 
@@ -398,6 +446,122 @@ def _check_geometry(points: np.ndarray, label: str) -> None:
     if n_places < len(points):
         raise MeshFileError(f"{label}: {len(points) - n_places} node(s) at the same coordinates as another node "
                             "(merge duplicate nodes in gmsh: Coherence Mesh)")
+
+
+MAX_BOUNDARY_LOOPS = 1000
+
+
+def _at(points: np.ndarray, *nodes) -> str:
+    x, y = np.mean(points[list(nodes)], axis=0)
+    return f"({x:.6g}, {y:.6g})"
+
+
+def _check_cover(mesh: TriMesh, names: dict[str, int], label: str) -> None:
+    """The triangles cover a plane region once, and every edge of its boundary carries a line.
+
+    FreeFEM takes the triangles as given: a folded or overlapping triangle makes its solve fail
+    with pages of errors, or solve on a region covered twice, and a boundary edge without a line
+    gets label 0, a stress-free boundary no condition names. Once the triangles are turned
+    counter-clockwise, the region is covered once where (a) each edge is a side of one triangle
+    (the boundary) or of two on opposite sides, (b) the boundary edges do not meet except at
+    their shared nodes, and (c) each boundary loop turns the way its depth among the other loops
+    says (counter-clockwise outside, clockwise around a hole): the number of triangles over a
+    point is the winding number of the boundary around it, which (a) to (c) keep at 0 or 1."""
+    p, t = mesh.points, mesh.triangles
+    n = len(p)
+    src = np.concatenate([t[:, 0], t[:, 1], t[:, 2]])
+    dst = np.concatenate([t[:, 1], t[:, 2], t[:, 0]])
+    key = np.minimum(src, dst) * n + np.maximum(src, dst)
+    order = np.argsort(key, kind="stable")
+    _, first, count = np.unique(key[order], return_index=True, return_counts=True)
+    if np.any(count > 2):
+        i = order[first[count > 2][0]]
+        raise MeshFileError(f"{label}: {int(np.sum(count > 2))} edge(s) are sides of three or more triangles "
+                            f"(overlapping triangles), one at {_at(p, src[i], dst[i])}")
+    pair = first[count == 2]
+    same = (src[order[pair]] < dst[order[pair]]) == (src[order[pair + 1]] < dst[order[pair + 1]])
+    if np.any(same):
+        i = order[pair[same][0]]
+        raise MeshFileError(f"{label}: {int(same.sum())} edge(s) have both their triangles on one side "
+                            f"(folded or overlapping triangles), one at {_at(p, src[i], dst[i])}")
+    inner_keys = key[order[pair]]
+    once = order[first[count == 1]]
+    bsrc, bdst = src[once], dst[once]
+
+    lines = mesh.edges
+    line_keys = np.minimum(lines[:, 0], lines[:, 1]) * n + np.maximum(lines[:, 0], lines[:, 1])
+    inside = np.isin(line_keys, inner_keys)
+    if np.any(inside):
+        which = [name for name, tag in names.items() if np.any(mesh.edge_labels[inside] == tag)]
+        a, b = lines[inside][0]
+        raise MeshFileError(f"{label}: {int(inside.sum())} boundary line(s) of {', '.join(map(repr, which))} lie inside "
+                            f"the mesh (between two triangles, where a condition would act inside the domain), "
+                            f"one at {_at(p, a, b)}")
+    unique_lines, line_count = np.unique(line_keys, return_counts=True)
+    if np.any(line_count > 1):
+        k = unique_lines[line_count > 1][0]
+        raise MeshFileError(f"{label}: {int(np.sum(line_count > 1))} boundary edge(s) carry two lines (one condition "
+                            f"each), one at {_at(p, k // n, k % n)}")
+    bare = ~np.isin(key[once], line_keys)
+    if np.any(bare):
+        i = np.flatnonzero(bare)[0]
+        raise MeshFileError(f"{label}: {int(bare.sum())} boundary edge(s) carry no boundary line (FreeFEM would leave "
+                            f"them stress-free, under no condition of the case), one at {_at(p, bsrc[i], bdst[i])}")
+    out = np.bincount(bsrc, minlength=n)
+    if np.any(out > 1):
+        v = int(np.flatnonzero(out > 1)[0])
+        raise MeshFileError(f"{label}: the boundary touches itself at node {_at(p, v)} (two parts of the mesh "
+                            "meet at one node)")
+
+    from .segments import first_meeting
+
+    extent = float(np.max(p.max(axis=0) - p.min(axis=0)))
+    segments = [((float(p[a, 0]), float(p[a, 1])), (float(p[b, 0]), float(p[b, 1]))) for a, b in zip(bsrc, bdst)]
+    met = first_meeting(segments, list(zip(bsrc.tolist(), bdst.tolist())), 1e-12 * extent)
+    if met is not None:
+        i = met[0]
+        raise MeshFileError(f"{label}: boundary edges cross or touch (overlapping triangles), one at "
+                            f"{_at(p, bsrc[i], bdst[i])}")
+    _check_loops(p, bsrc, bdst, label)
+
+
+def _check_loops(p: np.ndarray, bsrc: np.ndarray, bdst: np.ndarray, label: str) -> None:
+    nxt = np.full(len(p), -1, dtype=np.int64)
+    nxt[bsrc] = bdst
+    loop_of = np.full(len(p), -1, dtype=np.int64)
+    loops: list[np.ndarray] = []
+    for start in bsrc.tolist():
+        if loop_of[start] >= 0:
+            continue
+        if len(loops) >= MAX_BOUNDARY_LOOPS:
+            raise MeshFileError(f"{label}: more than {MAX_BOUNDARY_LOOPS} boundary loops (holes and separate parts)")
+        walk, v = [], start
+        while loop_of[v] < 0:
+            loop_of[v] = len(loops)
+            walk.append(v)
+            v = nxt[v]
+        loops.append(np.array(walk))
+    # every boundary edge, with its loop, for the crossing counts
+    ex0, ey0, ex1, ey1 = p[bsrc, 0], p[bsrc, 1], p[bdst, 0], p[bdst, 1]
+    eloop = loop_of[bsrc]
+    boxes = np.array([[p[w, 0].min(), p[w, 0].max(), p[w, 1].min(), p[w, 1].max()] for w in loops])
+    for i, walk in enumerate(loops):
+        x, y = p[walk, 0], p[walk, 1]
+        area = 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+        qx, qy = (x[0] + x[1 % len(x)]) / 2, (y[0] + y[1 % len(y)]) / 2
+        around = (boxes[:, 0] <= qx) & (qx <= boxes[:, 1]) & (boxes[:, 2] <= qy) & (qy <= boxes[:, 3])
+        around[i] = False
+        depth = 0
+        if np.any(around):
+            e = np.isin(eloop, np.flatnonzero(around))
+            y0, y1 = ey0[e], ey1[e]
+            straddle = (y0 > qy) != (y1 > qy)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                cross_x = ex0[e] + (qy - y0) * (ex1[e] - ex0[e]) / (y1 - y0)
+            depth = int(np.sum(straddle & (cross_x > qx)))
+        if (area > 0) != (depth % 2 == 0):
+            raise MeshFileError(f"{label}: triangles overlap: the region at the boundary loop through "
+                                f"{_at(p, walk[0])} is covered twice (a part of the mesh lies on another)")
 
 
 def write_freefem_mesh(path: Path, mesh: TriMesh) -> None:

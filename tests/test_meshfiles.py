@@ -152,8 +152,10 @@ SQUARE_ELEMENTS = [(1, 1, 1, 2), (1, 2, 2, 3), (1, 1, 3, 4), (1, 3, 4, 1),  # li
 SQUARE_NAMES = ['1 1 "walls"', '1 2 "outlet"', '1 3 "inlet"', '2 4 "domain"']
 
 
-def gmsh22(nodes=SQUARE_NODES, elements=SQUARE_ELEMENTS, names=SQUARE_NAMES) -> str:
-    node_lines = [f"{i} {x} {y} 0" for i, (x, y) in enumerate(nodes, 1)]
+def gmsh22(nodes=SQUARE_NODES, elements=SQUARE_ELEMENTS, names=SQUARE_NAMES, numbers=None) -> str:
+    """`numbers`: the nodes' numbers as written (default 1, 2, ...); elements name nodes by them."""
+    numbers = numbers or range(1, len(nodes) + 1)
+    node_lines = [f"{i} {x} {y} 0" for i, (x, y) in zip(numbers, nodes)]
     element_lines = [f"{i} {kind} 2 {tag} {tag} {' '.join(map(str, vs))}"
                      for i, (kind, tag, *vs) in enumerate(elements, 1)]
     return "\n".join(["$MeshFormat", "2.2 0 8", "$EndMeshFormat",
@@ -248,7 +250,7 @@ HOSTILE = '"' + HOSTILE_NAME.replace('"', '\\"') + '"'
     ('1 2 "out let"', "'out let'"),
     ('1 2 "2outlet"', "'2outlet'"),
     ('1 2 "out-let"', "'out-let'"),
-    ('1 2 "outlét"', "'outlét'"),
+    ('1 2 "outlét"', "'outl\\xe9t'"),  # escaped: a look-alike letter must not pass for a plain one
     ('1 2 ""', "''"),
     (f'1 2 "{"o" * 65}"', "'ooo"),
     (f'2 4 {HOSTILE}', repr(HOSTILE_NAME)),  # the surface name too
@@ -394,3 +396,95 @@ def test_a_control_character_in_the_file_name_stays_on_one_line(tmp_path):
     with pytest.raises(meshfiles.MeshFileError) as info:
         meshfiles.read_gmsh(path)
     assert str(info.value).startswith("'m\\rn.msh': not a gmsh mesh")
+
+
+# ---------------------------------------------------------------- meshes that must cover their region once
+def lines_on(*pairs, tag=1):
+    return [(1, tag, a, b) for a, b in pairs]
+
+
+SQUARE_TRIANGLES = [(2, 4, 1, 2, 3), (2, 4, 1, 3, 4)]
+FAN_NODES = SQUARE_NODES + [("0.5", "-0.3")]  # the centre of a four-triangle fan, dragged below the bottom
+FAN = [(2, 4, 1, 2, 5), (2, 4, 2, 3, 5), (2, 4, 3, 4, 5), (2, 4, 4, 1, 5)]
+SQUARE_LINES = [(1, 1, 1, 2), (1, 2, 2, 3), (1, 1, 3, 4), (1, 3, 4, 1)]
+
+
+@pytest.mark.parametrize("text, fragment", [
+    # the top side has no line: FreeFEM gives it label 0, stress-free, and no condition names it
+    (gmsh22(elements=[e for e in SQUARE_ELEMENTS if e != (1, 1, 3, 4)]),
+     "1 boundary edge(s) carry no boundary line (FreeFEM would leave them stress-free, under no condition of "
+     "the case), one at (0.5, 1)"),
+    # the inlet on the diagonal only, the left side a wall
+    (gmsh22(elements=[(1, 1, 1, 2), (1, 2, 2, 3), (1, 1, 3, 4), (1, 1, 4, 1), (1, 3, 1, 3)] + SQUARE_TRIANGLES),
+     "1 boundary line(s) of 'inlet' lie inside the mesh"),
+    (gmsh22(nodes=FAN_NODES, elements=SQUARE_LINES + FAN),
+     "edge(s) have both their triangles on one side (folded or overlapping triangles)"),
+    (gmsh22(nodes=SQUARE_NODES + [("0.5", "0.3")], elements=SQUARE_ELEMENTS + [(2, 4, 1, 3, 5)]),
+     "1 edge(s) are sides of three or more triangles (overlapping triangles), one at (0.5, 0.5)"),
+    # a triangle of its own lying on the square's first triangle
+    (gmsh22(nodes=SQUARE_NODES + [("0.6", "0.2"), ("0.8", "0.2"), ("0.8", "0.4")],
+            elements=SQUARE_ELEMENTS + lines_on((5, 6), (6, 7), (7, 5)) + [(2, 4, 5, 6, 7)]),
+     "triangles overlap: the region at the boundary loop through"),
+    # a second square over half the first: their boundaries cross
+    (gmsh22(nodes=SQUARE_NODES + [("0.5", "0.5"), ("1.5", "0.5"), ("1.5", "1.5"), ("0.5", "1.5")],
+            elements=SQUARE_ELEMENTS + lines_on((5, 6), (6, 7), (7, 8), (8, 5)) + [(2, 4, 5, 6, 7), (2, 4, 5, 7, 8)]),
+     "boundary edges cross or touch (overlapping triangles)"),
+    # two triangles that share a corner only
+    (gmsh22(nodes=[("0", "0"), ("1", "0"), ("1", "1"), ("2", "1"), ("2", "2")],
+            elements=lines_on((1, 2), (3, 1), (4, 5), (5, 3)) + [(1, 2, 2, 3), (1, 3, 3, 4)]
+            + [(2, 4, 1, 2, 3), (2, 4, 3, 4, 5)]),
+     "the boundary touches itself at node (1, 1)"),
+    (gmsh22(elements=SQUARE_ELEMENTS + [(1, 1, 2, 3)]), "1 boundary edge(s) carry two lines"),
+], ids=["edge_without_line", "name_on_interior_edges", "folded", "three_on_one_edge", "island_on_top",
+        "crossing_squares", "pinched", "two_lines_one_edge"])
+def test_meshes_that_do_not_cover_their_region_once_are_refused(tmp_path, text, fragment):
+    assert fragment in refused(write(tmp_path, text))
+
+
+def test_a_hole_and_a_separate_part_are_read(tmp_path):
+    # a square with a square hole (its loop clockwise, inside the outer one), and a square apart
+    nodes = [("0", "0"), ("3", "0"), ("3", "3"), ("0", "3"), ("1", "1"), ("2", "1"), ("2", "2"), ("1", "2"),
+             ("5", "0"), ("6", "0"), ("6", "1"), ("5", "1")]
+    triangles = [(1, 2, 6), (1, 6, 5), (2, 3, 7), (2, 7, 6), (3, 4, 8), (3, 8, 7), (4, 1, 5), (4, 5, 8),
+                 (9, 10, 11), (9, 11, 12)]
+    elements = (lines_on((1, 2), (3, 4), (5, 6), (6, 7), (7, 8), (8, 5), (9, 10), (11, 12))
+                + [(1, 2, 2, 3), (1, 2, 10, 11), (1, 3, 4, 1), (1, 3, 12, 9)] + [(2, 4, *t) for t in triangles])
+    named = meshfiles.read_gmsh(write(tmp_path, gmsh22(nodes=nodes, elements=elements)))
+    assert named.mesh.n_triangles == 10 and len(named.mesh.edges) == 12
+
+
+def test_the_covering_check_agrees_with_the_old_one_on_gmsh_files(tmp_path):
+    # a structured rectangle of many triangles (both diagonals' orientations) passes
+    path = rectangle_gmsh(tmp_path / "c.msh", 0, 0, 3, 1, 30, 10,
+                          {"left": "inlet", "right": "outlet", "bottom": "walls", "top": "walls"})
+    assert meshfiles.read_gmsh(path).mesh.n_triangles == 600
+
+
+SQUARE_NUMBERS_41 = SQUARE_41.replace("\n4\n0 0 0\n", "\n1000000000\n0 0 0\n").replace(
+    "3 3 4\n", "3 3 1000000000\n").replace("4 4 1\n", "4 1000000000 1\n").replace("6 1 3 4\n", "6 1 3 1000000000\n")
+
+
+@pytest.mark.parametrize("text, fragment", [
+    (gmsh22(numbers=[1, 2, 3, 1_000_000_000], elements=[
+        (1, 1, 1, 2), (1, 2, 2, 3), (1, 1, 3, 1_000_000_000), (1, 3, 1_000_000_000, 1),
+        (2, 4, 1, 2, 3), (2, 4, 1, 3, 1_000_000_000)]), "node number 1,000,000,000 is out of range (at most 4 times"),
+    (gmsh22().replace("\n4 0 1 0\n", "\n1e9 0 1 0\n"), "node number 1,000,000,000 is out of range"),
+    (SQUARE_NUMBERS_41, "node number 1,000,000,000 is out of range"),
+    (gmsh22().replace("\n4 0 1 0\n", "\n4.5 0 1 0\n"), "node number 4.5 is not a whole number"),
+    (gmsh22().replace("\n4 0 1 0\n", "\n3 0 1 0\n"), "1 node number(s) given to two nodes"),
+], ids=["gmsh22", "gmsh22_float", "gmsh41", "fraction", "twice"])
+def test_node_numbers_are_bounded_by_the_node_count_before_meshio_reads(tmp_path, monkeypatch, text, fragment):
+    import meshio.gmsh.main
+
+    monkeypatch.setattr(meshio.gmsh.main, "read_buffer", lambda f: pytest.fail("meshio read a refused file"))
+    assert fragment in refused(write(tmp_path, text))
+
+
+def test_gaps_in_the_node_numbers_are_read(tmp_path):
+    text = gmsh22(numbers=[1, 2, 3, 40], elements=[(1, 1, 1, 2), (1, 2, 2, 3), (1, 1, 3, 40), (1, 3, 40, 1),
+                                                   (2, 4, 1, 2, 3), (2, 4, 1, 3, 40)])
+    assert meshfiles.read_gmsh(write(tmp_path, text)).mesh.n_vertices == 4
+
+
+def test_gmsh_4_0_is_refused_by_name(tmp_path):
+    assert "version 4.0 is not supported" in refused(write(tmp_path, SQUARE_41.replace("4.1 0 8", "4.0 0 8")))
