@@ -28,14 +28,20 @@ RESERVED_NAMES = ("structure",)  # keys of summary.json's forces beside the hole
 
 MIN_FEATURE = 1e-4  # a hole smaller than this fraction of the fluid box is a mesher failure, not a scene
 
+# lambda/mu of the structure: the structure solve's relative residual grows as about 2e-14 (P1)
+# and 1e-13 (P2) times lambda/mu (docs/physics.md), so 1e4 keeps it ten times below
+# run.residual_warning; nu = 0.499 (lambda/mu = 499, cases/hard/near_incompressible.toml) stays in
+MAX_LAME_RATIO = 1e4
+
 
 def _check_boundaries(case: Case) -> None:
     names = case.geometry.fluid.boundary_names()
-    what = "side of the fluid box" if case.geometry.fluid.mesh_file is None else "boundary of the fluid mesh"
+    what, whats = (("side of the fluid box", "sides of the fluid box") if case.geometry.fluid.mesh_file is None
+                   else ("boundary of the fluid mesh", "boundaries of the fluid mesh"))
     for key in case.fluid.boundary:
         if key not in names:
             close = difflib.get_close_matches(key, list(names), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else f" (the {what}s: {', '.join(names)})"
+            hint = f" (did you mean {close[0]!r}?)" if close else f" (the {whats}: {', '.join(names)})"
             raise CaseError(f"fluid.boundary.{key}", f"not a {what}{hint}")
     missing = [n for n in names if n not in case.fluid.boundary]
     if missing:
@@ -118,6 +124,43 @@ def _check_holes(case: Case) -> None:
                 raise CaseError(f"probes.{name}.point", f"is inside hole {hole.name!r}")
 
 
+def _check_incompressibility(case: Case) -> None:
+    lam, mu = case.structure.lame()
+    if lam / mu > MAX_LAME_RATIO:
+        nu_max = MAX_LAME_RATIO / (2 * (MAX_LAME_RATIO + 1))
+        raise CaseError("structure.poisson_ratio",
+                        f"{case.structure.poisson_ratio!r} is too close to 0.5: lambda/mu = {lam / mu:.3g}, above "
+                        f"{MAX_LAME_RATIO:g} (nu <= {nu_max:.6g} in plane strain); the displacement-only structure "
+                        f"solve loses the digits of lambda/mu and its answer is wrong (near-incompressible solids "
+                        f"need a mixed element fsi does not have; plane_stress is not limited)")
+
+
+def _check_sides(case: Case, tol: float) -> None:
+    """The structure leaves the fluid a way through, and holds no inflow still."""
+    fx0, fx1, fy0, fy1 = case.geometry.fluid.bounds
+    sx0, sx1, sy0, sy1 = case.geometry.structure.bounds
+    if case.geometry.fluid.mesh_file is None:
+        touched = [side for side, touches in (("left", sx0 <= fx0 + tol), ("right", sx1 >= fx1 - tol),
+                                               ("bottom", sy0 <= fy0 + tol), ("top", sy1 >= fy1 - tol)) if touches]
+        for a, b in (("left", "right"), ("bottom", "top")):
+            if a in touched and b in touched:
+                raise CaseError("geometry.structure", f"the structure reaches from the {a} side of the fluid box to "
+                                                      f"the {b} side: it cuts the fluid in two (or fills the box)")
+    else:
+        touched = []
+        for name, bc in case.fluid.boundary.items():
+            if bc.type == "velocity" and not (bc.x.is_zero and bc.y.is_zero):
+                pts = _boundary_samples(case, name)
+                if any(sx0 - tol <= x <= sx1 + tol and sy0 - tol <= y <= sy1 + tol for x, y in pts):
+                    touched.append(name)
+    for side in touched:
+        bc = case.fluid.boundary.get(side)
+        if bc is not None and bc.type == "velocity" and not (bc.x.is_zero and bc.y.is_zero):
+            raise CaseError("geometry.structure", f"the structure covers part of the {side} boundary, where "
+                                                  f"fluid.boundary.{side} sets a velocity: the penalization holds the "
+                                                  "fluid still there against it (move the structure inside)")
+
+
 def check_case(case: Case) -> None:
     _check_effects(case)
     _check_holes(case)
@@ -125,6 +168,8 @@ def check_case(case: Case) -> None:
     _check_formulas(case)
     if not case.has_structure:
         return
+    if case.elastic:
+        _check_incompressibility(case)
     fx0, fx1, fy0, fy1 = case.geometry.fluid.bounds
     sx0, sx1, sy0, sy1 = case.geometry.structure.bounds
     tol = 1e-9 * max(abs(fx1 - fx0), abs(fy1 - fy0))
@@ -134,6 +179,7 @@ def check_case(case: Case) -> None:
             f"the structure [{sx0:g},{sx1:g}]x[{sy0:g},{sy1:g}] is not inside the fluid box "
             f"[{fx0:g},{fx1:g}]x[{fy0:g},{fy1:g}]",
         )
+    _check_sides(case, tol)
     for key, box in (("geometry.fluid", case.geometry.fluid), ("geometry.structure", case.geometry.structure)):
         if box is not None and box.mesh_size > min(box.size):
             raise CaseError(f"{key}.mesh_size", f"{box.mesh_size:g} is larger than the box's smaller side {min(box.size):g}")
