@@ -34,8 +34,17 @@ def first_meeting(segments, ends, tol: float) -> tuple[int, int] | None:
         x = min(max(here[0], x0), x1)
         return (y0 + slope * (x - x0), slope)
 
+    # bounding boxes grown by tol: most pairs compared are apart, and this says so cheaply
+    boxes = [(a[0] - tol, b[0] + tol, min(a[1], b[1]) - tol, max(a[1], b[1]) + tol) for a, b in segs]
+
     def meet(i, j):
-        if i is None or j is None or set(ends[i]) & set(ends[j]):
+        if i is None or j is None:
+            return None
+        bi, bj = boxes[i], boxes[j]
+        if bi[1] < bj[0] or bj[1] < bi[0] or bi[3] < bj[2] or bj[3] < bi[2]:
+            return None
+        ei, ej = ends[i], ends[j]
+        if ei[0] == ej[0] or ei[0] == ej[1] or ei[1] == ej[0] or ei[1] == ej[1]:
             return None
         if segments_meet(*segs[i], *segs[j], tol):
             return (min(i, j), max(i, j))

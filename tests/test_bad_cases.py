@@ -32,6 +32,8 @@ def test_bad_case_is_refused_with_its_key(path, tmp_path):
     assert len(lines) == 1, res.stderr
     line = lines[0]
     assert line.startswith("fsi: error: ") and "Traceback" not in res.output
+    # bounded and plain whatever the input: a 100 KB key, a control character, a look-alike letter
+    assert len(line) <= 1000 and line.isprintable() and all(ch.isascii() or ch == "\u00b1" for ch in line), line[:2000]
     if key:
         assert f": {key}: " in line, line
     assert message in line, line

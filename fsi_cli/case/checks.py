@@ -271,10 +271,30 @@ def _structure_samples(case: Case) -> list[tuple[float, float]]:
         return [tuple(p) for p in _meshfiles().load(Path(sb.mesh_file)).mesh.points]
     x0, x1, y0, y1 = sb.bounds
     nx, ny = (min(2 * n, 400) for n in sb.divisions())
-    grid = [(x0 + (x1 - x0) * i / nx, y0 + (y1 - y0) * j / ny) for i in range(nx + 1) for j in range(ny + 1)]
+    xs = [x0 + (x1 - x0) * i / nx for i in range(nx + 1)]
+    ys = [y0 + (y1 - y0) * j / ny for j in range(ny + 1)]
     if sb.shape == "polygon":
-        grid = [p for p in grid if point_in_polygon(p, sb.points)] + list(sb.points)
-    return grid
+        inside = _grid_in_polygon(xs, ys, sb.points)
+        return [(x, y) for i, x in enumerate(xs) for j, y in enumerate(ys) if inside[j][i]] + list(sb.points)
+    return [(x, y) for x in xs for y in ys]
+
+
+def _grid_in_polygon(xs, ys, pts) -> list[list[bool]]:
+    """point_in_polygon over a grid, a row at a time: each row crosses the polygon's edges once
+    (O(rows x edges)), where a test per point took O(points x edges), minutes for 10 000 edges."""
+    import numpy as np
+
+    p = np.asarray(pts, dtype=float)
+    ax, ay = p[:, 0], p[:, 1]
+    bx, by = np.roll(ax, -1), np.roll(ay, -1)
+    gx = np.asarray(xs, dtype=float)
+    rows = []
+    for y in ys:
+        s = (ay > y) != (by > y)
+        cross = np.sort(ax[s] + (y - ay[s]) * (bx[s] - ax[s]) / (by[s] - ay[s]))
+        # point_in_polygon toggles at each crossing to the right of the point
+        rows.append(((len(cross) - np.searchsorted(cross, gx, side="right")) % 2 == 1).tolist())
+    return rows
 
 
 def _not_finite(key: str, formula, at) -> CaseError:

@@ -1,5 +1,5 @@
 """Generate tests/bad_cases/*.toml: the default case with one defect each (run once, files committed)."""
-import copy, pathlib, tomllib, tomli_w
+import copy, math, pathlib, tomllib, tomli_w
 root = pathlib.Path(__file__).resolve().parents[2]
 base_text = (root / 'cases/tall_building.toml').read_text()
 base = tomllib.loads(base_text)
@@ -174,4 +174,84 @@ for name, (changes, key, fragment) in cases.items():
 (out / "empty_file.toml").write_text("# bad case: empty_file\n# expect-key: case\n# expect-message: required key is missing\n")
 (out / "binary_garbage.toml").write_bytes(b"# bad case: binary_garbage\n# expect-key: \n# expect-message: cannot read case file\n\xff\xfe\x00garbage")
 (out / "deep_arrays.toml").write_text("# bad case: deep_arrays\n# expect-key: \n# expect-message: nested too deeply\n" + base_text + "\n[extra]\nv = " + "[" * 3000 + "]" * 3000 + "\n")
+
+# issue 19: meshes that do not cover their region once, numbers out of bounds, hostile keys
+POLYGON = [[500 + 100 * math.cos(2 * math.pi * k / 10_000), 300 + 100 * math.sin(2 * math.pi * k / 10_000)]
+           for k in range(10_000)]
+POLYGON[8000], POLYGON[9900] = POLYGON[9900], POLYGON[8000]  # one crossing, late among 10 000 edges
+late = {
+ "poisson_near_half": ({"structure.poisson_ratio": 0.4999999999999}, "structure.poisson_ratio", "too close to 0.5"),
+ "structure_covers_inflow": ({"geometry.structure.origin": [0.0, 0.0]}, "geometry.structure",
+                             "covers part of the left boundary, where fluid.boundary.left sets a velocity"),
+ "structure_fills_box": ({"geometry.structure.origin": [0.0, 0.0], "geometry.structure.size": [750.0, 540.0]},
+                         "geometry.structure", "reaches from the left side of the fluid box to the right side"),
+ "structure_spans_height": ({"geometry.structure.size": [30.0, 540.0]}, "geometry.structure",
+                            "reaches from the bottom side of the fluid box to the top side"),
+ "polygon_10000_points_crossing": ({"geometry.holes": [{"name": "p", "shape": "polygon", "mesh_size": 10.0,
+                                                        "points": POLYGON}]}, "geometry.holes.0", "crosses itself"),
+ "key_100kb": ({"fluid.boundary": {**base["fluid"]["boundary"], "k" * 100_000: {"type": "no_slip"}}},
+               "", "kkk...kkk"),  # the key cut in its middle, to a bounded line
+ "key_homoglyph": ({"fluid.boundary": {**{k: v for k, v in base["fluid"]["boundary"].items() if k != "left"},
+                                       "l\u0435ft": base["fluid"]["boundary"]["left"]}},
+                   "fluid.boundary.l\\u0435ft", "not a side of the fluid box (did you mean 'left'?)"),
+}
+for name, (changes, key, fragment) in late.items():
+    data = copy.deepcopy(base)
+    for k, v in changes.items():
+        put(data, k, v)
+    (out / f"{name}.toml").write_text(f"# bad case: {name}\n# expect-key: {key}\n# expect-message: {fragment}\n"
+                                      + tomli_w.dumps(data))
+
+
+def gmsh22(nodes, lines, triangles, names=("walls", "outlet", "inlet"), numbers=None):
+    """gmsh 2.2 text: nodes (x, y), lines (tag, a, b) and triangles (a, b, c) by node number."""
+    numbers = numbers or range(1, len(nodes) + 1)
+    groups = [f'1 {t} "{n}"' for t, n in enumerate(names, 1)] + [f'2 {len(names) + 1} "domain"']
+    elements = [f"1 2 {t} {t} {a} {b}" for t, a, b in lines] + [f"2 2 {len(names) + 1} 1 {a} {b} {c}" for a, b, c in triangles]
+    return "\n".join(["$MeshFormat", "2.2 0 8", "$EndMeshFormat", "$PhysicalNames", str(len(groups)), *groups,
+                      "$EndPhysicalNames", "$Nodes", str(len(nodes)), *(f"{i} {x!r} {y!r} 0" for i, (x, y) in zip(numbers, nodes)),
+                      "$EndNodes", "$Elements", str(len(elements)),
+                      *(f"{i} {e}" for i, e in enumerate(elements, 1)), "$EndElements", ""])
+
+
+def channel(nx=12, ny=2, length=6.0):
+    """A structured channel [0, length] x [0, 1]: nodes, its boundary lines (1 walls, 2 outlet, 3 inlet), triangles."""
+    node = lambda i, j: j * (nx + 1) + i + 1  # noqa: E731
+    nodes = [(length * i / nx, j / ny) for j in range(ny + 1) for i in range(nx + 1)]
+    lines = ([(1, node(i, 0), node(i + 1, 0)) for i in range(nx)] + [(2, node(nx, j), node(nx, j + 1)) for j in range(ny)]
+             + [(1, node(i + 1, ny), node(i, ny)) for i in range(nx)] + [(3, node(0, j + 1), node(0, j)) for j in range(ny)])
+    triangles = [t for j in range(ny) for i in range(nx)
+                 for t in ((node(i, j), node(i + 1, j), node(i + 1, j + 1)), (node(i, j), node(i + 1, j + 1), node(i, j + 1)))]
+    return nodes, lines, triangles, node
+
+
+nodes, lines, triangles, node = channel()
+folded = list(nodes)
+folded[node(6, 1) - 1] = (3.8, 0.5)  # an inner node dragged past its neighbour at x = 3.5
+island = nodes + [(1.1, 0.2), (1.4, 0.2), (1.4, 0.4)]
+k = len(nodes)
+meshes = {
+ "edge_without_line": (gmsh22(nodes, [l for l in lines if l != (1, node(7, 2), node(6, 2))], triangles),
+                       "1 boundary edge(s) carry no boundary line"),
+ "inlet_on_interior_edges": (gmsh22(nodes, [(1 if t == 3 else t, a, b) for t, a, b in lines]
+                                    + [(3, node(6, j + 1), node(6, j)) for j in range(2)], triangles),
+                             "boundary line(s) of 'inlet' lie inside the mesh"),
+ "folded_triangles": (gmsh22(folded, lines, triangles), "both their triangles on one side (folded or overlapping"),
+ "overlapping_triangles": (gmsh22(island, lines + [(1, k + 1, k + 2), (1, k + 2, k + 3), (1, k + 3, k + 1)],
+                                  triangles + [(k + 1, k + 2, k + 3)]), "triangles overlap"),
+ "node_number_1e9": (gmsh22([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)],
+                            [(1, 1, 2), (2, 2, 3), (1, 3, 10**9), (3, 10**9, 1)], [(1, 2, 3), (1, 3, 10**9)],
+                            numbers=[1, 2, 3, 10**9]), "node number 1,000,000,000 is out of range"),
+}
+channel_case = {"case": {"name": "gmsh_channel"}, "effects": {"inflow": True}, "geometry": {"fluid": {"mesh_file": ""}},
+                "fluid": {"viscosity": 1.0, "density": 1.0, "boundary": {
+                    "inlet": {"type": "velocity", "x": "4*y*(1 - y)", "y": "0"},
+                    "outlet": {"type": "outflow"}, "walls": {"type": "no_slip"}}}}
+for name, (text, fragment) in meshes.items():
+    (out / "meshes" / f"{name}.msh").write_text(text)
+    data = copy.deepcopy(channel_case)
+    data["case"]["name"] = f"gmsh_{name}"
+    data["geometry"]["fluid"]["mesh_file"] = f"meshes/{name}.msh"
+    (out / f"gmsh_{name}.toml").write_text(f"# bad case: gmsh_{name}\n# expect-key: geometry.fluid.mesh_file\n"
+                                           f"# expect-message: {fragment}\n" + tomli_w.dumps(data))
 print(len(list(out.glob('*.toml'))), "bad cases")
