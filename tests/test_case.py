@@ -131,3 +131,83 @@ def test_a_structure_without_penalization_gets_the_epsilon_its_mesh_calls_for():
     assert c.penalization.auto and c.penalization.epsilon == pytest.approx(
         1e-3 * c.geometry.structure.mesh_size**2 / c.fluid.viscosity, rel=1) and c.penalization.epsilon > 0
     assert c.model_dump(mode="json")["penalization"]["epsilon"] == "auto"
+
+
+# ---------------------------------------------------------------- issue 19: what fsi cannot solve, refused
+@pytest.mark.parametrize("changes, key, reason", [
+    ({"structure__poisson_ratio": 0.4999999999999}, "structure.poisson_ratio",
+     "too close to 0.5: lambda/mu = 5e+12, above 10000 (nu <= 0.49995 in plane strain)"),
+    ({"structure__poisson_ratio": 0.49996}, "structure.poisson_ratio", "too close to 0.5"),
+    ({"geometry__structure__origin": [0.0, 0.0]}, "geometry.structure",
+     "covers part of the left boundary, where fluid.boundary.left sets a velocity"),
+    ({"geometry__structure__origin": [180.0, 360.0]}, "geometry.structure", "covers part of the top boundary"),
+    ({"geometry__structure__origin": [0.0, 0.0], "geometry__structure__size": [750.0, 540.0]}, "geometry.structure",
+     "reaches from the left side of the fluid box to the right side: it cuts the fluid in two (or fills the box)"),
+    ({"geometry__structure__size": [30.0, 540.0]}, "geometry.structure", "reaches from the bottom side"),
+], ids=["nu_1e-13_below_half", "nu_above_bound", "over_the_inflow", "over_the_top_inflow", "fills_the_box",
+        "spans_the_height"])
+def test_structures_fsi_cannot_solve_are_refused(changes, key, reason):
+    with pytest.raises(CaseError) as info:
+        validate_with(**changes)
+    assert info.value.key == key and reason in info.value.reason, str(info.value)
+
+
+@pytest.mark.parametrize("changes", [
+    {"structure__poisson_ratio": 0.49995},  # at the bound
+    {"structure__poisson_ratio": 0.4999999, "structure__model": "plane_stress"},  # lambda* < 2 mu: no limit
+    {"structure__poisson_ratio": 0.4999999, "structure__rigid": True},  # no structure solve
+    {"geometry__structure__origin": [720.0, 0.0]},  # on the ground against the outflow side
+    {"geometry__structure__origin": [0.0, 0.0], "fluid__boundary__left": {"type": "velocity", "x": "0", "y": "0"},
+     "fluid__boundary__top": {"type": "velocity", "x": "0", "y": "0"}, "effects__inflow": True},
+], ids=["nu_at_bound", "plane_stress", "rigid", "against_the_outflow", "against_a_zero_velocity"])
+def test_structures_near_those_limits_are_accepted(changes):
+    validate_with(**changes)
+
+
+def test_the_near_incompressible_hard_case_stays_within_the_bound():
+    c = case_mod.load(Path(__file__).parent.parent / "cases" / "hard" / "near_incompressible.toml")
+    assert c.structure.poisson_ratio == 0.499 and c.structure.element == "P2"
+
+
+def test_a_byte_order_mark_is_dropped(tmp_path):
+    text = (Path(__file__).parent.parent / "cases" / "tall_building.toml").read_text()
+    (tmp_path / "bom.toml").write_bytes(b"\xef\xbb\xbf" + text.encode())
+    assert case_mod.load(tmp_path / "bom.toml").name == "tall_building"
+
+
+def test_a_legal_10000_point_polygon_hole_is_accepted():
+    import math
+
+    n = 10_000  # the limit: the old test of all pairs took minutes on it
+    points = [[500 + 100 * math.cos(2 * math.pi * k / n) * (1 + 0.3 * (k % 2)),
+               300 + 100 * math.sin(2 * math.pi * k / n) * (1 + 0.3 * (k % 2))] for k in range(n)]
+    c = validate_with(geometry__holes=[{"name": "star", "shape": "polygon", "mesh_size": 10.0, "points": points}])
+    assert len(c.geometry.holes[0].points) == n
+
+
+def test_the_sweep_finds_what_comparing_all_pairs_finds():
+    import random
+
+    from fsi_cli.segments import first_meeting, segments_meet
+
+    random.seed(19)
+    for _ in range(3000):
+        n = random.randint(4, 9)
+        pts = [(random.randint(0, 5), random.randint(0, 5)) for _ in range(n)]
+        segs = [(pts[i], pts[(i + 1) % n]) for i in range(n)]
+        ends = [(i, (i + 1) % n) for i in range(n)]
+        # neighbours that double back are refused before the sweep, which may skip them
+        if any(p == q for p, q in segs):
+            continue
+        pairs = [(i, j) for i in range(n) for j in range(i + 1, n) if not set(ends[i]) & set(ends[j])]
+        every = any(segments_meet(*segs[i], *segs[j], 1e-9) for i, j in pairs)
+        if not _doubles_back(pts):
+            assert (first_meeting(segs, ends, 1e-9) is not None) == every, pts
+
+
+def _doubles_back(pts) -> bool:
+    from fsi_cli.segments import dot, orient
+
+    n = len(pts)
+    return any(orient(pts[i - 1], pts[i], pts[(i + 1) % n]) == 0 and dot(pts[i - 1], pts[i], pts[(i + 1) % n]) > 0
+               for i in range(n))

@@ -67,3 +67,56 @@ def test_set_keys_complete_in_the_shell():
 def test_help_shows_every_command_summary_whole():
     res = CliRunner().invoke(main, ["--help"])
     assert "..." not in res.output.split("Commands:")[1].split("Exit codes:")[0]
+
+
+# ---------------------------------------------------------------- error lines: bounded, escaped (issue 19)
+def test_an_error_line_is_bounded_whatever_the_key():
+    from fsi_cli.errors import KEY_LIMIT, REASON_LIMIT, SOURCE_LIMIT, CaseError
+
+    err = CaseError("fluid.boundary." + "k" * 100_000, "not a side " + "r" * 100_000, "/x/" + "s" * 100_000)
+    text = str(err)
+    assert len(text) <= KEY_LIMIT + REASON_LIMIT + SOURCE_LIMIT + 4 and "\n" not in text
+    assert err.key.startswith("fluid.boundary.kkk") and "..." in err.key and err.reason.endswith("...")
+
+
+@pytest.mark.parametrize("key, shown", [
+    ("fluid.boundary.l\u0435ft", "fluid.boundary.l\\u0435ft"),   # a Cyrillic e
+    ("fluid.boundary.left\u200b", "fluid.boundary.left\\u200b"),  # a zero-width space
+    ("fluid.boundary.\x1b[2Jleft", "fluid.boundary.\\x1b[2Jleft"),  # a terminal escape
+    ("fluid.boundary.le\rft", "fluid.boundary.le\\rft"),
+])
+def test_look_alike_and_invisible_characters_are_shown_escaped(key, shown):
+    from fsi_cli.errors import CaseError
+
+    assert CaseError(key, "not a side").key == shown
+
+
+def test_fsi_own_symbols_stay(tmp_path):
+    from fsi_cli.errors import CaseError
+
+    assert "±1e+12" in CaseError("k", "beyond ±1e+12").reason
+
+
+def test_a_freefem_error_has_one_bounded_first_line_and_a_clean_tail():
+    from fsi_cli.errors import FreeFemError
+
+    err = FreeFemError("fluid step 1: failed\n\x1b[31m" + "x" * 5000, "/tmp/l\nog", "line one\x1b[2J\n" + "y" * 5000)
+    first, *rest = str(err).splitlines()
+    assert len(first) <= 800 and "\x1b" not in first and "(log: /tmp/l\\nog)" in first
+    assert rest[0] == "--- last lines of the log ---" and rest[1] == "line one\\x1b[2J" and len(rest[2]) <= 200
+    assert all(line.isprintable() for line in rest)
+
+
+def test_an_io_failure_names_its_path_on_one_line():
+    from fsi_cli.errors import IOFailure
+
+    assert str(IOFailure("/tmp/a\nb", "No space left on device")) == "cannot write /tmp/a\\nb: No space left on device"
+
+
+def test_a_homoglyph_key_is_not_shown_as_the_name_it_imitates(tmp_path):
+    text = open(os.path.join(os.path.dirname(__file__), "..", "cases", "tall_building.toml")).read()
+    (tmp_path / "case.toml").write_text(text.replace("\nleft = ", '\n"l\u0435ft" = '))
+    res = CliRunner().invoke(main, ["check", str(tmp_path / "case.toml")])
+    assert res.exit_code == 2
+    line = res.stderr.strip()
+    assert "fluid.boundary.l\\u0435ft: not a side of the fluid box (did you mean 'left'?)" in line and line.isascii()
