@@ -10,6 +10,7 @@ from click.testing import CliRunner
 from fsi_cli import case as case_mod
 from fsi_cli import fields, norms, pipeline, sweep
 from fsi_cli.cli import main
+from fsi_cli.errors import CaseError
 from fsi_cli.resources import cases_dir
 
 COARSE = {"geometry.fluid.mesh_size": 30.0, "geometry.structure.mesh_size": 15.0,
@@ -199,3 +200,17 @@ def test_full_transport_terms_of_22(tmp_path):
     script = (tmp_path / "full" / "scripts" / "fluid.edp").read_text()
     assert "cof(F) = J F^-T" in script and "sxx(x + ux, y + uy)" in script
     assert "sxx" not in (tmp_path / "small" / "scripts" / "fluid.edp").read_text()
+
+
+@pytest.mark.parametrize("element", ["P1", "P2"])
+def test_at_the_poisson_bound_the_structure_solve_keeps_its_digits(tmp_path, element):
+    # structure.poisson_ratio is refused above lambda/mu = MAX_LAME_RATIO because the structure
+    # solve's residual grows with lambda/mu; at the bound it stays below run.residual_warning
+    from fsi_cli.case.checks import MAX_LAME_RATIO
+
+    nu = MAX_LAME_RATIO / (2 * (MAX_LAME_RATIO + 1))
+    c = hard("near_incompressible", **{"structure.poisson_ratio": nu, "structure.element": element})
+    s = pipeline.run(c, tmp_path / "run").summary
+    assert s["converged"] and s["max_linear_residual"]["structure"] < c.run.residual_warning
+    with pytest.raises(CaseError, match="structure.poisson_ratio"):
+        case_mod.with_overrides(c, **{"structure.poisson_ratio": 0.4999999999999})

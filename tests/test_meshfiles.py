@@ -1,6 +1,7 @@
 """gmsh meshes: meshio round trips of tiny in-code meshes, and scenes built on them (real FreeFem++)."""
 
 import re
+import tomllib
 import struct
 from pathlib import Path
 
@@ -488,3 +489,20 @@ def test_gaps_in_the_node_numbers_are_read(tmp_path):
 
 def test_gmsh_4_0_is_refused_by_name(tmp_path):
     assert "version 4.0 is not supported" in refused(write(tmp_path, SQUARE_41.replace("4.1 0 8", "4.0 0 8")))
+
+
+def test_a_structure_over_a_velocity_boundary_of_a_gmsh_fluid_is_refused(tmp_path):
+    rectangle_gmsh(tmp_path / "channel.msh", 0, 0, 6, 1, 12, 2,
+                   {"left": "inlet", "right": "outlet", "bottom": "walls", "top": "walls"})
+    data = tomllib.loads(poiseuille_case(tmp_path, "channel.msh").read_text())
+    data["geometry"]["structure"] = {"origin": [0.0, 0.25], "size": [0.5, 0.5], "mesh_size": 0.1, "clamped": ["left"]}
+    data["structure"] = {"young_modulus": 1e5, "poisson_ratio": 0.3, "density": 1.0}
+    data["penalization"] = {"epsilon": 1e-3}
+    data["coupling"] = {"tolerance": 1e-3}
+    (tmp_path / "s.toml").write_text(tomli_w.dumps(data))
+    with pytest.raises(CaseError) as info:
+        case_mod.load(tmp_path / "s.toml")
+    assert info.value.key == "geometry.structure" and "covers part of the inlet boundary" in info.value.reason
+    data["geometry"]["structure"]["origin"] = [1.0, 0.25]  # inside: fine
+    (tmp_path / "s.toml").write_text(tomli_w.dumps(data))
+    assert case_mod.load(tmp_path / "s.toml").has_structure
