@@ -206,8 +206,10 @@ def _check_node_tags(f, header: _Header, label: str) -> None:
                f"at most {NODE_TAG_RATIO} times the {len(tags):,} nodes plus {NODE_TAG_SLACK:,}: "
                "the reader allocates by the largest number")
         raise MeshFileError(f"{label}: node number {shown:,} is out of range ({why})")
-    if len(np.unique(tags)) < len(tags):
-        raise MeshFileError(f"{label}: {len(tags) - len(np.unique(tags))} node number(s) given to two nodes")
+    ordered = np.sort(tags)
+    repeated = int(np.count_nonzero(ordered[1:] == ordered[:-1]))
+    if repeated:
+        raise MeshFileError(f"{label}: {repeated} node number(s) given to two nodes")
 
 
 # a token 0 or a minus sign somewhere in $Elements: only then is the slow line-by-line check needed
@@ -473,7 +475,9 @@ def _check_cover(mesh: TriMesh, names: dict[str, int], label: str) -> None:
     dst = np.concatenate([t[:, 1], t[:, 2], t[:, 0]])
     key = np.minimum(src, dst) * n + np.maximum(src, dst)
     order = np.argsort(key, kind="stable")
-    _, first, count = np.unique(key[order], return_index=True, return_counts=True)
+    ordered = key[order]
+    first = np.flatnonzero(np.r_[True, ordered[1:] != ordered[:-1]])
+    count = np.diff(np.r_[first, len(ordered)])
     if np.any(count > 2):
         i = order[first[count > 2][0]]
         raise MeshFileError(f"{label}: {int(np.sum(count > 2))} edge(s) are sides of three or more triangles "
@@ -484,13 +488,13 @@ def _check_cover(mesh: TriMesh, names: dict[str, int], label: str) -> None:
         i = order[pair[same][0]]
         raise MeshFileError(f"{label}: {int(same.sum())} edge(s) have both their triangles on one side "
                             f"(folded or overlapping triangles), one at {_at(p, src[i], dst[i])}")
-    inner_keys = key[order[pair]]
     once = order[first[count == 1]]
     bsrc, bdst = src[once], dst[once]
 
     lines = mesh.edges
     line_keys = np.minimum(lines[:, 0], lines[:, 1]) * n + np.maximum(lines[:, 0], lines[:, 1])
-    inside = np.isin(line_keys, inner_keys)
+    # how many triangles each line is a side of, from the sorted sides (isin would sort them again)
+    inside = (np.searchsorted(ordered, line_keys, side="right") - np.searchsorted(ordered, line_keys)) == 2
     if np.any(inside):
         which = [name for name, tag in names.items() if np.any(mesh.edge_labels[inside] == tag)]
         a, b = lines[inside][0]
