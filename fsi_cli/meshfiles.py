@@ -450,7 +450,9 @@ def _check_geometry(points: np.ndarray, label: str) -> None:
                             "(merge duplicate nodes in gmsh: Coherence Mesh)")
 
 
+# the boundary's checks walk its edges in Python: bounded like the built-in box's borders
 MAX_BOUNDARY_LOOPS = 1000
+MAX_BOUNDARY_EDGES = 200_000
 
 
 def _at(points: np.ndarray, *nodes) -> str:
@@ -490,6 +492,9 @@ def _check_cover(mesh: TriMesh, names: dict[str, int], label: str) -> None:
                             f"(folded or overlapping triangles), one at {_at(p, src[i], dst[i])}")
     once = order[first[count == 1]]
     bsrc, bdst = src[once], dst[once]
+    if len(once) > MAX_BOUNDARY_EDGES:
+        raise MeshFileError(f"{label}: {len(once):,} boundary edges (limit {MAX_BOUNDARY_EDGES:,}, as for a border "
+                            "of the built-in box)")
 
     lines = mesh.edges
     line_keys = np.minimum(lines[:, 0], lines[:, 1]) * n + np.maximum(lines[:, 0], lines[:, 1])
@@ -504,13 +509,14 @@ def _check_cover(mesh: TriMesh, names: dict[str, int], label: str) -> None:
     unique_lines, line_count = np.unique(line_keys, return_counts=True)
     if np.any(line_count > 1):
         k = unique_lines[line_count > 1][0]
-        raise MeshFileError(f"{label}: {int(np.sum(line_count > 1))} boundary edge(s) carry two lines (one condition "
-                            f"each), one at {_at(p, k // n, k % n)}")
+        raise MeshFileError(f"{label}: {int(np.sum(line_count > 1))} boundary edge(s) carry two lines, so two "
+                            f"conditions (a curve in two physical groups?), one at {_at(p, k // n, k % n)}")
     bare = ~np.isin(key[once], line_keys)
     if np.any(bare):
         i = np.flatnonzero(bare)[0]
         raise MeshFileError(f"{label}: {int(bare.sum())} boundary edge(s) carry no boundary line (FreeFEM would leave "
-                            f"them stress-free, under no condition of the case), one at {_at(p, bsrc[i], bdst[i])}")
+                            f"them stress-free, under no condition of the case: add them to a named physical "
+                            f"line), one at {_at(p, bsrc[i], bdst[i])}")
     out = np.bincount(bsrc, minlength=n)
     if np.any(out > 1):
         v = int(np.flatnonzero(out > 1)[0])

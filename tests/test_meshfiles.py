@@ -414,7 +414,7 @@ SQUARE_LINES = [(1, 1, 1, 2), (1, 2, 2, 3), (1, 1, 3, 4), (1, 3, 4, 1)]
     # the top side has no line: FreeFEM gives it label 0, stress-free, and no condition names it
     (gmsh22(elements=[e for e in SQUARE_ELEMENTS if e != (1, 1, 3, 4)]),
      "1 boundary edge(s) carry no boundary line (FreeFEM would leave them stress-free, under no condition of "
-     "the case), one at (0.5, 1)"),
+     "the case: add them to a named physical line), one at (0.5, 1)"),
     # the inlet on the diagonal only, the left side a wall
     (gmsh22(elements=[(1, 1, 1, 2), (1, 2, 2, 3), (1, 1, 3, 4), (1, 1, 4, 1), (1, 3, 1, 3)] + SQUARE_TRIANGLES),
      "1 boundary line(s) of 'inlet' lie inside the mesh"),
@@ -506,3 +506,13 @@ def test_a_structure_over_a_velocity_boundary_of_a_gmsh_fluid_is_refused(tmp_pat
     data["geometry"]["structure"]["origin"] = [1.0, 0.25]  # inside: fine
     (tmp_path / "s.toml").write_text(tomli_w.dumps(data))
     assert case_mod.load(tmp_path / "s.toml").has_structure
+
+
+def test_boundaries_over_their_limits_are_refused(tmp_path, monkeypatch):
+    monkeypatch.setattr(meshfiles, "MAX_BOUNDARY_EDGES", 3)
+    assert "4 boundary edges (limit 3" in refused(write(tmp_path, gmsh22()))
+    monkeypatch.setattr(meshfiles, "MAX_BOUNDARY_EDGES", 100)
+    monkeypatch.setattr(meshfiles, "MAX_BOUNDARY_LOOPS", 1)
+    two = gmsh22(nodes=SQUARE_NODES + [("2", "0"), ("3", "0"), ("3", "1")],
+                 elements=SQUARE_ELEMENTS + lines_on((5, 6), (6, 7), (7, 5)) + [(2, 4, 5, 6, 7)])
+    assert "more than 1 boundary loops" in refused(write(tmp_path, two))
