@@ -375,10 +375,10 @@ class _Group(click.Group):
                 click.echo(exc.ctx.get_help())
                 raise SystemExit(0) from None
             command = exc.ctx.command_path if exc.ctx else "fsi"
-            _err(f"{exc.format_message()} (see: {command} --help)")
+            _err(f"{one_line(exc.format_message())} (see: {command} --help)")
             raise SystemExit(exc.exit_code) from None
         except click.ClickException as exc:
-            _err(exc.format_message())
+            _err(one_line(exc.format_message()))
             raise SystemExit(exc.exit_code) from None
         except click.exceptions.Abort:
             _err("interrupted")

@@ -120,3 +120,11 @@ def test_a_homoglyph_key_is_not_shown_as_the_name_it_imitates(tmp_path):
     assert res.exit_code == 2
     line = res.stderr.strip()
     assert "fluid.boundary.l\\u0435ft: not a side of the fluid box (did you mean 'left'?)" in line and line.isascii()
+
+
+def test_a_100_kb_option_is_named_on_a_bounded_line(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    res = CliRunner().invoke(main, ["check", "--" + "o" * 100_000])
+    assert res.exit_code == 2
+    line = res.stderr.strip()
+    assert "\n" not in line and len(line) <= 1000 and "No such option" in line
