@@ -211,3 +211,20 @@ def _doubles_back(pts) -> bool:
     n = len(pts)
     return any(orient(pts[i - 1], pts[i], pts[(i + 1) % n]) == 0 and dot(pts[i - 1], pts[i], pts[(i + 1) % n]) > 0
                for i in range(n))
+
+
+def test_a_polygon_holes_formula_samples_are_bounded():
+    import math
+
+    from fsi_cli.case import checks
+
+    n = 10_000
+    points = [[500 + 100 * math.cos(2 * math.pi * k / n), 300 + 100 * math.sin(2 * math.pi * k / n)] for k in range(n)]
+    hole = {"name": "p", "shape": "polygon", "mesh_size": 1e-6, "points": points,
+            "condition": "velocity", "velocity": {"x": "y", "y": "-x"}}
+    c = validate_with(geometry__holes=[hole])  # each edge as finely as the longest took hours
+    samples = checks._hole_samples(c.geometry.holes[0])
+    assert len(samples) <= checks.MAX_POLYGON_SAMPLES + 2 * n
+    assert min(x for x, _ in samples) == pytest.approx(400) and max(x for x, _ in samples) == pytest.approx(600)
+    with pytest.raises(CaseError, match="boundary segments on one border"):
+        case_mod.check_size(c)

@@ -257,9 +257,24 @@ def _boundary_samples(case: Case, name: str) -> list[tuple[float, float]]:
     return _side_samples(side_points(fb, name), nx if name in ("bottom", "top") else ny)
 
 
+MAX_POLYGON_SAMPLES = 40_000
+
+
+def _polygon_samples(edges) -> list[tuple[float, float]]:
+    """Points along a polygon's edges, each edge by its own segments (four points per segment),
+    the total bounded: sampling every edge as finely as the longest needed made a 10 000-point
+    polygon with one long edge hundreds of millions of formula evaluations."""
+    total = sum(n for _, _, n in edges)
+    out = []
+    for a, b, n in edges:
+        k = max(2, min(4 * n, MAX_POLYGON_SAMPLES * n // total))
+        out += [(a[0] + (b[0] - a[0]) * t / k, a[1] + (b[1] - a[1]) * t / k) for t in range(k)]
+    return out
+
+
 def _hole_samples(hole) -> list[tuple[float, float]]:
     if hole.shape == "polygon":
-        return _side_samples(hole.points + hole.points[:1], max(n for _, _, n in hole.edges()))
+        return _polygon_samples(hole.edges())
     n = min(4 * hole.segments(), 20_000)
     (cx, cy), r = hole.center, hole.radius
     return [(cx + r * math.cos(2 * math.pi * t / n), cy + r * math.sin(2 * math.pi * t / n)) for t in range(n)]
