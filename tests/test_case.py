@@ -228,3 +228,21 @@ def test_a_polygon_holes_formula_samples_are_bounded():
     assert min(x for x, _ in samples) == pytest.approx(400) and max(x for x, _ in samples) == pytest.approx(600)
     with pytest.raises(CaseError, match="boundary segments on one border"):
         case_mod.check_size(c)
+
+
+def test_a_polygons_simplicity_costs_a_bounded_number_of_comparisons_per_edge(monkeypatch):
+    # the old test compared every pair of edges (5e7 for 10 000 points, 190 s); the sweep
+    # compares a few neighbours per event: counted, not timed
+    import math
+
+    from fsi_cli import segments
+    from fsi_cli.case import shapes
+
+    calls = []
+    real = segments.segments_meet
+    monkeypatch.setattr(segments, "segments_meet", lambda *a: calls.append(1) or real(*a))
+    n = 10_000
+    star = [(500 + 100 * math.cos(2 * math.pi * k / n) * (1 + 0.3 * (k % 2)),
+             300 + 100 * math.sin(2 * math.pi * k / n) * (1 + 0.3 * (k % 2))) for k in range(n)]
+    shapes.simple_polygon(star)
+    assert 0 < len(calls) <= 20 * n
