@@ -1,5 +1,6 @@
 """gmsh meshes: meshio round trips of tiny in-code meshes, and scenes built on them (real FreeFem++)."""
 
+import os
 import re
 import tomllib
 import struct
@@ -516,3 +517,28 @@ def test_boundaries_over_their_limits_are_refused(tmp_path, monkeypatch):
     two = gmsh22(nodes=SQUARE_NODES + [("2", "0"), ("3", "0"), ("3", "1")],
                  elements=SQUARE_ELEMENTS + lines_on((5, 6), (6, 7), (7, 5)) + [(2, 4, 5, 6, 7)])
     assert "more than 1 boundary loops" in refused(write(tmp_path, two))
+
+
+@pytest.mark.parametrize("binary", [False, True], ids=["ascii", "binary"])
+def test_gmsh41_written_by_meshio_is_read(tmp_path, binary):
+    # the element blocks are walked before meshio reads them, as text or as binary
+    # (meshio cannot read its own 4.1 output of this square back, so the walk is called alone)
+    import mmap
+
+    m = meshio.read(write(tmp_path, SQUARE_41, "a.msh"))
+    meshio.write(tmp_path / "b.msh", m, file_format="gmsh", binary=binary)
+    with open(tmp_path / "b.msh", "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+        header = meshfiles._scan(buf, "b.msh")
+        assert header.binary == binary and header.elements_at > 0
+        meshfiles._check_element_blocks_41(f, header, os.fstat(f.fileno()).st_size, "b.msh")
+        # the walk ends where the section does
+        assert buf[f.tell():f.tell() + 40].strip().startswith(b"$EndElements")
+
+
+def test_an_element_block_over_its_announced_count_is_refused_before_meshio(tmp_path, monkeypatch):
+    import meshio.gmsh.main
+
+    # meshio 4.1 allocates a block's count once per physical group before reading it (800 MB for 1e8)
+    monkeypatch.setattr(meshio.gmsh.main, "read_buffer", lambda f: pytest.fail("meshio read a refused file"))
+    text = SQUARE_41.replace("2 1 2 2\n5 1 2 3", "2 1 2 100000000\n5 1 2 3")
+    assert "an element block announces 100,000,000 elements" in refused(write(tmp_path, text))
