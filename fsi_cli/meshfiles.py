@@ -105,6 +105,7 @@ class _Header:
     groups: list[tuple[int, int, str]]  # (dimension, tag, name) as written in $PhysicalNames
     data_size: int = 8
     nodes_at: int = -1  # offset just past the $Nodes line
+    elements_at: int = -1  # and the $Elements line
 
 
 def _section(buf, name: bytes, start: int = 0) -> int:
@@ -147,6 +148,7 @@ def _scan(buf, label: str) -> _Header:
     binary = kind == b"1"
     groups = _physical_names(buf, label)
     nodes_at = _section(buf, b"Nodes", first)
+    elements_at = _section(buf, b"Elements", first)
     for section, limit, what in ((b"Nodes", MAX_VERTICES, "nodes"), (b"Elements", MAX_ELEMENTS, "elements")):
         pos = _section(buf, section, first)
         if pos < 0:
@@ -164,7 +166,7 @@ def _scan(buf, label: str) -> _Header:
             raise MeshFileError(f"{label}: the file announces {count:,} {what} (limit {limit:,})")
         if section == b"Elements" and major == "2" and not binary:
             _check_node_numbers_22(buf, pos, count, label)
-    return _Header(version, binary, groups, size, nodes_at)
+    return _Header(version, binary, groups, size, nodes_at, elements_at)
 
 
 # gaps in the node numbers are allowed (gmsh leaves them when it saves a part of a model), but
@@ -210,6 +212,49 @@ def _check_node_tags(f, header: _Header, label: str) -> None:
     repeated = int(np.count_nonzero(ordered[1:] == ordered[:-1]))
     if repeated:
         raise MeshFileError(f"{label}: {repeated} node number(s) given to two nodes")
+
+
+MAX_ELEMENT_BLOCKS = 100_000
+
+
+def _check_element_blocks_41(f, header: _Header, file_size: int, label: str) -> None:
+    """meshio 4.1 allocates each element block's announced count once per physical group of its
+    entity, before it reads the block: a 600-byte file claiming 1e8 elements in a block took
+    800 MB. So each block's count must fit the announced total and the bytes left in the file
+    (a number takes at least 2 bytes as text, data_size in binary)."""
+    if header.elements_at < 0 or not header.version.startswith("4"):
+        return
+    from functools import partial
+
+    from meshio._common import num_nodes_per_cell
+    from meshio.gmsh.common import _gmsh_to_meshio_type
+
+    size_t = np.uint64 if header.data_size == 8 else np.uint32
+    read = partial(np.fromfile, sep="" if header.binary else " ")
+    number_bytes = header.data_size if header.binary else 2
+    f.seek(header.elements_at)
+    try:
+        blocks, total, _, _ = (int(v) for v in read(f, size_t, 4))
+        if blocks > MAX_ELEMENT_BLOCKS:
+            raise MeshFileError(f"{label}: {blocks:,} element blocks (limit {MAX_ELEMENT_BLOCKS:,})")
+        seen = 0
+        for _ in range(blocks):
+            _, _, kind = (int(v) for v in read(f, np.int32, 3))
+            (count,) = (int(v) for v in read(f, size_t, 1))
+            width = 1 + num_nodes_per_cell[_gmsh_to_meshio_type[kind]]
+            if seen + count > total or count * width * number_bytes > file_size - f.tell():
+                raise MeshFileError(f"{label}: an element block announces {count:,} elements, more than the "
+                                    f"file announces ({total:,}) or holds")
+            if header.binary:
+                f.seek(count * width * header.data_size, os.SEEK_CUR)
+            elif len(read(f, size_t, count * width)) < count * width:
+                raise ValueError("fewer numbers than announced")
+            seen += count
+    except MeshFileError:
+        raise
+    except (ValueError, KeyError, TypeError, OSError) as exc:
+        raise MeshFileError(f"{label}: not a readable gmsh mesh (the $Elements section: "
+                            f"{_one_line(type(exc).__name__ + ': ' + str(exc))})") from None
 
 
 # a token 0 or a minus sign somewhere in $Elements: only then is the slow line-by-line check needed
@@ -335,6 +380,7 @@ def read_gmsh(path: Path) -> NamedMesh:
             header = _scan(buf, label)
         names = _check_groups(header.groups, label)
         _check_node_tags(f, header, label)
+        _check_element_blocks_41(f, header, size, label)
         m = _read_meshio(f, label)
     return _convert(m, names, label)
 

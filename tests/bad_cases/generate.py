@@ -225,6 +225,52 @@ def channel(nx=12, ny=2, length=6.0):
     return nodes, lines, triangles, node
 
 
+# the unit square in gmsh 4.1, its triangle block claiming 1e8 elements: meshio allocated 800 MB
+SQUARE_41_BLOCK = """$MeshFormat
+4.1 0 8
+$EndMeshFormat
+$PhysicalNames
+4
+1 1 "walls"
+1 2 "outlet"
+1 3 "inlet"
+2 4 "domain"
+$EndPhysicalNames
+$Entities
+0 4 1 0
+1 0 0 0 1 0 0 1 1 0
+2 1 0 0 1 1 0 1 2 0
+3 0 1 0 1 1 0 1 1 0
+4 0 0 0 0 1 0 1 3 0
+1 0 0 0 1 1 0 1 4 4 1 2 3 4
+$EndEntities
+$Nodes
+1 4 1 4
+2 1 0 4
+1
+2
+3
+4
+0 0 0
+1 0 0
+1 1 0
+0 1 0
+$EndNodes
+$Elements
+5 6 1 6
+1 1 1 1
+1 1 2
+1 2 1 1
+2 2 3
+1 3 1 1
+3 3 4
+1 4 1 1
+4 4 1
+2 1 2 100000000
+5 1 2 3
+6 1 3 4
+$EndElements
+"""
 nodes, lines, triangles, node = channel()
 folded = list(nodes)
 folded[node(6, 1) - 1] = (3.8, 0.5)  # an inner node dragged past its neighbour at x = 3.5
@@ -239,6 +285,7 @@ meshes = {
  "folded_triangles": (gmsh22(folded, lines, triangles), "both their triangles on one side (folded or overlapping"),
  "overlapping_triangles": (gmsh22(island, lines + [(1, k + 1, k + 2), (1, k + 2, k + 3), (1, k + 3, k + 1)],
                                   triangles + [(k + 1, k + 2, k + 3)]), "triangles overlap"),
+ "element_block_1e8": (SQUARE_41_BLOCK, "an element block announces 100,000,000 elements"),
  "node_number_1e9": (gmsh22([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)],
                             [(1, 1, 2), (2, 2, 3), (1, 3, 10**9), (3, 10**9, 1)], [(1, 2, 3), (1, 3, 10**9)],
                             numbers=[1, 2, 3, 10**9]), "node number 1,000,000,000 is out of range"),
