@@ -139,12 +139,14 @@ def test_a_structure_without_penalization_gets_the_epsilon_its_mesh_calls_for():
      "too close to 0.5: lambda/mu = 5e+12, above 10000 (nu <= 0.49995 in plane strain)"),
     ({"structure__poisson_ratio": 0.49996}, "structure.poisson_ratio", "too close to 0.5"),
     ({"geometry__structure__origin": [0.0, 0.0]}, "geometry.structure",
-     "covers part of the left boundary, where fluid.boundary.left sets a velocity"),
-    ({"geometry__structure__origin": [180.0, 360.0]}, "geometry.structure", "covers part of the top boundary"),
+     "comes within one fluid mesh size (7.43) of the left boundary, where fluid.boundary.left sets a velocity"),
+    ({"geometry__structure__origin": [180.0, 360.0]}, "geometry.structure", "of the top boundary, where fluid.boundary.top"),
+    ({"geometry__structure__origin": [5.0, 0.0]}, "geometry.structure", "within one fluid mesh size (7.43) of the left"),
     ({"geometry__structure__origin": [0.0, 0.0], "geometry__structure__size": [750.0, 540.0]}, "geometry.structure",
-     "reaches from the left side of the fluid box to the right side: it cuts the fluid in two (or fills the box)"),
+     "reaches from the left side of the fluid box to within one fluid mesh size (7.43) of the right side: it "
+     "cuts the fluid in two (or fills the box)"),
     ({"geometry__structure__size": [30.0, 540.0]}, "geometry.structure", "reaches from the bottom side"),
-], ids=["nu_1e-13_below_half", "nu_above_bound", "over_the_inflow", "over_the_top_inflow", "fills_the_box",
+], ids=["nu_1e-13_below_half", "nu_above_bound", "over_the_inflow", "over_the_top_inflow", "nearer_than_h", "fills_the_box",
         "spans_the_height"])
 def test_structures_fsi_cannot_solve_are_refused(changes, key, reason):
     with pytest.raises(CaseError) as info:
@@ -157,9 +159,10 @@ def test_structures_fsi_cannot_solve_are_refused(changes, key, reason):
     {"structure__poisson_ratio": 0.4999999, "structure__model": "plane_stress"},  # lambda* < 2 mu: no limit
     {"structure__poisson_ratio": 0.4999999, "structure__rigid": True},  # no structure solve
     {"geometry__structure__origin": [720.0, 0.0]},  # on the ground against the outflow side
+    {"geometry__structure__origin": [8.0, 0.0]},  # more than one fluid mesh size from the inflow
     {"geometry__structure__origin": [0.0, 0.0], "fluid__boundary__left": {"type": "velocity", "x": "0", "y": "0"},
      "fluid__boundary__top": {"type": "velocity", "x": "0", "y": "0"}, "effects__inflow": True},
-], ids=["nu_at_bound", "plane_stress", "rigid", "against_the_outflow", "against_a_zero_velocity"])
+], ids=["nu_at_bound", "plane_stress", "rigid", "against_the_outflow", "beyond_h", "against_a_zero_velocity"])
 def test_structures_near_those_limits_are_accepted(changes):
     validate_with(**changes)
 

@@ -503,7 +503,7 @@ def test_a_structure_over_a_velocity_boundary_of_a_gmsh_fluid_is_refused(tmp_pat
     (tmp_path / "s.toml").write_text(tomli_w.dumps(data))
     with pytest.raises(CaseError) as info:
         case_mod.load(tmp_path / "s.toml")
-    assert info.value.key == "geometry.structure" and "covers part of the inlet boundary" in info.value.reason
+    assert info.value.key == "geometry.structure" and "of the inlet boundary, where fluid.boundary.inlet sets a velocity" in info.value.reason
     data["geometry"]["structure"]["origin"] = [1.0, 0.25]  # inside: fine
     (tmp_path / "s.toml").write_text(tomli_w.dumps(data))
     assert case_mod.load(tmp_path / "s.toml").has_structure

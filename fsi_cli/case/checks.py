@@ -136,29 +136,33 @@ def _check_incompressibility(case: Case) -> None:
 
 
 def _check_sides(case: Case, tol: float) -> None:
-    """The structure leaves the fluid a way through, and holds no inflow still."""
+    """The structure leaves the fluid a way through, and holds no inflow still. Nearer than one
+    fluid mesh size counts as touching: the penalized triangles (chi) reach that far."""
     fx0, fx1, fy0, fy1 = case.geometry.fluid.bounds
     sx0, sx1, sy0, sy1 = case.geometry.structure.bounds
+    reach = max(case.geometry.fluid.mesh_size, tol)
     if case.geometry.fluid.mesh_file is None:
-        touched = [side for side, touches in (("left", sx0 <= fx0 + tol), ("right", sx1 >= fx1 - tol),
-                                               ("bottom", sy0 <= fy0 + tol), ("top", sy1 >= fy1 - tol)) if touches]
+        gaps = {"left": sx0 - fx0, "right": fx1 - sx1, "bottom": sy0 - fy0, "top": fy1 - sy1}
+        near = [side for side, gap in gaps.items() if gap < reach]
         for a, b in (("left", "right"), ("bottom", "top")):
-            if a in touched and b in touched:
+            if a in near and b in near:
                 raise CaseError("geometry.structure", f"the structure reaches from the {a} side of the fluid box to "
-                                                      f"the {b} side: it cuts the fluid in two (or fills the box)")
+                                                      f"within one fluid mesh size ({reach:g}) of the {b} side: it "
+                                                      "cuts the fluid in two (or fills the box)")
     else:
-        touched = []
+        near = []
         for name, bc in case.fluid.boundary.items():
             if bc.type == "velocity" and not (bc.x.is_zero and bc.y.is_zero):
                 pts = _boundary_samples(case, name)
-                if any(sx0 - tol <= x <= sx1 + tol and sy0 - tol <= y <= sy1 + tol for x, y in pts):
-                    touched.append(name)
-    for side in touched:
+                if any(sx0 - reach < x < sx1 + reach and sy0 - reach < y < sy1 + reach for x, y in pts):
+                    near.append(name)
+    for side in near:
         bc = case.fluid.boundary.get(side)
         if bc is not None and bc.type == "velocity" and not (bc.x.is_zero and bc.y.is_zero):
-            raise CaseError("geometry.structure", f"the structure covers part of the {side} boundary, where "
-                                                  f"fluid.boundary.{side} sets a velocity: the penalization holds the "
-                                                  "fluid still there against it (move the structure inside)")
+            raise CaseError("geometry.structure", f"the structure covers or comes within one fluid mesh size "
+                                                  f"({reach:g}) of the {side} boundary, where fluid.boundary.{side} "
+                                                  "sets a velocity: the penalization would hold the fluid still "
+                                                  "there against it (move the structure inside)")
 
 
 def check_case(case: Case) -> None:
@@ -179,10 +183,10 @@ def check_case(case: Case) -> None:
             f"the structure [{sx0:g},{sx1:g}]x[{sy0:g},{sy1:g}] is not inside the fluid box "
             f"[{fx0:g},{fx1:g}]x[{fy0:g},{fy1:g}]",
         )
-    _check_sides(case, tol)
     for key, box in (("geometry.fluid", case.geometry.fluid), ("geometry.structure", case.geometry.structure)):
         if box is not None and box.mesh_size > min(box.size):
             raise CaseError(f"{key}.mesh_size", f"{box.mesh_size:g} is larger than the box's smaller side {min(box.size):g}")
+    _check_sides(case, tol)
     sb = case.geometry.structure
     band = case.geometry.fluid.refinement
     if band is not None:
