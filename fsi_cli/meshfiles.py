@@ -219,9 +219,9 @@ MAX_ELEMENT_BLOCKS = 100_000
 
 def _check_element_blocks_41(f, header: _Header, file_size: int, label: str) -> None:
     """meshio 4.1 allocates each element block's announced count once per physical group of its
-    entity, before it reads the block: a 600-byte file claiming 1e8 elements in a block took
-    800 MB. So each block's count must fit the announced total and the bytes left in the file
-    (a number takes at least 2 bytes as text, data_size in binary)."""
+    entity, before it reads the block (docs/security.md has what a small file cost). So each
+    block's count must fit the announced total and the bytes left in the file (a number takes
+    at least 2 bytes as text, data_size in binary)."""
     if header.elements_at < 0 or not header.version.startswith("4"):
         return
     from functools import partial

@@ -13,8 +13,7 @@ def first_meeting(segments, ends, tol: float) -> tuple[int, int] | None:
 
     A sweep from left to right (Shamos and Hoey): segments that meet are next to each other in
     the order by height at some position of the sweep before any other pair meets, so only
-    neighbours in that order are compared, in O(n log n) where comparing all pairs took O(n^2)
-    (a 10 000-point polygon took minutes)."""
+    neighbours in that order are compared, in O(n log n) where comparing all pairs took O(n^2)."""
     segs = []
     for a, b in segments:
         a, b = (tuple(map(float, a)), tuple(map(float, b)))

@@ -266,8 +266,8 @@ MAX_POLYGON_SAMPLES = 40_000
 
 def _polygon_samples(edges) -> list[tuple[float, float]]:
     """Points along a polygon's edges, each edge by its own segments (four points per segment),
-    the total bounded: sampling every edge as finely as the longest needed made a 10 000-point
-    polygon with one long edge hundreds of millions of formula evaluations."""
+    the total bounded: sampling every edge as finely as the longest one needs made a polygon of
+    many short edges and one long one cost a formula evaluation per point, times the edges."""
     total = sum(n for _, _, n in edges)
     out = []
     for a, b, n in edges:
@@ -300,7 +300,7 @@ def _structure_samples(case: Case) -> list[tuple[float, float]]:
 
 def _grid_in_polygon(xs, ys, pts) -> list[list[bool]]:
     """point_in_polygon over a grid, a row at a time: each row crosses the polygon's edges once
-    (O(rows x edges)), where a test per point took O(points x edges), minutes for 10 000 edges."""
+    (O(rows x edges)), where a test per point took O(points x edges)."""
     import numpy as np
 
     p = np.asarray(pts, dtype=float)
