@@ -542,3 +542,54 @@ def test_an_element_block_over_its_announced_count_is_refused_before_meshio(tmp_
     monkeypatch.setattr(meshio.gmsh.main, "read_buffer", lambda f: pytest.fail("meshio read a refused file"))
     text = SQUARE_41.replace("2 1 2 2\n5 1 2 3", "2 1 2 100000000\n5 1 2 3")
     assert "an element block announces 100,000,000 elements" in refused(write(tmp_path, text))
+
+
+def _overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """Two triangles share interior points: no side of either separates them (convex sets)."""
+    for p, q in ((a, b), (b, a)):
+        for i in range(3):
+            side = p[(i + 1) % 3] - p[i]
+            normal = np.array([-side[1], side[0]])
+            pa, pb = p @ normal, q @ normal
+            if pa.max() <= pb.min() + 1e-12 or pb.max() <= pa.min() + 1e-12:
+                return False
+    return True
+
+
+def test_the_covering_check_refuses_exactly_the_meshes_whose_triangles_overlap():
+    # jittered grids (some folded) and stray triangles, against a comparison of every pair
+    from collections import Counter
+
+    rng = np.random.default_rng(19)
+    seen = Counter()
+    for _ in range(400):
+        n = 3
+        grid = np.column_stack([a.ravel() for a in np.meshgrid(np.linspace(0, 1, n + 1), np.linspace(0, 1, n + 1))])
+        node = lambda i, j: j * (n + 1) + i  # noqa: E731
+        tris = []
+        for j in range(n):
+            for i in range(n):
+                a, b, c, d = node(i, j), node(i + 1, j), node(i + 1, j + 1), node(i, j + 1)
+                tris += [(a, b, c), (a, c, d)] if rng.random() < 0.5 else [(a, b, d), (b, c, d)]
+        inner = [node(i, j) for i in range(1, n) for j in range(1, n)]
+        grid[inner] += rng.uniform(-1, 1, (len(inner), 2)) * rng.choice([0.1, 0.3, 0.6]) / n
+        if rng.random() < 0.2:
+            tris.append(tuple(rng.choice(len(grid), 3, replace=False)))
+        t = np.array(tris)
+        e1, e2 = grid[t[:, 1]] - grid[t[:, 0]], grid[t[:, 2]] - grid[t[:, 0]]
+        area = 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+        if np.any(np.abs(area) < 1e-6) or len({tuple(sorted(r)) for r in tris}) < len(tris):
+            continue
+        t[area < 0] = t[area < 0][:, [0, 2, 1]]
+        sides = Counter(tuple(sorted(map(int, s))) for r in t for s in ((r[0], r[1]), (r[1], r[2]), (r[2], r[0])))
+        lines = np.array([s for s, k in sides.items() if k == 1])
+        mesh = fields.TriMesh(grid, t, np.ones(len(t), dtype=np.int64), lines, np.ones(len(lines), dtype=np.int64))
+        overlaps = any(_overlap(grid[t[i]], grid[t[j]]) for i in range(len(t)) for j in range(i + 1, len(t)))
+        try:
+            meshfiles._check_cover(mesh, {"walls": 1}, "m.msh")
+            refused = False
+        except meshfiles.MeshFileError:
+            refused = True
+        assert refused == overlaps
+        seen[overlaps] += 1
+    assert seen[True] > 50 and seen[False] > 50  # both kinds were drawn
