@@ -24,8 +24,9 @@ ELLIPSIS = "..."
 
 def _one_line(text, limit: int = REASON_LIMIT, middle: bool = False) -> str:
     """Foreign text made safe for one terminal line: control characters, invisible and non-ASCII
-    characters escaped, and at most `limit` characters (a 100 KB key would otherwise be a 100 KB
-    line). `middle` keeps both ends of a key path, whose tail names the failing part."""
+    characters escaped, and at most `limit` characters (a key as long as the case file would
+    otherwise be a line as long). `middle` keeps both ends of a key path, whose tail names the
+    failing part."""
     text = str(text)
     if not (text.isascii() and text.isprintable()):
         text = "".join(ch if (ch.isascii() and ch.isprintable()) or ch in _OWN_SYMBOLS else ascii(ch)[1:-1]
