@@ -21,7 +21,7 @@ import click
 
 from . import __version__, files
 from .errors import (EXIT_BAD_INPUT, EXIT_FREEFEM, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_IO,
-                     EXIT_NOT_CONVERGED, EXIT_OK, CaseError, FsiError)
+                     EXIT_NOT_CONVERGED, EXIT_OK, CaseError, FsiError, one_line)
 from .escaping import printable
 from .results import status_exit_code, worst_exit_code
 
@@ -118,7 +118,7 @@ def _guard(ctx: click.Context, func, *args, as_json: bool = False, **kwargs):
     except Exception as exc:  # a bug of ours: say so briefly unless --debug
         if debug:
             traceback.print_exc()
-        _err(f"internal error: {type(exc).__name__}: {exc} (rerun with --debug for the traceback)")
+        _err(f"internal error: {type(exc).__name__}: {one_line(exc)} (rerun with --debug for the traceback)")
         ctx.exit(EXIT_INTERNAL)
 
 
@@ -442,10 +442,10 @@ class _Group(click.Group):
                 click.echo(exc.ctx.get_help())
                 raise SystemExit(0) from None
             command = exc.ctx.command_path if exc.ctx else "fsi"
-            _err(f"{exc.format_message()} (see: {command} --help)")
+            _err(f"{one_line(exc.format_message())} (see: {command} --help)")
             raise SystemExit(exc.exit_code) from None
         except click.ClickException as exc:
-            _err(exc.format_message())
+            _err(one_line(exc.format_message()))
             raise SystemExit(exc.exit_code) from None
         except click.exceptions.Abort:
             _err("interrupted")

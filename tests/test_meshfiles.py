@@ -1,6 +1,8 @@
 """gmsh meshes: meshio round trips of tiny in-code meshes, and scenes built on them (real FreeFem++)."""
 
+import os
 import re
+import tomllib
 import struct
 from pathlib import Path
 
@@ -153,8 +155,10 @@ SQUARE_ELEMENTS = [(1, 1, 1, 2), (1, 2, 2, 3), (1, 1, 3, 4), (1, 3, 4, 1),  # li
 SQUARE_NAMES = ['1 1 "walls"', '1 2 "outlet"', '1 3 "inlet"', '2 4 "domain"']
 
 
-def gmsh22(nodes=SQUARE_NODES, elements=SQUARE_ELEMENTS, names=SQUARE_NAMES) -> str:
-    node_lines = [f"{i} {x} {y} 0" for i, (x, y) in enumerate(nodes, 1)]
+def gmsh22(nodes=SQUARE_NODES, elements=SQUARE_ELEMENTS, names=SQUARE_NAMES, numbers=None) -> str:
+    """`numbers`: the nodes' numbers as written (default 1, 2, ...); elements name nodes by them."""
+    numbers = numbers or range(1, len(nodes) + 1)
+    node_lines = [f"{i} {x} {y} 0" for i, (x, y) in zip(numbers, nodes)]
     element_lines = [f"{i} {kind} 2 {tag} {tag} {' '.join(map(str, vs))}"
                      for i, (kind, tag, *vs) in enumerate(elements, 1)]
     return "\n".join(["$MeshFormat", "2.2 0 8", "$EndMeshFormat",
@@ -249,7 +253,7 @@ HOSTILE = '"' + HOSTILE_NAME.replace('"', '\\"') + '"'
     ('1 2 "out let"', "'out let'"),
     ('1 2 "2outlet"', "'2outlet'"),
     ('1 2 "out-let"', "'out-let'"),
-    ('1 2 "outlét"', "'outlét'"),
+    ('1 2 "outlét"', "'outl\\xe9t'"),  # escaped: a look-alike letter must not pass for a plain one
     ('1 2 ""', "''"),
     (f'1 2 "{"o" * 65}"', "'ooo"),
     (f'2 4 {HOSTILE}', repr(HOSTILE_NAME)),  # the surface name too
@@ -395,3 +399,198 @@ def test_a_control_character_in_the_file_name_stays_on_one_line(tmp_path):
     with pytest.raises(meshfiles.MeshFileError) as info:
         meshfiles.read_gmsh(path)
     assert str(info.value).startswith("'m\\rn.msh': not a gmsh mesh")
+
+
+# ---------------------------------------------------------------- meshes that must cover their region once
+def lines_on(*pairs, tag=1):
+    return [(1, tag, a, b) for a, b in pairs]
+
+
+SQUARE_TRIANGLES = [(2, 4, 1, 2, 3), (2, 4, 1, 3, 4)]
+FAN_NODES = SQUARE_NODES + [("0.5", "-0.3")]  # the centre of a four-triangle fan, dragged below the bottom
+FAN = [(2, 4, 1, 2, 5), (2, 4, 2, 3, 5), (2, 4, 3, 4, 5), (2, 4, 4, 1, 5)]
+SQUARE_LINES = [(1, 1, 1, 2), (1, 2, 2, 3), (1, 1, 3, 4), (1, 3, 4, 1)]
+
+
+@pytest.mark.parametrize("text, fragment", [
+    # the top side has no line: FreeFEM gives it label 0, stress-free, and no condition names it
+    (gmsh22(elements=[e for e in SQUARE_ELEMENTS if e != (1, 1, 3, 4)]),
+     "1 boundary edge(s) carry no boundary line (FreeFEM would leave them stress-free, under no condition of "
+     "the case: add them to a named physical line), one at (0.5, 1)"),
+    # the inlet on the diagonal only, the left side a wall
+    (gmsh22(elements=[(1, 1, 1, 2), (1, 2, 2, 3), (1, 1, 3, 4), (1, 1, 4, 1), (1, 3, 1, 3)] + SQUARE_TRIANGLES),
+     "1 boundary line(s) of 'inlet' lie inside the mesh"),
+    (gmsh22(nodes=FAN_NODES, elements=SQUARE_LINES + FAN),
+     "edge(s) have both their triangles on one side (folded or overlapping triangles)"),
+    (gmsh22(nodes=SQUARE_NODES + [("0.5", "0.3")], elements=SQUARE_ELEMENTS + [(2, 4, 1, 3, 5)]),
+     "1 edge(s) are sides of three or more triangles (overlapping triangles), one at (0.5, 0.5)"),
+    # a triangle of its own lying on the square's first triangle
+    (gmsh22(nodes=SQUARE_NODES + [("0.6", "0.2"), ("0.8", "0.2"), ("0.8", "0.4")],
+            elements=SQUARE_ELEMENTS + lines_on((5, 6), (6, 7), (7, 5)) + [(2, 4, 5, 6, 7)]),
+     "triangles overlap: the region at the boundary loop through"),
+    # a second square over half the first: their boundaries cross
+    (gmsh22(nodes=SQUARE_NODES + [("0.5", "0.5"), ("1.5", "0.5"), ("1.5", "1.5"), ("0.5", "1.5")],
+            elements=SQUARE_ELEMENTS + lines_on((5, 6), (6, 7), (7, 8), (8, 5)) + [(2, 4, 5, 6, 7), (2, 4, 5, 7, 8)]),
+     "boundary edges cross or touch (overlapping triangles)"),
+    # two triangles that share a corner only
+    (gmsh22(nodes=[("0", "0"), ("1", "0"), ("1", "1"), ("2", "1"), ("2", "2")],
+            elements=lines_on((1, 2), (3, 1), (4, 5), (5, 3)) + [(1, 2, 2, 3), (1, 3, 3, 4)]
+            + [(2, 4, 1, 2, 3), (2, 4, 3, 4, 5)]),
+     "the boundary touches itself at node (1, 1)"),
+    (gmsh22(elements=SQUARE_ELEMENTS + [(1, 1, 2, 3)]), "1 boundary edge(s) carry two lines"),
+], ids=["edge_without_line", "name_on_interior_edges", "folded", "three_on_one_edge", "island_on_top",
+        "crossing_squares", "pinched", "two_lines_one_edge"])
+def test_meshes_that_do_not_cover_their_region_once_are_refused(tmp_path, text, fragment):
+    assert fragment in refused(write(tmp_path, text))
+
+
+def test_a_hole_and_a_separate_part_are_read(tmp_path):
+    # a square with a square hole (its loop clockwise, inside the outer one), and a square apart
+    nodes = [("0", "0"), ("3", "0"), ("3", "3"), ("0", "3"), ("1", "1"), ("2", "1"), ("2", "2"), ("1", "2"),
+             ("5", "0"), ("6", "0"), ("6", "1"), ("5", "1")]
+    triangles = [(1, 2, 6), (1, 6, 5), (2, 3, 7), (2, 7, 6), (3, 4, 8), (3, 8, 7), (4, 1, 5), (4, 5, 8),
+                 (9, 10, 11), (9, 11, 12)]
+    elements = (lines_on((1, 2), (3, 4), (5, 6), (6, 7), (7, 8), (8, 5), (9, 10), (11, 12))
+                + [(1, 2, 2, 3), (1, 2, 10, 11), (1, 3, 4, 1), (1, 3, 12, 9)] + [(2, 4, *t) for t in triangles])
+    named = meshfiles.read_gmsh(write(tmp_path, gmsh22(nodes=nodes, elements=elements)))
+    assert named.mesh.n_triangles == 10 and len(named.mesh.edges) == 12
+
+
+def test_the_covering_check_agrees_with_the_old_one_on_gmsh_files(tmp_path):
+    # a structured rectangle of many triangles (both diagonals' orientations) passes
+    path = rectangle_gmsh(tmp_path / "c.msh", 0, 0, 3, 1, 30, 10,
+                          {"left": "inlet", "right": "outlet", "bottom": "walls", "top": "walls"})
+    assert meshfiles.read_gmsh(path).mesh.n_triangles == 600
+
+
+SQUARE_NUMBERS_41 = SQUARE_41.replace("\n4\n0 0 0\n", "\n1000000000\n0 0 0\n").replace(
+    "3 3 4\n", "3 3 1000000000\n").replace("4 4 1\n", "4 1000000000 1\n").replace("6 1 3 4\n", "6 1 3 1000000000\n")
+
+
+@pytest.mark.parametrize("text, fragment", [
+    (gmsh22(numbers=[1, 2, 3, 1_000_000_000], elements=[
+        (1, 1, 1, 2), (1, 2, 2, 3), (1, 1, 3, 1_000_000_000), (1, 3, 1_000_000_000, 1),
+        (2, 4, 1, 2, 3), (2, 4, 1, 3, 1_000_000_000)]), "node number 1,000,000,000 is out of range (at most 4 times"),
+    (gmsh22().replace("\n4 0 1 0\n", "\n1e9 0 1 0\n"), "node number 1,000,000,000 is out of range"),
+    (SQUARE_NUMBERS_41, "node number 1,000,000,000 is out of range"),
+    (gmsh22().replace("\n4 0 1 0\n", "\n4.5 0 1 0\n"), "node number 4.5 is not a whole number"),
+    (gmsh22().replace("\n4 0 1 0\n", "\n3 0 1 0\n"), "1 node number(s) given to two nodes"),
+], ids=["gmsh22", "gmsh22_float", "gmsh41", "fraction", "twice"])
+def test_node_numbers_are_bounded_by_the_node_count_before_meshio_reads(tmp_path, monkeypatch, text, fragment):
+    import meshio.gmsh.main
+
+    monkeypatch.setattr(meshio.gmsh.main, "read_buffer", lambda f: pytest.fail("meshio read a refused file"))
+    assert fragment in refused(write(tmp_path, text))
+
+
+def test_gaps_in_the_node_numbers_are_read(tmp_path):
+    text = gmsh22(numbers=[1, 2, 3, 40], elements=[(1, 1, 1, 2), (1, 2, 2, 3), (1, 1, 3, 40), (1, 3, 40, 1),
+                                                   (2, 4, 1, 2, 3), (2, 4, 1, 3, 40)])
+    assert meshfiles.read_gmsh(write(tmp_path, text)).mesh.n_vertices == 4
+
+
+def test_gmsh_4_0_is_refused_by_name(tmp_path):
+    assert "version 4.0 is not supported" in refused(write(tmp_path, SQUARE_41.replace("4.1 0 8", "4.0 0 8")))
+
+
+def test_a_structure_over_a_velocity_boundary_of_a_gmsh_fluid_is_refused(tmp_path):
+    rectangle_gmsh(tmp_path / "channel.msh", 0, 0, 6, 1, 12, 2,
+                   {"left": "inlet", "right": "outlet", "bottom": "walls", "top": "walls"})
+    data = tomllib.loads(poiseuille_case(tmp_path, "channel.msh").read_text())
+    data["geometry"]["structure"] = {"origin": [0.0, 0.25], "size": [0.5, 0.5], "mesh_size": 0.1, "clamped": ["left"]}
+    data["structure"] = {"young_modulus": 1e5, "poisson_ratio": 0.3, "density": 1.0}
+    data["penalization"] = {"epsilon": 1e-3}
+    data["coupling"] = {"tolerance": 1e-3}
+    (tmp_path / "s.toml").write_text(tomli_w.dumps(data))
+    with pytest.raises(CaseError) as info:
+        case_mod.load(tmp_path / "s.toml")
+    assert info.value.key == "geometry.structure" and "of the inlet boundary, where fluid.boundary.inlet sets a velocity" in info.value.reason
+    data["geometry"]["structure"]["origin"] = [1.0, 0.25]  # inside: fine
+    (tmp_path / "s.toml").write_text(tomli_w.dumps(data))
+    assert case_mod.load(tmp_path / "s.toml").has_structure
+
+
+def test_boundaries_over_their_limits_are_refused(tmp_path, monkeypatch):
+    monkeypatch.setattr(meshfiles, "MAX_BOUNDARY_EDGES", 3)
+    assert "4 boundary edges (limit 3" in refused(write(tmp_path, gmsh22()))
+    monkeypatch.setattr(meshfiles, "MAX_BOUNDARY_EDGES", 100)
+    monkeypatch.setattr(meshfiles, "MAX_BOUNDARY_LOOPS", 1)
+    two = gmsh22(nodes=SQUARE_NODES + [("2", "0"), ("3", "0"), ("3", "1")],
+                 elements=SQUARE_ELEMENTS + lines_on((5, 6), (6, 7), (7, 5)) + [(2, 4, 5, 6, 7)])
+    assert "more than 1 boundary loops" in refused(write(tmp_path, two))
+
+
+@pytest.mark.parametrize("binary", [False, True], ids=["ascii", "binary"])
+def test_gmsh41_written_by_meshio_is_read(tmp_path, binary):
+    # the element blocks are walked before meshio reads them, as text or as binary
+    # (meshio cannot read its own 4.1 output of this square back, so the walk is called alone)
+    import mmap
+
+    m = meshio.read(write(tmp_path, SQUARE_41, "a.msh"))
+    meshio.write(tmp_path / "b.msh", m, file_format="gmsh", binary=binary)
+    with open(tmp_path / "b.msh", "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+        header = meshfiles._scan(buf, "b.msh")
+        assert header.binary == binary and header.elements_at > 0
+        meshfiles._check_element_blocks_41(f, header, os.fstat(f.fileno()).st_size, "b.msh")
+        # the walk ends where the section does
+        assert buf[f.tell():f.tell() + 40].strip().startswith(b"$EndElements")
+
+
+def test_an_element_block_over_its_announced_count_is_refused_before_meshio(tmp_path, monkeypatch):
+    import meshio.gmsh.main
+
+    # meshio 4.1 allocates a block's count once per physical group before reading it (800 MB for 1e8)
+    monkeypatch.setattr(meshio.gmsh.main, "read_buffer", lambda f: pytest.fail("meshio read a refused file"))
+    text = SQUARE_41.replace("2 1 2 2\n5 1 2 3", "2 1 2 100000000\n5 1 2 3")
+    assert "an element block announces 100,000,000 elements" in refused(write(tmp_path, text))
+
+
+def _overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """Two triangles share interior points: no side of either separates them (convex sets)."""
+    for p, q in ((a, b), (b, a)):
+        for i in range(3):
+            side = p[(i + 1) % 3] - p[i]
+            normal = np.array([-side[1], side[0]])
+            pa, pb = p @ normal, q @ normal
+            if pa.max() <= pb.min() + 1e-12 or pb.max() <= pa.min() + 1e-12:
+                return False
+    return True
+
+
+def test_the_covering_check_refuses_exactly_the_meshes_whose_triangles_overlap():
+    # jittered grids (some folded) and stray triangles, against a comparison of every pair
+    from collections import Counter
+
+    rng = np.random.default_rng(19)
+    seen = Counter()
+    for _ in range(400):
+        n = 3
+        grid = np.column_stack([a.ravel() for a in np.meshgrid(np.linspace(0, 1, n + 1), np.linspace(0, 1, n + 1))])
+        node = lambda i, j: j * (n + 1) + i  # noqa: E731
+        tris = []
+        for j in range(n):
+            for i in range(n):
+                a, b, c, d = node(i, j), node(i + 1, j), node(i + 1, j + 1), node(i, j + 1)
+                tris += [(a, b, c), (a, c, d)] if rng.random() < 0.5 else [(a, b, d), (b, c, d)]
+        inner = [node(i, j) for i in range(1, n) for j in range(1, n)]
+        grid[inner] += rng.uniform(-1, 1, (len(inner), 2)) * rng.choice([0.1, 0.3, 0.6]) / n
+        if rng.random() < 0.2:
+            tris.append(tuple(rng.choice(len(grid), 3, replace=False)))
+        t = np.array(tris)
+        e1, e2 = grid[t[:, 1]] - grid[t[:, 0]], grid[t[:, 2]] - grid[t[:, 0]]
+        area = 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+        if np.any(np.abs(area) < 1e-6) or len({tuple(sorted(r)) for r in tris}) < len(tris):
+            continue
+        t[area < 0] = t[area < 0][:, [0, 2, 1]]
+        sides = Counter(tuple(sorted(map(int, s))) for r in t for s in ((r[0], r[1]), (r[1], r[2]), (r[2], r[0])))
+        lines = np.array([s for s, k in sides.items() if k == 1])
+        mesh = fields.TriMesh(grid, t, np.ones(len(t), dtype=np.int64), lines, np.ones(len(lines), dtype=np.int64))
+        overlaps = any(_overlap(grid[t[i]], grid[t[j]]) for i in range(len(t)) for j in range(i + 1, len(t)))
+        try:
+            meshfiles._check_cover(mesh, {"walls": 1}, "m.msh")
+            refused = False
+        except meshfiles.MeshFileError:
+            refused = True
+        assert refused == overlaps
+        seen[overlaps] += 1
+    assert seen[True] > 50 and seen[False] > 50  # both kinds were drawn

@@ -28,14 +28,20 @@ RESERVED_NAMES = ("structure",)  # keys of summary.json's forces beside the hole
 
 MIN_FEATURE = 1e-4  # a hole smaller than this fraction of the fluid box is a mesher failure, not a scene
 
+# lambda/mu of the structure: the structure solve's relative residual grows as about 2e-14 (P1)
+# and 1e-13 (P2) times lambda/mu (docs/physics.md), so 1e4 keeps it ten times below
+# run.residual_warning; nu = 0.499 (lambda/mu = 499, cases/hard/near_incompressible.toml) stays in
+MAX_LAME_RATIO = 1e4
+
 
 def _check_boundaries(case: Case) -> None:
     names = case.geometry.fluid.boundary_names()
-    what = "side of the fluid box" if case.geometry.fluid.mesh_file is None else "boundary of the fluid mesh"
+    what, whats = (("side of the fluid box", "sides of the fluid box") if case.geometry.fluid.mesh_file is None
+                   else ("boundary of the fluid mesh", "boundaries of the fluid mesh"))
     for key in case.fluid.boundary:
         if key not in names:
             close = difflib.get_close_matches(key, list(names), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else f" (the {what}s: {', '.join(names)})"
+            hint = f" (did you mean {close[0]!r}?)" if close else f" (the {whats}: {', '.join(names)})"
             raise CaseError(f"fluid.boundary.{key}", f"not a {what}{hint}")
     missing = [n for n in names if n not in case.fluid.boundary]
     if missing:
@@ -124,6 +130,47 @@ def _check_holes(case: Case) -> None:
                 raise CaseError(f"probes.{name}.point", f"is inside hole {hole.name!r}")
 
 
+def _check_incompressibility(case: Case) -> None:
+    lam, mu = case.structure.lame()
+    if lam / mu > MAX_LAME_RATIO:
+        nu_max = MAX_LAME_RATIO / (2 * (MAX_LAME_RATIO + 1))
+        raise CaseError("structure.poisson_ratio",
+                        f"{case.structure.poisson_ratio!r} is too close to 0.5: lambda/mu = {lam / mu:.3g}, above "
+                        f"{MAX_LAME_RATIO:g} (nu <= {nu_max:.6g} in plane strain); the displacement-only structure "
+                        f"solve loses the digits of lambda/mu and its answer is wrong (near-incompressible solids "
+                        f"need a mixed element fsi does not have; plane_stress is not limited)")
+
+
+def _check_sides(case: Case, tol: float) -> None:
+    """The structure leaves the fluid a way through, and holds no inflow still. Nearer than one
+    fluid mesh size counts as touching: the penalized triangles (chi) reach that far."""
+    fx0, fx1, fy0, fy1 = case.geometry.fluid.bounds
+    sx0, sx1, sy0, sy1 = case.geometry.structure.bounds
+    reach = max(case.geometry.fluid.mesh_size, tol)
+    if case.geometry.fluid.mesh_file is None:
+        gaps = {"left": sx0 - fx0, "right": fx1 - sx1, "bottom": sy0 - fy0, "top": fy1 - sy1}
+        near = [side for side, gap in gaps.items() if gap < reach]
+        for a, b in (("left", "right"), ("bottom", "top")):
+            if a in near and b in near:
+                raise CaseError("geometry.structure", f"the structure reaches from the {a} side of the fluid box to "
+                                                      f"within one fluid mesh size ({reach:g}) of the {b} side: it "
+                                                      "cuts the fluid in two (or fills the box)")
+    else:
+        near = []
+        for name, bc in case.fluid.boundary.items():
+            if bc.type == "velocity" and not (bc.x.is_zero and bc.y.is_zero):
+                pts = _boundary_samples(case, name)
+                if any(sx0 - reach < x < sx1 + reach and sy0 - reach < y < sy1 + reach for x, y in pts):
+                    near.append(name)
+    for side in near:
+        bc = case.fluid.boundary.get(side)
+        if bc is not None and bc.type == "velocity" and not (bc.x.is_zero and bc.y.is_zero):
+            raise CaseError("geometry.structure", f"the structure covers or comes within one fluid mesh size "
+                                                  f"({reach:g}) of the {side} boundary, where fluid.boundary.{side} "
+                                                  "sets a velocity: the penalization would hold the fluid still "
+                                                  "there against it (move the structure inside)")
+
+
 def check_case(case: Case) -> None:
     _check_effects(case)
     _check_holes(case)
@@ -131,6 +178,8 @@ def check_case(case: Case) -> None:
     _check_formulas(case)
     if not case.has_structure:
         return
+    if case.elastic:
+        _check_incompressibility(case)
     fx0, fx1, fy0, fy1 = case.geometry.fluid.bounds
     sx0, sx1, sy0, sy1 = case.geometry.structure.bounds
     tol = 1e-9 * max(abs(fx1 - fx0), abs(fy1 - fy0))
@@ -143,6 +192,7 @@ def check_case(case: Case) -> None:
     for key, box in (("geometry.fluid", case.geometry.fluid), ("geometry.structure", case.geometry.structure)):
         if box is not None and box.mesh_size > min(box.size):
             raise CaseError(f"{key}.mesh_size", f"{box.mesh_size:g} is larger than the box's smaller side {min(box.size):g}")
+    _check_sides(case, tol)
     sb = case.geometry.structure
     band = case.geometry.fluid.refinement
     if band is not None:
@@ -217,9 +267,24 @@ def _boundary_samples(case: Case, name: str) -> list[tuple[float, float]]:
     return _side_samples(side_points(fb, name), nx if name in ("bottom", "top") else ny)
 
 
+MAX_POLYGON_SAMPLES = 40_000
+
+
+def _polygon_samples(edges) -> list[tuple[float, float]]:
+    """Points along a polygon's edges, each edge by its own segments (four points per segment),
+    the total bounded: sampling every edge as finely as the longest one needs made a polygon of
+    many short edges and one long one cost a formula evaluation per point, times the edges."""
+    total = sum(n for _, _, n in edges)
+    out = []
+    for a, b, n in edges:
+        k = max(2, min(4 * n, MAX_POLYGON_SAMPLES * n // total))
+        out += [(a[0] + (b[0] - a[0]) * t / k, a[1] + (b[1] - a[1]) * t / k) for t in range(k)]
+    return out
+
+
 def _hole_samples(hole) -> list[tuple[float, float]]:
     if hole.shape == "polygon":
-        return _side_samples(hole.points + hole.points[:1], max(n for _, _, n in hole.edges()))
+        return _polygon_samples(hole.edges())
     n = min(4 * hole.segments(), 20_000)
     (cx, cy), r = hole.center, hole.radius
     return [(cx + r * math.cos(2 * math.pi * t / n), cy + r * math.sin(2 * math.pi * t / n)) for t in range(n)]
@@ -231,10 +296,30 @@ def _structure_samples(case: Case) -> list[tuple[float, float]]:
         return [tuple(p) for p in _meshfiles().load(Path(sb.mesh_file)).mesh.points]
     x0, x1, y0, y1 = sb.bounds
     nx, ny = (min(2 * n, 400) for n in sb.divisions())
-    grid = [(x0 + (x1 - x0) * i / nx, y0 + (y1 - y0) * j / ny) for i in range(nx + 1) for j in range(ny + 1)]
+    xs = [x0 + (x1 - x0) * i / nx for i in range(nx + 1)]
+    ys = [y0 + (y1 - y0) * j / ny for j in range(ny + 1)]
     if sb.shape == "polygon":
-        grid = [p for p in grid if point_in_polygon(p, sb.points)] + list(sb.points)
-    return grid
+        inside = _grid_in_polygon(xs, ys, sb.points)
+        return [(x, y) for i, x in enumerate(xs) for j, y in enumerate(ys) if inside[j][i]] + list(sb.points)
+    return [(x, y) for x in xs for y in ys]
+
+
+def _grid_in_polygon(xs, ys, pts) -> list[list[bool]]:
+    """point_in_polygon over a grid, a row at a time: each row crosses the polygon's edges once
+    (O(rows x edges)), where a test per point took O(points x edges)."""
+    import numpy as np
+
+    p = np.asarray(pts, dtype=float)
+    ax, ay = p[:, 0], p[:, 1]
+    bx, by = np.roll(ax, -1), np.roll(ay, -1)
+    gx = np.asarray(xs, dtype=float)
+    rows = []
+    for y in ys:
+        s = (ay > y) != (by > y)
+        cross = np.sort(ax[s] + (y - ay[s]) * (bx[s] - ax[s]) / (by[s] - ay[s]))
+        # point_in_polygon toggles at each crossing to the right of the point
+        rows.append(((len(cross) - np.searchsorted(cross, gx, side="right")) % 2 == 1).tolist())
+    return rows
 
 
 def _not_finite(key: str, formula, at) -> CaseError:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+from ..segments import dot, orient, first_meeting
+
 
 def simple_polygon(points) -> list[tuple[float, float]]:
     """A simple polygon's vertices, counter-clockwise; ValueError when it is not one.
@@ -27,42 +29,16 @@ def simple_polygon(points) -> list[tuple[float, float]]:
     for i in range(n):
         if math.dist(pts[i], pts[(i + 1) % n]) <= tol:
             raise ValueError(f"point {i} repeats the next point")
-    for i in range(n):
-        a, b = pts[i], pts[(i + 1) % n]
-        for j in range(i + 1, n):
-            c, d = pts[j], pts[(j + 1) % n]
-            if j == i + 1 or (i == 0 and j == n - 1):  # neighbours share a vertex: they may only meet there
-                shared, p, q = (b, a, d) if j == i + 1 else (a, b, c)
-                if _orient(p, shared, q) == 0 and _dot(p, shared, q) > 0:
-                    raise ValueError(f"edges {i} and {j} double back on each other")
-                continue
-            if _segments_meet(a, b, c, d, tol):
-                raise ValueError(f"the polygon crosses itself or touches itself (edges {i} and {j})")
+    for i in range(n):  # neighbours share a vertex: they may only meet there
+        p, shared, q = pts[i - 1], pts[i], pts[(i + 1) % n]
+        if orient(p, shared, q) == 0 and dot(p, shared, q) > 0:
+            a, b = sorted(((i - 1) % n, i))
+            raise ValueError(f"edges {a} and {b} double back on each other")
+    met = first_meeting([(pts[i], pts[(i + 1) % n]) for i in range(n)],
+                        [(i, (i + 1) % n) for i in range(n)], tol)
+    if met is not None:
+        raise ValueError(f"the polygon crosses itself or touches itself (edges {met[0]} and {met[1]})")
     return pts
-
-
-def _orient(p, q, r) -> float:
-    return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
-
-
-def _dot(p, q, r) -> float:
-    """(p - q) . (r - q): positive when p and r lie on the same side of q."""
-    return (p[0] - q[0]) * (r[0] - q[0]) + (p[1] - q[1]) * (r[1] - q[1])
-
-
-def _point_segment_distance(p, a, b) -> float:
-    ax, ay, bx, by = *a, *b
-    dx, dy = bx - ax, by - ay
-    t = max(0.0, min(1.0, ((p[0] - ax) * dx + (p[1] - ay) * dy) / (dx * dx + dy * dy)))
-    return math.hypot(p[0] - ax - t * dx, p[1] - ay - t * dy)
-
-
-def _segments_meet(a, b, c, d, tol: float) -> bool:
-    """True when the segments cross, touch or overlap (to within tol)."""
-    if (_orient(a, b, c) * _orient(a, b, d) < 0) and (_orient(c, d, a) * _orient(c, d, b) < 0):
-        return True
-    return min(_point_segment_distance(c, a, b), _point_segment_distance(d, a, b),
-               _point_segment_distance(a, c, d), _point_segment_distance(b, c, d)) <= tol
 
 
 def point_in_polygon(pt, pts) -> bool:
