@@ -13,20 +13,27 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import json
+import os
 import queue as queues
+import stat
+import threading
+import time
 from concurrent.futures import wait as wait_futures
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from . import executors, pipeline
+from . import executors, pipeline, runlock
 from .case import Case
-from .errors import EXIT_FREEFEM, EXIT_NOT_CONVERGED, EXIT_OK, FsiError
+from .errors import EXIT_FREEFEM, EXIT_NOT_CONVERGED, EXIT_OK, CaseError, FsiError
 from .runner.loop import DIVERGED
 
 FINISHED = ("converged", "not_converged") + DIVERGED
 MESH_CACHE = ".meshes"  # in a sweep's or a study's folder: the mesh steps its points share
 EXIT_INTERRUPTED = 130  # what a shell reports for a command ended by SIGINT
+BATCH_LOCK = "batch.lock"  # in a batch's folder: held by the one fsi process running a batch there
+MAX_POINTS = 10_000  # points of one batch: a sweep's index and its planning grow with them
+SUMMARY_BYTES = 16 << 20  # a summary.json or run.json read back; fsi's own are a few kB
 
 
 @dataclass
@@ -66,13 +73,43 @@ class Interrupted(KeyboardInterrupt):
         self.outcomes = outcomes
 
 
+def check_count(count: int, key: str) -> None:
+    """Refuse a batch of more than MAX_POINTS points, from its count alone: before any is planned."""
+    if count > MAX_POINTS:
+        raise CaseError(key, f"{count:,} points (the product of the value counts); a batch has at most "
+                             f"{MAX_POINTS:,}: split it into several")
+
+
+def read_json_file(path: Path):
+    """A JSON file of a point's folder, or None: never waits on a FIFO or a device planted at its
+    name (opened without blocking, and only a regular file is read), never reads more than
+    SUMMARY_BYTES. A shared folder is input like any other."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOFOLLOW | os.O_CLOEXEC)
+    except (OSError, ValueError):
+        return None
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode) or info.st_size > SUMMARY_BYTES:
+            return None
+        data = os.read(fd, SUMMARY_BYTES + 1)
+    except OSError:
+        return None
+    finally:
+        os.close(fd)
+    try:
+        return json.loads(data.decode("utf-8"))
+    except (ValueError, RecursionError):
+        return None
+
+
 def finished_summary(point: Point) -> dict | None:
     """The summary of a previous run of this very point (same case), if it ran to an end."""
-    try:
-        summary = json.loads((point.folder / "summary.json").read_text())
-        started = json.loads((point.folder / "run.json").read_text())["case"]
-    except (OSError, ValueError, KeyError):
+    summary = read_json_file(point.folder / "summary.json")
+    started = read_json_file(point.folder / "run.json")
+    if not isinstance(summary, dict) or not isinstance(started, dict) or "case" not in started:
         return None
+    started = started["case"]
     if summary.get("status") in FINISHED and _identity(started) == _identity(point.case.model_dump(mode="json")):
         return summary
     return None
@@ -127,13 +164,32 @@ def run_point(point: Point, skip_finished: bool, force: bool, threads: int | Non
 
 def _interrupted_summary(point: Point) -> dict:
     """What a point the interrupt caught mid-run wrote: its summary.json says so and keeps its iterations."""
-    try:
-        written = json.loads((point.folder / "summary.json").read_text())
-        if isinstance(written, dict) and written.get("status") == "interrupted":
-            return written
-    except (OSError, ValueError):
-        pass
+    written = read_json_file(point.folder / "summary.json")
+    if isinstance(written, dict) and written.get("status") == "interrupted":
+        return written
     return {"status": "interrupted", "converged": False}
+
+
+@contextlib.contextmanager
+def session(points: list[Point], folder: Path, jobs: int):
+    """Where a batch runs, checked before anything is written, then the batch folder, made and
+    locked for the whole batch. The executor's checks (a scheduler that does not answer, a job
+    Slurm refuses, points at once that the memory cannot hold) refuse the batch with the folder as
+    it was; a second batch into the same folder is refused naming the holder of its lock, before
+    any point runs. Yields the started backend, for run_points."""
+    folder = Path(folder)
+    backend = executors.open_backend(_executor.get(), jobs, folder)
+    try:
+        if points:
+            from .case import estimate
+
+            backend.check_memory(max(estimate(p.case)["memory_mb"] for p in points), len(points))
+        pipeline.make_folder(folder)
+        with runlock.hold(folder / BATCH_LOCK, "--out"):
+            backend.start()
+            yield backend
+    finally:
+        backend.close()
 
 
 WINDOW = 4  # points handed out per slot at once: enough to keep workers busy, few to drain on an interrupt
@@ -142,18 +198,27 @@ WINDOW = 4  # points handed out per slot at once: enough to keep workers busy, f
 def run_points(points: list[Point], *, jobs: int = 1, skip_finished: bool = False, force: bool = False,
                progress: Callable[[dict], None] | None = None, mesh_cache_dir: Path | None = None,
                spec: executors.Spec | None = None, folder: Path | None = None,
-               on_outcome: Callable[[list[Outcome]], None] | None = None) -> list[Outcome]:
-    """Run every point (in order of the list in the result), `jobs` at a time, on the executor of
-    `spec` (default: the one `executor()` set, else threads); points with the same mesh share one
+               on_outcome: Callable[[list[Outcome]], None] | None = None,
+               backend: executors.Backend | None = None) -> list[Outcome]:
+    """Run every point (in order of the list in the result), `jobs` at a time, on `backend` (a
+    started one, which its caller closes: see session) or else on the executor of `spec` (default:
+    the one `executor()` set, else threads); points with the same mesh share one
     mesh step through `mesh_cache_dir`. `folder` (default: the mesh cache's) is the batch's folder,
     which every worker must see. `on_outcome` gets the finished outcomes each time one arrives."""
     progress = progress or (lambda event: None)
-    spec = spec or _executor.get()
     total = len(points)
     if not points:
         return []
     folder = Path(folder or (mesh_cache_dir.parent if mesh_cache_dir else points[0].folder.parent))
-    backend = executors.open_backend(spec, jobs, folder)
+    owned = backend is None
+    _hurry.clear()
+    if owned:
+        backend = executors.open_backend(spec or _executor.get(), jobs, folder)
+        try:
+            backend.start()
+        except BaseException:
+            backend.close()
+            raise
     token_file = None
     outcomes: dict[int, Outcome] = {}
     inflight: dict = {}
@@ -206,7 +271,8 @@ def run_points(points: list[Point], *, jobs: int = 1, skip_finished: bool = Fals
             raise Interrupted([outcomes.get(i) or Outcome(p, {"status": "interrupted", "converged": False})
                                for i, p in enumerate(points)]) from None
     finally:
-        backend.close()
+        if owned:
+            backend.close()
         if token_file is not None:
             token_file.unlink(missing_ok=True)
     return [outcomes[i] for i in range(total)]
@@ -230,11 +296,29 @@ def _outcome(point: Point, fut, folder: Path) -> Outcome:
     return Outcome(point, {"status": "interrupted", "converged": False})
 
 
+_hurry = threading.Event()  # a second interrupt: stop waiting for the running points
+
+
+def hurry() -> None:
+    """What a second Ctrl-C or SIGTERM does: kill the FreeFem++ children again and stop waiting
+    for running points; the index of what finished is still written."""
+    _hurry.set()
+    executors.stop_here()
+
+
 def _drain(backend, inflight: dict, outcomes: dict, points: list[Point], folder: Path) -> None:
     """Stop every running point and gather what the handed-out ones came to."""
     backend.stop_running()
     try:
-        done, left = wait_futures(list(inflight), timeout=backend.stop_seconds)
+        end = time.monotonic() + (backend.stop_seconds or 0)
+        left = set(inflight)
+        done: set = set()
+        # in short waits, so that a second interrupt (hurry) ends the wait at once
+        while left and not _hurry.is_set() and time.monotonic() < end:
+            finished, left = wait_futures(left, timeout=min(0.2, max(0.0, end - time.monotonic())))
+            done |= finished
+        done |= {fut for fut in left if fut.done()}
+        left = {fut for fut in left if fut not in done}
         for fut in done:
             i = inflight[fut]
             try:

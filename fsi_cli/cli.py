@@ -56,17 +56,54 @@ class _Context:
         self.debug = debug
 
 
+_SIGNALS = [0]  # Ctrl-C and SIGTERM received by the running command
+
+
 def _terminate(signum, frame):
-    # a batch system's SIGTERM stops the run like Ctrl-C: child ended, summary says interrupted
-    raise KeyboardInterrupt
+    # a batch system's SIGTERM stops the run like Ctrl-C: children ended, summaries and the index
+    # written. Only the first signal raises: a second one raising inside that shutdown skipped the
+    # index; it hurries it instead (the children killed again, no more waiting for running points),
+    # and a third ends the process at once, its files whole (fsi writes by renaming).
+    _SIGNALS[0] += 1
+    if _SIGNALS[0] == 1:
+        raise KeyboardInterrupt
+    # in a thread: the interrupted code may hold the lock of the children's table
+    hurrying = threading.Thread(target=_hurry, daemon=True)
+    hurrying.start()
+    if _SIGNALS[0] >= 3:
+        hurrying.join(5)
+        os._exit(EXIT_INTERRUPTED)
+
+
+def _hurry() -> None:
+    batch = sys.modules.get("fsi_cli.batch")
+    if batch is not None:
+        batch.hurry()
+    freefem = sys.modules.get("fsi_cli.freefem")
+    if freefem is not None:
+        freefem.stop_children()
 
 
 def _guard(ctx: click.Context, func, *args, as_json: bool = False, **kwargs):
     """Run a command body; turn the core's errors into a message and an exit code. With
     `as_json` the error is also one JSON object on stdout, for a batch script to read."""
     debug = ctx.find_object(_Context).debug if ctx.find_object(_Context) else False
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _terminate)
+    main = threading.current_thread() is threading.main_thread()
+    previous = {}
+    if main:
+        _SIGNALS[0] = 0
+        previous = {sig: signal.signal(sig, _terminate) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        return _guarded(ctx, debug, func, *args, as_json=as_json, **kwargs)
+    finally:
+        if main:
+            # once the command has ended on a signal, later ones are ignored: Python's exit puts the
+            # default actions back, under which one more SIGTERM turned exit 130 into 143
+            for sig, handler in previous.items():
+                signal.signal(sig, signal.SIG_IGN if _SIGNALS[0] else handler)
+
+
+def _guarded(ctx: click.Context, debug: bool, func, *args, as_json: bool = False, **kwargs):
     try:
         return _closing_displays(func, *args, **kwargs)
     except FsiError as exc:
@@ -590,6 +627,7 @@ def study(ctx, case_file, refine, coarse, varies, out, jobs, force, quiet, assig
                  + [study_mod.parse_vary(v) for v in varies])
         if not knobs:
             raise CaseError("--refine", "give --refine N (N >= 1 refinements) or at least one --vary")
+        batch.check_count(sum(len(k.values) for k in knobs), "--vary")
         case = _load(case_file, force, assignments)
         spec = _executor_spec(case, executor, scheduler)
         for knob in knobs:  # validate every level before anything runs

@@ -16,6 +16,7 @@ wrote there. Dask and dask-jobqueue are the optional extra `cluster`, imported o
 from __future__ import annotations
 
 import concurrent.futures as cf
+import ipaddress
 import logging
 import os
 import re
@@ -25,6 +26,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,9 +36,16 @@ from .errors import CaseError, IOFailure
 
 KINDS = ("threads", "dask", "slurm")
 CONNECT_SECONDS = 5        # an existing scheduler that has not answered by then is not there
+# Dask's own timeout bounds the TCP connect, not the handshake after it: a port that accepts and
+# never answers (an HTTP server) held the Client for minutes, and one that answers with anything but
+# Dask's framing (SSH's banner) had it allocate what the first 8 bytes announced. fsi reads the
+# scheduler's first frame itself, bounded, before Dask does, and bounds the whole Client start too.
+HANDSHAKE_BYTES = 1 << 20  # a scheduler's handshake is a few hundred bytes
+CLIENT_SECONDS = 20        # the Client's whole start (connect, handshake, first exchange)
 STOP_SECONDS = 30          # after an interrupt, how long the driver waits for points on workers to end
 SLURM_DEFAULTS = {"cores": 1, "processes": 1, "memory": "4GB", "walltime": "01:00:00"}
-_SCHEDULER = re.compile(r"(tcp|tls)://([A-Za-z0-9.-]{1,253}|\[[0-9A-Fa-f:.]{2,45}\]):([0-9]{1,5})")
+_SCHEDULER = re.compile(r"([a-z]{2,10})://(.{1,255}):([0-9]{1,5})")
+_HOST_LABEL = re.compile(r"[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?")
 _EXTRA_HINT = "pip install 'fsi-cli[cluster]'"
 
 
@@ -55,10 +64,86 @@ def parse_spec(kind: str, scheduler: str | None, slurm: dict | None = None) -> S
     if scheduler is not None:
         if kind != "dask":
             raise CaseError("--scheduler", "is the address of a Dask scheduler: give it with --executor dask")
-        found = _SCHEDULER.fullmatch(scheduler)
-        if not found or not 0 < int(found[3]) < 65536:
-            raise CaseError("--scheduler", f"{scheduler[:80]!r} is not tcp://HOST:PORT")
+        scheduler_address(scheduler)
     return Spec(kind, scheduler, slurm)
+
+
+def scheduler_address(text: str) -> tuple[str, int]:
+    """(host, port) of a --scheduler tcp://HOST:PORT, checked before Dask sees it: Dask turns a
+    malformed host into an encoding error and tls:// without certificates into a TypeError."""
+    found = _SCHEDULER.fullmatch(text)
+    if not found:
+        raise CaseError("--scheduler", f"{text[:80]!r} is not tcp://HOST:PORT")
+    scheme, host, port = found[1], found[2], int(found[3])
+    if scheme != "tcp":
+        why = ("needs TLS certificates, which fsi does not configure" if scheme == "tls"
+               else "is not a protocol fsi talks to a scheduler with")
+        raise CaseError("--scheduler", f"{text[:80]!r}: {scheme}:// {why}; give tcp://HOST:PORT")
+    if not 0 < port < 65536:
+        raise CaseError("--scheduler", f"{text[:80]!r}: port {port} is not between 1 and 65535")
+    if host.startswith("["):
+        try:
+            ip = ipaddress.IPv6Address(host[1:-1] if host.endswith("]") else "")
+        except ValueError:
+            raise CaseError("--scheduler", f"{text[:80]!r}: {host[:60]!r} is not an IPv6 address") from None
+        return str(ip), port
+    if len(host) > 253 or not all(_HOST_LABEL.fullmatch(label) for label in host.split(".")):
+        raise CaseError("--scheduler", f"{text[:80]!r}: {host[:60]!r} is not a host name or an IPv4 address")
+    return host, port
+
+
+def _probe_scheduler(address: str) -> None:
+    """Refuse what is not a Dask scheduler before Dask's Client talks to it. A scheduler sends its
+    handshake as soon as a connection opens, led by the 8-byte length of the frames that follow."""
+    host, port = scheduler_address(address)
+    try:
+        with socket.create_connection((host, port), timeout=CONNECT_SECONDS) as sock:
+            sock.settimeout(CONNECT_SECONDS)
+            head = b""
+            while len(head) < 8:
+                chunk = sock.recv(8 - len(head))
+                if not chunk:
+                    raise CaseError("--scheduler", f"{address} closed the connection without a Dask handshake; "
+                                                   "is it a Dask scheduler's port?")
+                head += chunk
+    except socket.timeout:
+        raise CaseError("--scheduler", f"{address} accepts connections but sends no Dask handshake within "
+                                       f"{CONNECT_SECONDS} s; is it a Dask scheduler's port?") from None
+    except OSError as exc:
+        raise CaseError("--scheduler", f"cannot reach a Dask scheduler at {address}: "
+                                       f"{exc.strerror or type(exc).__name__}") from None
+    announced = int.from_bytes(head, "little")
+    if not 8 <= announced <= HANDSHAKE_BYTES:
+        raise CaseError("--scheduler", f"{address} does not speak Dask's protocol (it began with {head[:8]!r}); "
+                                       "is it a Dask scheduler's port?")
+
+
+def connect(address: str):
+    """A distributed.Client of the scheduler at `address`, or a CaseError under --scheduler with
+    the reason, within CONNECT_SECONDS for the probe and CLIENT_SECONDS for the Client."""
+    distributed = _import_distributed()
+    _quiet_dask()
+    _probe_scheduler(address)
+    result: list = []
+
+    def start() -> None:
+        try:
+            result.append(distributed.Client(address, timeout=CONNECT_SECONDS))
+        except BaseException as exc:  # noqa: BLE001 - handed to the waiting thread, which reports it
+            result.append(exc)
+
+    # in a daemon thread, so that a Client that hangs after the handshake is left behind, not waited for
+    starter = threading.Thread(target=start, name="fsi-dask-connect", daemon=True)
+    starter.start()
+    starter.join(CLIENT_SECONDS)
+    if not result:
+        raise CaseError("--scheduler", f"the Dask scheduler at {address} did not finish connecting within "
+                                       f"{CLIENT_SECONDS} s")
+    if isinstance(result[0], BaseException):
+        exc = result[0]
+        reason = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
+        raise CaseError("--scheduler", f"cannot use the Dask scheduler at {address}: {reason}")
+    return result[0]
 
 
 class FolderNotShared(IOFailure):
@@ -129,7 +214,10 @@ def host() -> str:
 
 # ------------------------------------------------------------------ backends
 class Backend:
-    """Threads of this process."""
+    """Threads of this process. A backend is made in two steps: the constructor checks what it
+    can without writing anything (a scheduler's answer, Slurm's verdict on the job), and
+    `start` then starts what writes (a cluster, Slurm jobs and their logs), once the batch
+    folder is made and locked."""
 
     kind = "threads"
     needs_token = False
@@ -137,7 +225,23 @@ class Backend:
     def __init__(self, jobs: int):
         self.slots = max(1, jobs)
         self.threads = 1 if jobs > 1 else None  # FreeFem++'s BLAS threads per point: one core each when sharing
+        self._pool = None
+
+    def start(self) -> None:
         self._pool = cf.ThreadPoolExecutor(max_workers=self.slots)
+
+    def check_memory(self, point_mb: float, points: int) -> None:
+        """Refuse (CaseError under --jobs) points at once that this machine's memory cannot hold."""
+        from .case.estimates import available_memory_mb
+
+        at_once = min(self.slots, points)
+        have = available_memory_mb()
+        if at_once * point_mb > have:
+            fits = int(have // point_mb) if point_mb > 0 else at_once
+            raise CaseError("--jobs", f"{at_once} points at once need about {at_once} x {_mb(point_mb)} = "
+                                      f"{_mb(at_once * point_mb)} (fsi check's estimate per point), more than the "
+                                      f"{_mb(have)} this machine has available; "
+                                      + (f"use --jobs {fits} or fewer" if fits >= 1 else "no point fits"))
 
     def submit(self, fn, *args, **kwargs) -> cf.Future:
         return self._pool.submit(fn, *args, **kwargs)
@@ -150,14 +254,19 @@ class Backend:
 
     @property
     def stop_seconds(self) -> float | None:
-        return None  # the points are ours: their threads end once their children are dead
+        return STOP_SECONDS  # a point's thread ends once its child is dead; one that does not is left
 
     def abandon(self, futures) -> None:
         for fut in futures:
             fut.cancel()
 
     def close(self) -> None:
-        self._pool.shutdown(wait=False, cancel_futures=True)
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _mb(mb: float) -> str:
+    return f"{mb / 1024:,.1f} GB" if mb >= 1024 else f"{mb:,.0f} MB"
 
 
 def _import_distributed():
@@ -179,23 +288,46 @@ class DaskBackend(Backend):
     needs_token = True
 
     def __init__(self, jobs: int, scheduler: str | None = None):
-        distributed = _import_distributed()
+        _import_distributed()
         _quiet_dask()
         self.cluster = None
+        self.client = None
+        self._executor = None
+        self.scheduler = scheduler
+        self.slots = jobs
         if scheduler:
-            try:
-                self.client = distributed.Client(scheduler, timeout=CONNECT_SECONDS)
-            except (OSError, TimeoutError) as exc:
-                raise CaseError("--scheduler", f"cannot reach a Dask scheduler at {scheduler}: {exc}") from None
+            self.client = connect(scheduler)
             # an existing cluster runs as many points at once as it has worker threads
-            self.slots = max(jobs, sum(self.client.nthreads().values()))
-        else:
-            self.cluster = distributed.LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
+            try:
+                self.slots = max(jobs, sum(self.client.nthreads().values()))
+            except Exception as exc:  # noqa: BLE001 - a scheduler that answered the handshake and then not
+                self.close()
+                raise CaseError("--scheduler", f"the Dask scheduler at {scheduler} does not list its workers: "
+                                               f"{type(exc).__name__}: {exc}".splitlines()[0][:300]) from None
+        self.threads = 1 if self.slots > 1 or scheduler else None
+
+    def check_memory(self, point_mb: float, points: int) -> None:
+        if self.scheduler is None:  # a LocalCluster: its workers share this machine's memory
+            return super().check_memory(point_mb, points)
+        try:
+            workers = self.client.scheduler_info(n_workers=-1).get("workers", {})
+        except Exception:  # noqa: BLE001 - the limits are a courtesy check; the points will tell
+            return
+        for info in workers.values():
+            limit, threads = info.get("memory_limit") or 0, info.get("nthreads") or 1
+            if limit and threads * point_mb * 2**20 > limit:
+                raise CaseError("--scheduler", f"the worker {str(info.get('id', '?'))[:80]} runs {threads} points at "
+                                               f"once in a memory limit of {_mb(limit / 2**20)}, and a point needs "
+                                               f"about {_mb(point_mb)} (fsi check's estimate)")
+
+    def start(self) -> None:
+        if self.client is None:
+            import distributed
+
+            self.cluster = distributed.LocalCluster(n_workers=self.slots, threads_per_worker=1, processes=True,
                                                     host="127.0.0.1", dashboard_address=None,
                                                     silence_logs=logging.CRITICAL, preload=["fsi_cli.executors"])
             self.client = distributed.Client(self.cluster)
-            self.slots = jobs
-        self.threads = 1 if self.slots > 1 or scheduler else None
         self._executor = self.client.get_executor(pure=False)
 
     def submit(self, fn, *args, **kwargs) -> cf.Future:
@@ -213,10 +345,6 @@ class DaskBackend(Backend):
     def allow(self) -> None:
         # an existing cluster outlives the batch: its workers must take the next one's points
         self._everywhere(allow_here)
-
-    @property
-    def stop_seconds(self) -> float | None:
-        return STOP_SECONDS
 
     def abandon(self, futures) -> None:
         for fut in futures:
@@ -239,48 +367,71 @@ class SlurmBackend(DaskBackend):
         _quiet_dask()
         try:
             import dask
-            from dask_jobqueue import SLURMCluster
+            from dask_jobqueue import SLURMCluster  # noqa: F401
         except ImportError:
             raise CaseError("--executor", f"slurm needs dask-jobqueue: {_EXTRA_HINT}") from None
         if shutil.which("sbatch") is None:
             raise CaseError("--executor", "slurm: sbatch is not on the PATH (run the batch on a Slurm login node)")
-        kwargs = slurm_settings(settings, dask.config.get("jobqueue.slurm", default={}) or {})
-        try:
-            log_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise IOFailure.from_os(exc, log_dir) from None
-        self.cluster = SLURMCluster(**kwargs, python=sys.executable, log_directory=str(log_dir),
-                                    job_script_prologue=_same_fsi_prologue(),
-                                    scheduler_options={"dashboard_address": None})
-        try:
-            _test_submission(self.cluster.job_script(), log_dir)
-        except CaseError:
-            self.cluster.close()
-            raise
-        # --jobs is the number of points at once: workers, packed `processes` to a Slurm job
-        self.cluster.scale(jobs)
-        self.client = __import__("distributed").Client(self.cluster)
+        self.cluster = self.client = self._executor = None
+        self.scheduler = None
         self.slots = jobs
         self.threads = 1
+        self.log_dir = log_dir
+        self.kwargs = slurm_settings(settings, dask.config.get("jobqueue.slurm", default={}) or {})
+        self.kwargs.update(python=sys.executable, job_script_prologue=_same_fsi_prologue())
+        # asked before the batch folder exists: a refused job leaves nothing behind
+        _test_submission(_job_script(self.kwargs), self.kwargs)
+
+    def check_memory(self, point_mb: float, points: int) -> None:
+        from dask.utils import parse_bytes
+
+        per_worker = parse_bytes(str(self.kwargs["memory"])) / self.kwargs["processes"] / 2**20
+        if point_mb > per_worker:
+            raise CaseError("run.slurm.memory", f"{self.kwargs['memory']} per job for {self.kwargs['processes']} "
+                                                f"worker(s) leaves {_mb(per_worker)} to a point, which needs about "
+                                                f"{_mb(point_mb)} (fsi check's estimate)")
+
+    def start(self) -> None:
+        from dask_jobqueue import SLURMCluster
+
+        try:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise IOFailure.from_os(exc, self.log_dir) from None
+        self.cluster = SLURMCluster(**self.kwargs, log_directory=str(self.log_dir),
+                                    scheduler_options={"dashboard_address": None})
+        # --jobs is the number of points at once: workers, packed `processes` to a Slurm job
+        self.cluster.scale(self.slots)
+        self.client = __import__("distributed").Client(self.cluster)
         self._executor = self.client.get_executor(pure=False)
 
 
-def _test_submission(script: str, log_dir: Path) -> None:
-    """Ask Slurm whether it would take the workers' job (partition, account, walltime, memory)
-    without submitting it: a job it refuses would otherwise leave the batch waiting for workers
-    that never come."""
-    path = log_dir / "worker-job.sh"
-    try:
-        path.write_text(script)
-        res = subprocess.run(["sbatch", "--test-only", str(path)], capture_output=True, text=True, timeout=60)
-    except OSError as exc:
-        raise IOFailure.from_os(exc, path) from None
-    except subprocess.TimeoutExpired:
-        raise CaseError("--executor", "slurm: sbatch did not answer within 60 s (is the controller up? sinfo)") from None
+def _job_script(kwargs: dict) -> str:
+    """The workers' job script as SLURMCluster will write it, made without starting a scheduler
+    or creating its log folder."""
+    from dask_jobqueue.slurm import SLURMJob
+
+    return SLURMJob("tcp://127.0.0.1:8786", name="fsi-test", log_directory=None, **kwargs).job_script()
+
+
+def _test_submission(script: str, kwargs: dict) -> None:
+    """Ask Slurm whether it would take the workers' job (partition, account, walltime, memory,
+    cores) without submitting it: a job it refuses would otherwise leave the batch waiting for
+    workers that never come. The script goes to a temporary folder, not the batch's."""
+    asked = ", ".join(f"{k} {kwargs[k]}" for k in ("queue", "account", "cores", "memory", "walltime") if k in kwargs)
+    with tempfile.TemporaryDirectory(prefix="fsi-slurm-test-") as tmp:
+        path = Path(tmp) / "worker-job.sh"
+        try:
+            path.write_text(script)
+            res = subprocess.run(["sbatch", "--test-only", str(path)], capture_output=True, text=True, timeout=60)
+        except OSError as exc:
+            raise IOFailure.from_os(exc, path) from None
+        except subprocess.TimeoutExpired:
+            raise CaseError("--executor", "slurm: sbatch did not answer within 60 s (is the controller up? "
+                                          "sinfo)") from None
     if res.returncode != 0:
         errors = [line for line in res.stderr.splitlines() if line.strip()] or [f"sbatch exited {res.returncode}"]
-        raise CaseError("run.slurm", f"Slurm refuses the workers' job ({errors[0].strip()[:200]}); "
-                                     f"the job script is {path}")
+        raise CaseError("run.slurm", f"Slurm refuses the workers' job ({errors[0].strip()[:200]}); it asks for {asked}")
 
 
 def slurm_settings(case_table: dict | None, config: dict) -> dict:
@@ -315,6 +466,7 @@ def _same_fsi_prologue() -> list[str]:
 
 
 def open_backend(spec: Spec, jobs: int, folder: Path) -> Backend:
+    """The backend of `spec`, checked but not started (see Backend)."""
     if spec.kind == "dask":
         return DaskBackend(jobs, spec.scheduler)
     if spec.kind == "slurm":
@@ -347,11 +499,16 @@ def report(scheduler: str | None = None) -> list[tuple[str, bool, str]]:
         else:
             _quiet_dask()
             try:
-                with distributed.Client(scheduler, timeout=CONNECT_SECONDS) as client:
+                client = connect(scheduler)
+                try:
                     n = len(client.nthreads())
+                finally:
+                    client.close()
                 rows.append(("dask", True, f"scheduler {scheduler} answers, {n} workers"))
-            except (OSError, TimeoutError) as exc:
-                rows.append(("dask", False, f"scheduler {scheduler} does not answer: {exc}"))
+            except CaseError as exc:
+                rows.append(("dask", False, f"scheduler {scheduler} does not answer: {exc.reason}"))
+            except Exception as exc:  # noqa: BLE001 - a scheduler that connected, then failed: not usable
+                rows.append(("dask", False, f"scheduler {scheduler} does not answer: {type(exc).__name__}"))
     try:
         import dask_jobqueue
     except ImportError:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from . import batch, output, pipeline
+from . import batch, output
 from .case import Case, with_overrides
 from .errors import CaseError
 from . import error_estimates
@@ -107,12 +107,13 @@ def run_study(case: Case, knobs: list[Knob], out: Path, *, jobs: int = 1, force:
             label = f"{knob.name}={value:g}"
             folder = out / knob.name.replace(".", "_") / f"level{level}_{value:g}"
             points.append((knob, level, batch.Point(label, level_case(case, knob, value), folder)))
-    pipeline.make_folder(out)  # a read-only or full disk is an I/O error naming the folder
+    batch.check_count(len(points), "--vary")
+    plain = [p for _, _, p in points]
     # levels that already ran with the same case are taken as they are, unless forced
-    with output.plotting_in_background():
+    with batch.session(plain, out, jobs) as backend, output.plotting_in_background():
         try:
-            outcomes = batch.run_points([p for _, _, p in points], jobs=jobs, skip_finished=not force, force=force,
-                                        progress=progress, mesh_cache_dir=out / batch.MESH_CACHE)
+            outcomes = batch.run_points(plain, jobs=jobs, skip_finished=not force, force=force,
+                                        progress=progress, mesh_cache_dir=out / batch.MESH_CACHE, backend=backend)
         except batch.Interrupted as stop:  # index what finished, then let the interrupt end the command
             _study_rows(case, knobs, points, stop.outcomes, out)
             raise

@@ -7,6 +7,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 import os
 import re
 import time
@@ -60,6 +61,7 @@ def parse_eps_list(text: str) -> list[float]:
         raise CaseError("--eps", "give at least one value")
     if len(set(values)) != len(values):
         raise CaseError("--eps", "a value is listed twice")
+    batch.check_count(len(values), "--eps")
     return values
 
 
@@ -91,10 +93,11 @@ def sweep_eps(case: Case, eps_values: list[float], out: Path, *, jobs: int = 1, 
     for p in points:
         if pipeline.holds_run(p.folder) and not force:
             raise CaseError("--out", f"{p.folder} holds another run; use --force")
-    pipeline.make_folder(out)  # a read-only or full disk is an I/O error naming the folder
-    with output.plotting_in_background():
+    # the executor checked, then the folder made (a read-only or full disk is an I/O error naming it) and locked
+    with batch.session(points, out, jobs) as backend, output.plotting_in_background():
         try:
-            outcomes = batch.run_points(points, jobs=jobs, force=force, progress=progress, mesh_cache_dir=out / batch.MESH_CACHE)
+            outcomes = batch.run_points(points, jobs=jobs, force=force, progress=progress,
+                                        mesh_cache_dir=out / batch.MESH_CACHE, backend=backend)
         except batch.Interrupted as stop:  # index what finished, then let the interrupt end the command
             _eps_result(case, eps_values, stop.outcomes, out)
             raise
@@ -222,6 +225,7 @@ def grid_points(case: Case, varies: list[tuple[str, list]], out: Path) -> list[b
     keys = [k for k, _ in varies]
     if len(set(keys)) != len(keys):
         raise CaseError("--vary", "a key is varied twice")
+    batch.check_count(math.prod(len(values) for _, values in varies), "--vary")
     points = []
     # values the case reads as one (1e-3 and 0.001, 1 and 1.0) would run one point twice, in two folders
     read_as: list[dict[str, int]] = [{} for _ in varies]
@@ -254,7 +258,12 @@ def sweep_grid(case: Case, varies: list[tuple[str, list]], out: Path, *, jobs: i
     out = Path(out)
     points = grid_points(case, varies, out)
     _read_manifest(out)  # a damaged index is refused before anything runs, not found broken at the end
-    pipeline.make_folder(out)
+    with batch.session(points, out, jobs) as backend:
+        return _run_grid(case, varies, points, out, jobs, force, progress, backend)
+
+
+def _run_grid(case: Case, varies: list[tuple[str, list]], points: list[batch.Point], out: Path, jobs: int,
+              force: bool, progress, backend) -> list[batch.Outcome]:
     interrupted = None
     last = [time.monotonic()]
 
@@ -268,7 +277,7 @@ def sweep_grid(case: Case, varies: list[tuple[str, list]], out: Path, *, jobs: i
     try:
         # --force means what it means on every command: this command's earlier results are replaced
         outcomes = batch.run_points(points, jobs=jobs, skip_finished=not force, force=force, progress=progress,
-                                    mesh_cache_dir=out / batch.MESH_CACHE, on_outcome=index_so_far)
+                                    mesh_cache_dir=out / batch.MESH_CACHE, on_outcome=index_so_far, backend=backend)
     except batch.Interrupted as stop:  # index what finished, then let the interrupt end the command
         outcomes, interrupted = stop.outcomes, stop
     write_index(case, varies, outcomes, out)
@@ -300,10 +309,7 @@ def _results(folder: Path) -> dict | None:
     """The summary of the run in `folder`, if fsi ran one there that got to write it."""
     if pipeline.read_marker(folder) is None:
         return None
-    try:
-        summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError, RecursionError):
-        return None
+    summary = batch.read_json_file(folder / "summary.json")
     return summary if isinstance(summary, dict) and isinstance(summary.get("status"), str) else None
 
 

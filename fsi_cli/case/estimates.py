@@ -104,6 +104,19 @@ def _machine_memory_mb() -> float:
         return math.inf
 
 
+def available_memory_mb() -> float:
+    """What the kernel says new processes can have without swapping (MemAvailable), else the
+    machine's memory: the budget of the points a batch runs at once here."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) / 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return _machine_memory_mb()
+
+
 def check_size(case: Case, force: bool = False) -> None:
     """Refuse meshes too fine for this machine unless forced, and meshes no machine could run
     (more boundary points than FreeFEM's mesher takes, more memory than this machine has) even so."""
