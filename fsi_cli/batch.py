@@ -25,7 +25,7 @@ from typing import Callable
 
 from . import executors, pipeline, runlock
 from .case import Case
-from .errors import EXIT_FREEFEM, EXIT_NOT_CONVERGED, EXIT_OK, CaseError, FsiError
+from .errors import EXIT_FREEFEM, EXIT_IO, EXIT_NOT_CONVERGED, EXIT_OK, CaseError, FsiError, IOFailure
 from .runner.loop import DIVERGED
 
 FINISHED = ("converged", "not_converged") + DIVERGED
@@ -60,6 +60,8 @@ class Outcome:
             return EXIT_OK
         if self.status == "interrupted":
             return EXIT_INTERRUPTED
+        if self.status == "io_failed":  # a full disk is the machine's failure, not FreeFEM's
+            return EXIT_IO
         return EXIT_FREEFEM if self.status == "freefem_failed" else EXIT_NOT_CONVERGED
 
 
@@ -156,7 +158,8 @@ def run_point(point: Point, skip_finished: bool, force: bool, threads: int | Non
                               mesh_cache_dir=mesh_cache_dir)
         return ("done", result.summary, False)
     except FsiError as exc:
-        return ("done", {"status": "freefem_failed", "converged": False, "error": str(exc).splitlines()[0],
+        status = "io_failed" if isinstance(exc, IOFailure) else "freefem_failed"
+        return ("done", {"status": status, "converged": False, "error": str(exc).splitlines()[0],
                          "exit_code": exc.exit_code}, False)
     except KeyboardInterrupt:
         return ("interrupted", _interrupted_summary(point))
@@ -335,6 +338,8 @@ def exit_code(outcomes: list[Outcome]) -> int:
     codes = {o.exit_code for o in outcomes}
     if EXIT_INTERRUPTED in codes:
         return EXIT_INTERRUPTED
+    if EXIT_IO in codes:
+        return EXIT_IO
     if EXIT_FREEFEM in codes:
         return EXIT_FREEFEM
     return EXIT_NOT_CONVERGED if EXIT_NOT_CONVERGED in codes else EXIT_OK

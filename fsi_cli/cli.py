@@ -597,6 +597,8 @@ def sweep_eps(ctx, case_file, eps, out, jobs, force, quiet, as_json, assignments
         else:
             click.echo(sweep.table(result))
             click.echo(f"results in {result.folder}/ (sweep.csv, sweep.png)")
+        if any(r["status"] == "io_failed" for r in result.rows):
+            ctx.exit(EXIT_IO)
         if result.any_freefem_failure:
             ctx.exit(EXIT_FREEFEM)
         ctx.exit(EXIT_OK if result.all_converged else EXIT_NOT_CONVERGED)

@@ -19,7 +19,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import FreeFemError
+from .errors import FreeFemError, IOFailure
 
 PLUGINS = ("iovtk", "gmsh", "medit", "MUMPS_seq", "bfstream")
 _PLUGIN_GLOBS = (
@@ -204,8 +204,10 @@ class Started:
     end it. Between the two the caller may do other work: the child is registered, so an interrupt
     ends it, and its timeout runs."""
 
-    def __init__(self, proc: subprocess.Popen, log_file: Path, label: str, timeout: float | None, start: float):
+    def __init__(self, proc: subprocess.Popen, log_file: Path, label: str, timeout: float | None, start: float,
+                 cwd: Path | None = None):
         self.proc, self.log_file, self.label, self.timeout, self.start = proc, log_file, label, timeout, start
+        self.cwd = cwd
         self._timed_out = threading.Event()
         self._timer = None
         # a timer kills a hung child; the wait itself blocks in waitpid (Popen.wait(timeout) polls
@@ -244,8 +246,28 @@ class Started:
         seconds = time.perf_counter() - self.start
         if code != 0:
             how = f"killed by signal {-code}" if code < 0 else f"exit code {code}"
+            if self.cwd is not None and disk_full(self.cwd):
+                raise full_disk_error(self.cwd, f"{self.label}: FreeFem++ failed ({how}) writing or reading there")
             raise FreeFemError(f"{self.label}: FreeFem++ failed ({how})", self.log_file, tail(self.log_file))
         return seconds
+
+
+FULL_BYTES = 256 << 10  # free space below which a file system counts as full: a failed write leaves less than its buffer
+
+
+def disk_full(folder: Path) -> bool:
+    """Whether the file system holding `folder` is out of space or inodes: FreeFem++ does not
+    check its writes, so a full disk shows only as an output that is empty or short, or as a
+    step that fails reading one."""
+    try:
+        st = os.statvfs(folder)
+    except (OSError, ValueError):
+        return False
+    return st.f_bavail * st.f_frsize < FULL_BYTES or (st.f_files > 0 and st.f_favail == 0)
+
+
+def full_disk_error(path: Path, what: str) -> IOFailure:
+    return IOFailure(path, f"No space left on device ({what}, and its file system is full)")
 
 
 def start_script(
@@ -280,7 +302,7 @@ def start_script(
         except OSError as exc:
             raise FreeFemError(f"{label}: cannot start {ff.executable}: {exc}", log_file) from None
     _register(proc)
-    return Started(proc, log_file, label, timeout, start)
+    return Started(proc, log_file, label, timeout, start, Path(cwd))
 
 
 def run_script(ff: FreeFem, script: Path, cwd: Path, log_file: Path, args: list[str] = (),

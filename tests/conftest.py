@@ -114,7 +114,7 @@ def processes_running(marker, *more) -> list[int]:
 FREEFEM_MODULES = {
     "test_run", "test_faults", "test_examples", "test_hard_cases", "test_signals", "test_executors", "test_fsi1",
     "test_physics", "test_render", "test_freefem", "test_folders", "test_study", "test_meshfiles", "test_pictures",
-    "test_report", "test_install",
+    "test_report", "test_install", "test_batch_limits",
 }
 
 

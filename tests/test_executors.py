@@ -105,13 +105,86 @@ def test_slurm_jobs_give_the_threads_numbers(tmp_path, threads_rows, slurm):
         [p.read_text()[-500:] for p in logs]
 
 
-def test_a_job_slurm_refuses_is_one_line_naming_the_table_not_a_wait(tmp_path, slurm):
-    case = make_case(tmp_path, **{"run.slurm": {"interface": "lo", "queue": "no_such_partition"}})
+@pytest.mark.parametrize("table, says", [({"queue": "no_such_partition"}, "no_such_partition"),
+                                         ({"cores": 256}, "cores 256")], ids=["partition", "cores"])
+def test_a_job_slurm_refuses_is_one_line_naming_the_table_and_writes_nothing(tmp_path, slurm, table, says):
+    case = make_case(tmp_path, **{"run.slurm": {"interface": "lo", **table}})
     res = _fsi(["sweep-eps", str(case), "--eps", "1e-3", "--out", str(tmp_path / "out"), "--executor", "slurm", *LEAN])
     assert res.returncode == 2, res.stderr
     assert res.stderr.strip().splitlines()[-1].startswith("fsi: error: run.slurm: Slurm refuses the workers' job")
-    assert "no_such_partition" in res.stderr
-    assert not list((tmp_path / "out").glob("eps_*"))
+    assert says in res.stderr
+    assert not (tmp_path / "out").exists()  # not even .slurm/worker-job.sh: Slurm was asked before
+    # a folder that holds an earlier sweep is left as it was
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "notes.txt").write_text("earlier\n")
+    res = _fsi(["sweep", str(case), "--vary", "penalization.epsilon=1e-3", "--out", str(tmp_path / "old"),
+                "--executor", "slurm", *LEAN])
+    assert res.returncode == 2, res.stderr
+    assert sorted(p.name for p in (tmp_path / "old").iterdir()) == ["notes.txt"]
+
+
+def test_a_slurm_controller_that_does_not_answer_is_exit_2_and_writes_nothing(tmp_path, slurm):
+    # this Slurm's configuration with the controller moved to a port where nothing listens
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    text = Path(slurm).read_text()
+    conf = tmp_path / "slurm.conf"
+    conf.write_text("\n".join(f"SlurmctldPort={port}" if line.startswith("SlurmctldPort=") else line
+                              for line in text.splitlines()) + "\nMessageTimeout=2\n")
+    case = make_case(tmp_path, **{"run.slurm": {"interface": "lo"}})
+    res = _fsi(["sweep-eps", str(case), "--eps", "1e-3", "--out", str(tmp_path / "out"), "--executor", "slurm", *LEAN],
+               env={"SLURM_CONF": str(conf)})
+    assert res.returncode == 2, res.stderr
+    assert "fsi: error: run.slurm: Slurm refuses the workers' job" in res.stderr or "--executor: slurm" in res.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_point_larger_than_a_slurm_workers_memory_is_refused_naming_it(tmp_path, slurm):
+    case = make_case(tmp_path, **{"run.slurm": {"interface": "lo", "memory": "8MB"}})
+    res = _fsi(["sweep-eps", str(case), "--eps", "1e-3", "--out", str(tmp_path / "out"), "--executor", "slurm", *LEAN])
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.strip().splitlines()[-1].startswith("fsi: error: run.slurm.memory: 8MB per job"), res.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_each_clone_has_its_own_slurm_folder():
+    """Two clones testing at once must not share the single-node Slurm's state, ports or daemons."""
+    env = {k: v for k, v in os.environ.items() if k != "FSI_SLURM_DIR"}
+    here = subprocess.run(["bash", str(SLURM_SCRIPT), "env"], capture_output=True, text=True, env=env, check=True)
+    assert str(ROOT) not in here.stdout  # a hash of the clone's path, not the path itself
+    other = Path(f"/var/tmp/fsi-test-clone-{os.getpid()}")
+    try:
+        (other / ".ci").mkdir(parents=True)
+        copy = other / ".ci" / "slurm-single-node"
+        copy.write_bytes(SLURM_SCRIPT.read_bytes())
+        there = subprocess.run(["bash", str(copy), "env"], capture_output=True, text=True, env=env, check=True)
+    finally:
+        subprocess.run(["rm", "-rf", str(other)], check=True)
+    assert here.stdout != there.stdout, (here.stdout, there.stdout)
+
+
+def test_another_clones_slurm_runs_beside_ours_and_its_stop_leaves_ours_running(slurm):
+    other = Path(f"/var/tmp/fsi-slurm-other-{os.getpid()}")
+    env = {**os.environ, "FSI_SLURM_DIR": str(other)}
+    try:
+        res = subprocess.run(["bash", str(SLURM_SCRIPT), "start"], capture_output=True, text=True, env=env, timeout=300)
+        assert res.returncode == 0, res.stderr
+        conf = res.stdout.strip().rsplit("=", 1)[-1]
+        ports = lambda path: {line for line in Path(path).read_text().splitlines() if "Port=" in line}  # noqa: E731
+        assert not ports(conf) & ports(slurm), (ports(conf), ports(slurm))
+        for each in (conf, slurm):  # both controllers take a job
+            test = subprocess.run(["sbatch", "--test-only", "--wrap", "true"], capture_output=True, text=True,
+                                  env={**os.environ, "SLURM_CONF": each}, timeout=60)
+            assert test.returncode == 0, (each, test.stderr)
+    finally:
+        subprocess.run(["bash", str(SLURM_SCRIPT), "stop"], capture_output=True, env=env, timeout=120)
+        subprocess.run(["rm", "-rf", str(other)])
+    # the other clone's teardown left ours alone
+    ok, how = executors._slurm_controller()
+    assert ok and "partitions: debug" in how, how
 
 
 # ------------------------------------------------------------------ faults

@@ -89,8 +89,11 @@ class Steps:
                 raise CaseError("--resume", f"{exc} (the run folder is damaged)") from None
             if isinstance(exc, NonFiniteFieldError):
                 raise Stop("diverged_nan", iteration, f"{what} produced NaN or infinite values: {exc}") from None
-            # FreeFem++ exited 0 but its output is missing or broken: a FreeFEM failure of that step
             where, log = self.last_step
+            # a short output on a full disk is the disk's failure, not FreeFEM's: FreeFem++ does not check its writes
+            if freefem.disk_full(path.parent):
+                raise freefem.full_disk_error(path, f"{where}: FreeFem++'s output there is short") from None
+            # FreeFem++ exited 0 but its output is missing or broken: a FreeFEM failure of that step
             raise FreeFemError(f"{where}: {exc}", log, freefem.tail(log)) from None
 
     def geometry(self, state: RunState) -> Geometry:
