@@ -257,11 +257,11 @@ def test_a_malformed_scheduler_address_is_exit_2_naming_it(tmp_path, address, sa
 def test_doctor_names_a_scheduler_port_that_never_answers():
     listener = _Listener("silent")
     try:
-        res = CliRunner().invoke(main, ["doctor", "--scheduler", f"tcp://127.0.0.1:{listener.port}"])
+        res = _fsi(["doctor", "--scheduler", f"tcp://127.0.0.1:{listener.port}"])
     finally:
         listener.close()
-    assert res.exit_code == 2, res.output
-    assert "sends no Dask handshake" in res.output and "internal error" not in res.output
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert "sends no Dask handshake" in res.stdout and "internal error" not in res.stderr
 
 
 # ------------------------------------------------------------------ repeated signals, FIFOs

@@ -2,7 +2,8 @@
 cannot see, and what `fsi doctor` says.
 
 Dask runs a LocalCluster; Slurm runs a single-node Slurm that .ci/slurm-single-node installs
-(Debian's slurm-wlm and munge, as root) and starts for the session. If Slurm cannot be started,
+(Debian's slurm-wlm and munge, as root) and starts for the session, in a folder and on ports of
+this run's own. If Slurm cannot be started,
 its tests fail with the reason: a CI that cannot test the executor must say so.
 """
 
@@ -65,13 +66,17 @@ def threads_rows(tmp_path_factory) -> dict[str, dict]:
 
 @pytest.fixture(scope="session")
 def slurm():
-    """A single-node Slurm for the session: SLURM_CONF set for fsi and its subprocesses, stopped
-    afterwards unless it was running before."""
-    res = subprocess.run(["bash", str(SLURM_SCRIPT), "start"], capture_output=True, text=True, timeout=900)
+    """A single-node Slurm of this test run alone: its own folder (state, configuration, munged
+    socket) and ports chosen free, so that two runs at once on one machine (two clones, or two
+    runs of one) neither share it nor stop each other's; SLURM_CONF set for fsi and its
+    subprocesses, and stopped and removed afterwards."""
+    folder = Path(f"/var/tmp/fsi-slurm-test-{os.getpid()}-{os.urandom(3).hex()}")
+    env = {**os.environ, "FSI_SLURM_DIR": str(folder)}
+    res = subprocess.run(["bash", str(SLURM_SCRIPT), "start"], capture_output=True, text=True, timeout=900, env=env)
     if res.returncode != 0:
+        subprocess.run(["bash", str(SLURM_SCRIPT), "stop"], capture_output=True, timeout=120, env=env)
         pytest.fail(f"could not start a single-node Slurm ({SLURM_SCRIPT} start): {res.stderr.strip()[-2000:]}")
     conf = res.stdout.strip().rsplit("=", 1)[-1]
-    ours = "already running" not in res.stderr
     before = os.environ.get("SLURM_CONF")
     os.environ["SLURM_CONF"] = conf
     yield conf
@@ -79,8 +84,8 @@ def slurm():
         os.environ.pop("SLURM_CONF", None)
     else:
         os.environ["SLURM_CONF"] = before
-    if ours:
-        subprocess.run(["bash", str(SLURM_SCRIPT), "stop"], capture_output=True, timeout=120)
+    subprocess.run(["bash", str(SLURM_SCRIPT), "stop"], capture_output=True, timeout=120, env=env)
+    subprocess.run(["rm", "-rf", str(folder)], capture_output=True)
 
 
 # ------------------------------------------------------------------ the same numbers
