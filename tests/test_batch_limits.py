@@ -306,45 +306,79 @@ def test_a_fifo_planted_as_a_points_summary_is_not_waited_on(tmp_path):
 
 
 # ------------------------------------------------------------------ a full disk
-@pytest.fixture
-def small_disk(tmp_path):
-    """A 4 MiB tmpfs of this test's own (mounting needs root); skipped, saying why, where refused."""
-    mount = tmp_path / "disk"
-    mount.mkdir()
-    res = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mount)], capture_output=True, text=True)
-    if res.returncode != 0:
-        pytest.skip(f"cannot mount a small tmpfs here ({res.stderr.strip() or 'mount failed'}); the test needs root")
-    try:
-        yield mount
-    finally:
-        subprocess.run(["umount", "-l", str(mount)], capture_output=True)
+# Run inside a user and mount namespace of its own (unshare), where the user may mount a small
+# tmpfs whether it is root or not: the same test runs as root and as an unprivileged user.
+FILL_LEVELS = r"""
+import json, os, subprocess, sys
+disk, case, python, root = sys.argv[1:5]
+subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", disk], check=True)
+
+def fill(leave):
+    for entry in os.listdir(disk):
+        subprocess.run(["rm", "-rf", os.path.join(disk, entry)], check=True)
+    st = os.statvfs(disk)
+    with open(os.path.join(disk, "filler"), "wb") as f:
+        f.write(bytes(max(0, st.f_bavail * st.f_frsize - leave)))
+
+def run():
+    res = subprocess.run([python, "-m", "fsi_cli", "run", case, "--out", os.path.join(disk, "r"), "--quiet"],
+                         capture_output=True, text=True, cwd=root, env={**os.environ, "PYTHONPATH": root})
+    return res.returncode, (res.stderr.strip().splitlines() or [""])[-1]
+
+fill(1 << 30)
+code, line = run()
+need = sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(os.path.join(disk, "r")) for f in fs)
+levels = [[0, code, line]]
+for level in range(15):  # from nothing free to more than the run writes
+    fill(need * level // 10)
+    levels.append([need * level // 10, *run()])
+print(json.dumps(levels))
+"""
 
 
-def _fill(mount: Path, leave_bytes: int) -> None:
-    for entry in mount.iterdir():
-        subprocess.run(["rm", "-rf", str(entry)], check=True)
-    st = os.statvfs(mount)
-    with open(mount / "filler", "wb") as f:
-        f.write(b"\0" * max(0, st.f_bavail * st.f_frsize - leave_bytes))
+def _as_user() -> list[str]:
+    users = ["self"]
+    if os.geteuid() == 0:
+        users.append("nobody")  # an unprivileged user, where the test runs as root
+    return users
 
 
-def test_a_full_disk_is_exit_5_naming_the_file_at_every_fill_level(tmp_path, small_disk):
+@pytest.mark.parametrize("user", _as_user())
+def test_a_full_disk_is_exit_5_naming_the_file_at_every_fill_level(user):
     """FreeFem++ does not check its writes: on a full disk its outputs are empty or short, which read
     as a FreeFEM failure (exit 4) until the free space is looked at."""
-    case = make_case(tmp_path, **{"output.pictures": False})
-    _fill(small_disk, 1 << 30)
-    assert _fsi(["run", str(case), "--out", str(small_disk / "r"), "--quiet"]).returncode == 0
-    need = sum(p.stat().st_size for p in (small_disk / "r").rglob("*") if p.is_file())
-    seen = {}
-    for level in range(15):  # from nothing free to more than the run writes
-        leave = need * level // 10
-        _fill(small_disk, leave)
-        res = _fsi(["run", str(case), "--out", str(small_disk / "r"), "--quiet"])
-        seen[leave] = res.returncode
-        if res.returncode != 0:
-            line = res.stderr.strip().splitlines()[-1]
-            assert res.returncode == 5, (leave, res.stderr)
-            assert line.startswith(f"fsi: error: cannot write {small_disk}/") and "No space left on device" in line, \
-                (leave, line)
-    print("free bytes -> exit code:", seen)
-    assert list(seen.values()).count(5) >= 6, seen  # the fill levels did reach the FreeFEM steps
+    import shutil
+    import tempfile
+
+    work = Path(tempfile.mkdtemp(prefix="fsi-full-disk-", dir="/var/tmp"))
+    try:
+        work.chmod(0o755)  # readable by the unprivileged user
+        (work / "disk").mkdir()
+        case = make_case(work, **{"output.pictures": False})
+        case.chmod(0o644)
+        helper = work / "fill_levels.py"
+        helper.write_text(FILL_LEVELS)
+        argv = ["unshare", "--user", "--map-root-user", "--mount", sys.executable, str(helper), str(work / "disk"),
+                str(case), sys.executable, str(ROOT)]
+        if user != "self":
+            probe = subprocess.run(["runuser", "-u", user, "--", sys.executable, "-c", "pass"], capture_output=True,
+                                   text=True, timeout=60)
+            if probe.returncode != 0:
+                pytest.skip(f"{user} cannot run this Python ({sys.executable}): {probe.stderr.strip()[-200:]}")
+            argv = ["runuser", "-u", user, "--", *argv]
+        res = subprocess.run(argv, capture_output=True, text=True, timeout=600, env={**os.environ, "HOME": str(work)})
+        if res.returncode != 0 and "unshare" in res.stderr and "mount" not in res.stderr.lower():
+            pytest.skip(f"cannot make a user and mount namespace here: {res.stderr.strip()[-300:]}")
+        assert res.returncode == 0, res.stderr[-3000:]
+        levels = json.loads(res.stdout)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    free, code, line = levels[0]
+    assert code == 0, line  # with room, the run converges
+    print("free bytes -> exit code:", {f: c for f, c, _ in levels[1:]})
+    for free, code, line in levels[1:]:
+        assert code in (0, 5), (free, code, line)
+        if code == 5:
+            assert line.startswith(f"fsi: error: cannot write {work}/disk/") and "No space left on device" in line, \
+                (free, line)
+    assert [c for _, c, _ in levels[1:]].count(5) >= 6, levels  # the fill levels did reach the FreeFEM steps
