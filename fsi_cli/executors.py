@@ -118,32 +118,43 @@ def _probe_scheduler(address: str) -> None:
                                        "is it a Dask scheduler's port?")
 
 
+def _bounded(call, seconds: float):
+    """call() in a daemon thread, waited for at most `seconds`: a Dask call has no timeout of its
+    own, and one a stalled scheduler never answers must not hold the driver. TimeoutError if late."""
+    result: list = []
+
+    def run() -> None:
+        try:
+            result.append((True, call()))
+        except BaseException as exc:  # noqa: BLE001 - handed to the waiting thread
+            result.append((False, exc))
+
+    worker = threading.Thread(target=run, name="fsi-dask-call", daemon=True)
+    worker.start()
+    worker.join(seconds)
+    if not result:
+        raise TimeoutError(f"no answer within {seconds:g} s")
+    ok, value = result[0]
+    if not ok:
+        raise value
+    return value
+
+
 def connect(address: str):
     """A distributed.Client of the scheduler at `address`, or a CaseError under --scheduler with
     the reason, within CONNECT_SECONDS for the probe and CLIENT_SECONDS for the Client."""
     distributed = _import_distributed()
     _quiet_dask()
     _probe_scheduler(address)
-    result: list = []
-
-    def start() -> None:
-        try:
-            result.append(distributed.Client(address, timeout=CONNECT_SECONDS))
-        except BaseException as exc:  # noqa: BLE001 - handed to the waiting thread, which reports it
-            result.append(exc)
-
-    # in a daemon thread, so that a Client that hangs after the handshake is left behind, not waited for
-    starter = threading.Thread(target=start, name="fsi-dask-connect", daemon=True)
-    starter.start()
-    starter.join(CLIENT_SECONDS)
-    if not result:
+    try:
+        # a Client that hangs after the handshake is left behind in its thread, not waited for
+        return _bounded(lambda: distributed.Client(address, timeout=CONNECT_SECONDS), CLIENT_SECONDS)
+    except TimeoutError:
         raise CaseError("--scheduler", f"the Dask scheduler at {address} did not finish connecting within "
-                                       f"{CLIENT_SECONDS} s")
-    if isinstance(result[0], BaseException):
-        exc = result[0]
+                                       f"{CLIENT_SECONDS} s") from None
+    except Exception as exc:  # noqa: BLE001 - whatever the peer made Dask raise: the address is not usable
         reason = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
-        raise CaseError("--scheduler", f"cannot use the Dask scheduler at {address}: {reason}")
-    return result[0]
+        raise CaseError("--scheduler", f"cannot use the Dask scheduler at {address}: {reason}") from None
 
 
 class FolderNotShared(IOFailure):
@@ -299,7 +310,7 @@ class DaskBackend(Backend):
             self.client = connect(scheduler)
             # an existing cluster runs as many points at once as it has worker threads
             try:
-                self.slots = max(jobs, sum(self.client.nthreads().values()))
+                self.slots = max(jobs, sum(_bounded(self.client.nthreads, CLIENT_SECONDS).values()))
             except Exception as exc:  # noqa: BLE001 - a scheduler that answered the handshake and then not
                 self.close()
                 raise CaseError("--scheduler", f"the Dask scheduler at {scheduler} does not list its workers: "
@@ -310,7 +321,7 @@ class DaskBackend(Backend):
         if self.scheduler is None:  # a LocalCluster: its workers share this machine's memory
             return super().check_memory(point_mb, points)
         try:
-            workers = self.client.scheduler_info(n_workers=-1).get("workers", {})
+            workers = _bounded(lambda: self.client.scheduler_info(n_workers=-1), CLIENT_SECONDS).get("workers", {})
         except Exception:  # noqa: BLE001 - the limits are a courtesy check; the points will tell
             return
         for info in workers.values():
@@ -335,8 +346,8 @@ class DaskBackend(Backend):
 
     def _everywhere(self, fn) -> None:
         try:
-            self.client.run(fn, on_error="ignore")
-        except Exception:  # noqa: BLE001 - a worker lost meanwhile: its points end with it
+            _bounded(lambda: self.client.run(fn, on_error="ignore"), STOP_SECONDS)
+        except Exception:  # noqa: BLE001 - a worker lost meanwhile (or a stalled scheduler): its points end with it
             pass
 
     def stop_running(self) -> None:
@@ -354,7 +365,7 @@ class DaskBackend(Backend):
         for closing in (self.client, self.cluster):
             if closing is not None:
                 try:
-                    closing.close()
+                    closing.close(timeout=STOP_SECONDS)
                 except Exception:  # noqa: BLE001 - closing after a lost worker may complain; nothing is left to save
                     pass
 
