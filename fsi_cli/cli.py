@@ -62,17 +62,13 @@ _SIGNALS = [0]  # Ctrl-C and SIGTERM received by the running command
 def _terminate(signum, frame):
     # a batch system's SIGTERM stops the run like Ctrl-C: children ended, summaries and the index
     # written. Only the first signal raises: a second one raising inside that shutdown skipped the
-    # index; it hurries it instead (the children killed again, no more waiting for running points),
-    # and a third ends the process at once, its files whole (fsi writes by renaming).
+    # index; later ones hurry it instead (the children killed again, no more waiting for running
+    # points), and every wait of that shutdown is bounded, so it ends without SIGKILL.
     _SIGNALS[0] += 1
     if _SIGNALS[0] == 1:
         raise KeyboardInterrupt
     # in a thread: the interrupted code may hold the lock of the children's table
-    hurrying = threading.Thread(target=_hurry, daemon=True)
-    hurrying.start()
-    if _SIGNALS[0] >= 3:
-        hurrying.join(5)
-        os._exit(EXIT_INTERRUPTED)
+    threading.Thread(target=_hurry, daemon=True).start()
 
 
 def _hurry() -> None:
