@@ -137,12 +137,14 @@ def test_the_point_cap_is_counted_from_the_value_counts():
 
 
 def test_a_study_and_an_eps_sweep_have_the_same_cap(tmp_path):
-    many = ",".join(repr(1e-3 * (1 + i / 20000)) for i in range(batch.MAX_POINTS + 1))
-    res = CliRunner().invoke(main, ["sweep-eps", str(make_case(tmp_path)), "--eps", many, "--out", str(tmp_path / "a")])
-    assert res.exit_code == 2 and "--eps: 10,001 points" in res.output, res.output
-    res = CliRunner().invoke(main, ["study", str(make_case(tmp_path)), "--vary", f"penalization.epsilon={many}",
-                                    "--out", str(tmp_path / "b")])
-    assert res.exit_code == 2 and "--vary: 10,001 points" in res.output, res.output
+    many = ",".join(str(i) for i in range(1, batch.MAX_POINTS + 2))  # short: one argument is at most 128 kB
+    # a FreeFem++ that fails every mesh step: should the cap let the batch through, nothing runs for long
+    fake = {"FREEFEM": make_fake_freefem(tmp_path, "mesh", None, "sys.exit(1)")}
+    res = _fsi(["sweep-eps", str(make_case(tmp_path)), "--eps", many, "--out", str(tmp_path / "a")], fake)
+    assert res.returncode == 2 and "--eps: 10,001 points" in res.stderr, res.stderr[-2000:]
+    res = _fsi(["study", str(make_case(tmp_path)), "--vary", f"penalization.epsilon={many}", "--out",
+                str(tmp_path / "b")], fake)
+    assert res.returncode == 2 and "--vary: 10,001 points" in res.stderr, res.stderr[-2000:]
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
 
 
