@@ -137,7 +137,7 @@ def test_the_point_cap_is_counted_from_the_value_counts():
 
 
 def test_a_study_and_an_eps_sweep_have_the_same_cap(tmp_path):
-    many = ",".join(str(i) for i in range(1, batch.MAX_POINTS + 2))  # short: one argument is at most 128 kB
+    many = ",".join(str(i) for i in range(1, 10_002))  # 10 001 values, short: one argument is at most 128 kB
     # a FreeFem++ that fails every mesh step: should the cap let the batch through, nothing runs for long
     fake = {"FREEFEM": make_fake_freefem(tmp_path, "mesh", None, "sys.exit(1)")}
     res = _fsi(["sweep-eps", str(make_case(tmp_path)), "--eps", many, "--out", str(tmp_path / "a")], fake)
