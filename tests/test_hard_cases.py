@@ -227,6 +227,6 @@ def test_at_the_poisson_bound_the_structure_solve_keeps_its_digits(tmp_path, ele
     nu = MAX_LAME_RATIO / (2 * (MAX_LAME_RATIO + 1))
     c = hard("near_incompressible", **{"structure.poisson_ratio": nu, "structure.element": element})
     s = pipeline.run(c, tmp_path / "run").summary
-    assert s["converged"] and s["max_linear_residual"]["structure"] < c.run.residual_warning
+    assert reached(s) and s["max_linear_residual"]["structure"] < c.run.residual_warning
     with pytest.raises(CaseError, match="structure.poisson_ratio"):
         case_mod.with_overrides(c, **{"structure.poisson_ratio": 0.4999999999999})
