@@ -229,6 +229,7 @@ def run_points(points: list[Point], *, jobs: int = 1, skip_finished: bool = Fals
     folder = Path(folder or (mesh_cache_dir.parent if mesh_cache_dir else points[0].folder.parent))
     owned = backend is None
     _hurry.clear()
+    _interrupted.clear()
     if owned:
         backend = executors.open_backend(spec or _executor.get(), jobs, folder)
         try:
@@ -267,7 +268,14 @@ def run_points(points: list[Point], *, jobs: int = 1, skip_finished: bool = Fals
             progress({"event": "batch_start", "total": total})
             fill()
             while inflight:
-                fut = arrived.get()
+                try:
+                    fut = arrived.get(timeout=0.5)
+                except queues.Empty:
+                    # an interrupt whose KeyboardInterrupt was lost (signals that land together can
+                    # leave this thread blocked here with the shutdown never begun) still stops it
+                    if _interrupted.is_set():
+                        raise KeyboardInterrupt from None
+                    continue
                 i = inflight.pop(fut)
                 out = _outcome(points[i], fut, folder)
                 outcomes[i] = out
@@ -314,6 +322,12 @@ def _outcome(point: Point, fut, folder: Path) -> Outcome:
 
 
 _hurry = threading.Event()  # a second interrupt: stop waiting for the running points
+_interrupted = threading.Event()  # a first interrupt arrived (set by the CLI's signal handler)
+
+
+def interrupt() -> None:
+    """What a first Ctrl-C or SIGTERM records, beside the KeyboardInterrupt it raises."""
+    _interrupted.set()
 
 
 def hurry() -> None:

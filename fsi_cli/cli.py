@@ -77,12 +77,15 @@ _SIGNALS = [0]  # Ctrl-C and SIGTERM received by the running command
 
 
 def _terminate(signum, frame):
-    # a batch system's SIGTERM, or the terminal closing (SIGHUP), stops the run like Ctrl-C: children ended, summaries and the index
-    # written. Only the first signal raises: a second one raising inside that shutdown skipped the
+    # a batch system's SIGTERM, or the terminal closing (SIGHUP), stops the run like Ctrl-C: children
+    # ended, summaries and the index written. Only the first signal raises: a second one raising inside that shutdown skipped the
     # index; later ones hurry it instead (the children killed again, no more waiting for running
     # points), and every wait of that shutdown is bounded, so it ends without SIGKILL.
     _SIGNALS[0] += 1
     if _SIGNALS[0] == 1:
+        batch = sys.modules.get("fsi_cli.batch")
+        if batch is not None:
+            batch.interrupt()
         raise KeyboardInterrupt
     # in a thread: the interrupted code may hold the lock of the children's table
     threading.Thread(target=_hurry, daemon=True).start()
