@@ -450,10 +450,6 @@ def _final_line(result) -> str:
             f"{s['seconds']:.1f} s; results in {result.folder}/ (summary.json)")
 
 
-def _run_exit(summary: dict, accept_invalid: bool) -> int:
-    return status_exit_code(summary["status"], accept_invalid)
-
-
 class _Group(click.Group):
     """click's usage errors as one `fsi: error:` line, like every other error (a batch log greps
     for one prefix), with the hint to --help on the same line."""
@@ -554,7 +550,7 @@ def run(ctx, case_file, out, force, quiet, as_json, assignments, resume_dir, acc
             click.echo(json.dumps(s, indent=2))
         else:
             click.echo(printable(_final_line(result)))
-        ctx.exit(_run_exit(s, accept_invalid))
+        ctx.exit(status_exit_code(s["status"], accept_invalid))
 
     _guard(ctx, body, as_json=as_json)
 

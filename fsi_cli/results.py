@@ -4,6 +4,8 @@ true/false (output.write_csv), and no column mixes prose with numbers."""
 
 from __future__ import annotations
 
+from .errors import EXIT_FREEFEM, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_IO, EXIT_NOT_CONVERGED, EXIT_OK
+
 RESULT_COLUMNS = [
     "status", "converged", "iterations", "max_displacement", "v_structure_l2", "drag", "lift",
     "fluid_triangles", "seconds",
@@ -16,8 +18,6 @@ INVALID = "converged_invalid"
 
 def status_exit_code(status: str, accept_invalid: bool = False) -> int:
     """The exit code a run ending with `status` gives (the codes of errors.py)."""
-    from .errors import EXIT_FREEFEM, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_IO, EXIT_NOT_CONVERGED, EXIT_OK
-
     if status == "converged" or (status == INVALID and accept_invalid):
         return EXIT_OK
     return {INVALID: EXIT_INVALID, "interrupted": EXIT_INTERRUPTED, "freefem_failed": EXIT_FREEFEM,
@@ -26,8 +26,6 @@ def status_exit_code(status: str, accept_invalid: bool = False) -> int:
 
 def worst_exit_code(codes) -> int:
     """The code of a batch: an interrupt over a failure over not converged over invalid over 0."""
-    from .errors import EXIT_FREEFEM, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_IO, EXIT_NOT_CONVERGED
-
     order = [EXIT_INTERRUPTED, EXIT_FREEFEM, EXIT_IO, EXIT_NOT_CONVERGED, EXIT_INVALID]
     codes = set(codes)
     return next((c for c in order if c in codes), max(codes, default=0))

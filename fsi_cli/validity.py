@@ -14,12 +14,14 @@ docs/accuracy.md.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Callable
-
-import numpy as np
+from typing import TYPE_CHECKING, Callable
 
 from . import protocol
+
+if TYPE_CHECKING:  # numpy loads only where a run's fields are measured: `fsi check` judges without it
+    import numpy as np
 
 PASS, WARN, FAIL = "pass", "warn", "fail"
 
@@ -67,6 +69,8 @@ class Outcome:
 # ------------------------------------------------------------------ measures (pure)
 def gradients(points: np.ndarray, triangles: np.ndarray, disp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per triangle, grad u (m, 2, 2) of the P1 interpolant of the vertex displacements, and the areas."""
+    import numpy as np
+
     p = points[triangles]                      # (m, 3, 2)
     e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
     jac = np.stack([e1, e2], axis=2)           # columns: the edges; x = p0 + J xi
@@ -83,6 +87,8 @@ def strain_measures(points: np.ndarray, triangles: np.ndarray, disp: np.ndarray)
     """(nonlinearity, max rotation in rad, max linear strain): nonlinearity is the L2(Omega_S)
     norm of the quadratic part of the Green-Lagrange strain, (grad u)^T grad u / 2, over that of
     the linear strain: what the linear law leaves out, relative to what it keeps."""
+    import numpy as np
+
     g, area = gradients(points, triangles, disp)
     lin = 0.5 * (g + np.swapaxes(g, 1, 2))
     quad = 0.5 * np.swapaxes(g, 1, 2) @ g
@@ -117,6 +123,8 @@ def _elastic_solved(o: Outcome) -> bool:
 def linear_law_error(step: tuple[float, float], disp: np.ndarray) -> tuple[float, str]:
     """(the largest relative change one St. Venant-Kirchhoff step makes to a displacement
     component, that component): components below COMPONENT_FLOOR of the largest are not judged."""
+    import numpy as np
+
     size = np.abs(disp).max(axis=0) if len(disp) else np.zeros(2)
     floor = COMPONENT_FLOOR * float(size.max(initial=0.0))
     judged = [(s / m, c) for s, m, c in zip(step, size, "xy") if m > floor and m > 0]
@@ -157,7 +165,7 @@ def force_balance(o: Outcome) -> Check | None:
     fx, fy = b["fluid_on_structure"]
     mismatch = b["relative_mismatch"] * max(abs(fx), abs(fy))
     area = o.fluid_scalars.get("structure_area", 0.0)
-    weight = c.structure.density * float(np.hypot(*c.gravity)) * area if c.effects.gravity else 0.0
+    weight = c.structure.density * math.hypot(*c.gravity) * area if c.effects.gravity else 0.0
     total = max(abs(fx), abs(fy)) + weight
     figure = mismatch / total if total > 0 else 0.0
     return judge("force_balance", figure, BALANCE_WARN, BALANCE_FAIL,
