@@ -97,7 +97,7 @@ def test_the_papers_building_at_the_machines_limit_is_refused_with_many_jobs(tmp
     """The attack as found: points each near this machine's memory (fsi check's own estimate), many at once."""
     available = estimates.available_memory_mb()
     # a fluid mesh whose fluid step needs 80 % of what is available now (estimates.py's model)
-    triangles = (0.8 * available - estimates.MEMORY_BASE_MB) / (3.5 * estimates.MEMORY_PER_UNKNOWN_MB)
+    triangles = (0.8 * available - estimates.MEMORY_BASE_MB) / (3.5 * estimates.MEMORY_PER_UNKNOWN_MB["P1b"])
     mesh_size = (750.0 * 540.0 / (3 ** 0.5 / 4 * triangles)) ** 0.5
     case = make_case(tmp_path, **{"geometry.fluid.mesh_size": mesh_size})
     out = tmp_path / "out"

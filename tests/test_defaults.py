@@ -40,8 +40,8 @@ def tip(s: dict) -> list[float]:
 def test_a_plain_case_gets_the_accurate_numerics_each_with_its_reason():
     case = case_mod.validate(plain("fsi1_plain"))
     chosen = {c.key: c for c in case.choices}
-    assert set(chosen) == {"effects.indicator", "structure.element", "structure.law", "coupling"}
-    assert case.effects.indicator == "conforming"
+    assert set(chosen) == {"fluid.element", "effects.indicator", "structure.element", "structure.law", "coupling"}
+    assert case.fluid.element == "P2" and case.effects.indicator == "conforming"
     assert case.structure.element == "P2" and case.structure.law == "saint_venant_kirchhoff"
     assert case.coupling.measure == "relative" and case.coupling.method == "aitken"
     assert case.penalization.auto  # epsilon from the mesh
@@ -57,13 +57,15 @@ def test_a_key_the_user_gives_is_obeyed_and_not_listed_as_chosen():
     data["geometry"]["structure"]["size"] = [0.34, 0.02]
     case = case_mod.validate(data)
     assert case.effects.indicator == "quadrature" and case.structure.law == "linear"
-    assert {c.key for c in case.choices} == {"structure.element", "coupling"}
+    assert {c.key for c in case.choices} == {"fluid.element", "structure.element", "coupling"}
 
 
 def test_chosen_keys_are_written_back_as_left_out_so_a_changed_scene_is_chosen_for_again():
     case = case_mod.validate(plain("cantilever"))
     dump = case.model_dump(mode="json")
     assert dump["effects"]["indicator"] is None and dump["structure"]["law"] is None and dump["structure"]["element"] is None
+    # the cantilever's fluid is at rest: no fluid element is chosen (nor listed), and none is written
+    assert "fluid.element" not in {c.key for c in case.choices} and dump["fluid"]["element"] is None
     again = case_mod.with_overrides(case, **{"effects.transport": "full"})
     # full transport rules the conforming mesh out: the indicator is chosen again, with that reason
     reason = next(c.reason for c in again.choices if c.key == "effects.indicator")

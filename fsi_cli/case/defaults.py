@@ -21,6 +21,7 @@ class Choice:
     key: str      # dotted, as in the case file
     value: object
     reason: str
+    shown: bool = True   # False: a placeholder where nothing reads the key; written back as left out, not reported
 
     def as_dict(self) -> dict:
         return {"key": self.key, "value": self.value, "reason": self.reason}
@@ -49,6 +50,12 @@ def indicator(case) -> Choice:
     return Choice("effects.indicator", "p0", f"the paper's P0 indicator: the conforming mesh cannot be used ({why[1]})")
 
 
+def fluid_element() -> Choice:
+    return Choice("fluid.element", "P2",
+                  "Taylor-Hood P2/P1: second-order velocity, so the pressure and the forces on a body converge "
+                  "faster than with the paper's P1b at the same mesh")
+
+
 def element(case) -> Choice:
     shape = _slenderness(case)
     detail = f" (length / thickness {shape[0] / shape[1]:.3g})" if shape else ""
@@ -71,7 +78,16 @@ def coupling() -> Choice:
 def choose(case) -> list[Choice]:
     """Choose every numerics key the case left out (None after validation) and set it on the case.
     Called by the Case's validation before anything reads these keys."""
+    from .. import physics
+
     out: list[Choice] = []
+    if case.fluid.element is None:
+        if physics.forcing(case):
+            out.append(fluid_element())
+            case.fluid.element = out[-1].value
+        else:  # the fluid is at rest: no velocity is ever solved for
+            out.append(Choice("fluid.element", "P1b", "the fluid is at rest", shown=False))
+            case.fluid.element = out[-1].value
     if case.effects.indicator is None:
         if case.has_structure:
             out.append(indicator(case))

@@ -17,12 +17,10 @@ MAX_BORDER_SEGMENTS = 200_000  # boundary points FreeFEM's mesher is handed for 
 
 
 # Peak memory of one fluid step (FreeFem++ 4.9 with MUMPS and OpenBLAS, huge pages as fsi sets
-# them, measured on the tall building: 172 MB at 61 082 unknowns, 595 MB at 240 682): about
-# 28 MB plus 2.35 kB per unknown.
+# them): a base plus a size per unknown, which P2's denser rows make larger (measured on the
+# tall building: docs/performance.md)
 MEMORY_BASE_MB = 28.0
-
-
-MEMORY_PER_UNKNOWN_MB = 2.35e-3
+MEMORY_PER_UNKNOWN_MB = {"P1b": 2.35e-3, "P2": 4.0e-3}
 
 
 def _triangles(area: float, h: float) -> float:
@@ -130,13 +128,14 @@ def estimate(case: Case) -> dict:
     """Expected mesh sizes and memory of a case, before anything runs."""
     fluid_t = math.ceil(_fluid_triangles(case))
     structure_t = case.geometry.structure.estimated_triangles() if case.has_structure else 0
-    # P1b/P1: 2 (vertices + triangles) + vertices, with about half as many vertices as triangles
-    unknowns = int(3.5 * fluid_t)
+    # with about half as many vertices as triangles and 1.5 times as many edges:
+    # P1b/P1 2 (vertices + triangles) + vertices; P2/P1 2 (vertices + edges) + vertices
+    unknowns = int((4.5 if case.fluid.element == "P2" else 3.5) * fluid_t)
     return {
         "fluid_triangles": fluid_t,
         "fluid_unknowns": unknowns,
         "structure_triangles": structure_t,
-        "memory_mb": round(MEMORY_BASE_MB + MEMORY_PER_UNKNOWN_MB * unknowns),
+        "memory_mb": round(MEMORY_BASE_MB + MEMORY_PER_UNKNOWN_MB[case.fluid.element] * unknowns),
     }
 
 

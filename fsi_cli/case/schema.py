@@ -39,7 +39,7 @@ class BoundaryCondition(Strict):
 class Fluid(Strict):
     viscosity: Positive
     density: Positive
-    element: Literal["P1b", "P2"] = "P1b"  # velocity element (pressure P1): the paper's P1b, or Taylor-Hood
+    element: Literal["P1b", "P2"] | None = None  # velocity element (pressure P1): the paper's P1b, or Taylor-Hood; left out: chosen
     newton_tolerance: Positive = 1e-10     # convection: stop Newton when |dv| / |v| is below this
     newton_max_iterations: Annotated[int, Field(strict=True, ge=1, le=100)] = 20
     # convection: start Newton at iteration k > 0 from the flow of iteration k - 1 instead of the
@@ -191,7 +191,7 @@ class Case(Strict):
 
     @property
     def choices(self) -> list[defaults.Choice]:
-        return list(self._choices)
+        return [c for c in self._choices if c.shown]
 
     @model_serializer(mode="wrap")
     def _chosen_as_left_out(self, handler):
