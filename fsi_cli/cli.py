@@ -128,10 +128,15 @@ def _guarded(ctx: click.Context, debug: bool, func, *args, as_json: bool = False
     except FsiError as exc:
         if debug:
             traceback.print_exc()
-        _err(str(exc))
+        problems = getattr(exc, "problems", None)
+        if problems:  # a case's every problem, each its own error line
+            for key, reason in problems:
+                _err(exc.line(key, reason))
+        else:
+            _err(str(exc))
         if as_json:
             _json_error(exc.exit_code, getattr(exc, "key", None), getattr(exc, "reason", str(exc).splitlines()[0]),
-                        getattr(exc, "source", None))
+                        getattr(exc, "source", None), problems)
         ctx.exit(exc.exit_code)
     except BrokenPipeError:  # `fsi check | head`: the reader left, nothing is wrong
         try:
@@ -173,12 +178,17 @@ def _resumable(folder: Path):
         raise
 
 
-def _json_error(code: int, key: str | None, reason: str, source: str | None = None) -> None:
+def _json_error(code: int, key: str | None, reason: str, source: str | None = None,
+                problems: list | None = None) -> None:
+    """The error as one JSON object on stdout; `problems` lists every problem found, the first
+    one (key, reason) included, so a script needs to read only the list."""
     from .results import SCHEMA_VERSION
 
+    problems = problems or [(key, reason)]
     try:
         click.echo(json.dumps({"schema_version": SCHEMA_VERSION, "status": "error", "exit_code": code, "key": key,
-                               "reason": reason, "source": source}))
+                               "reason": reason, "source": source,
+                               "problems": [{"key": k, "reason": r} for k, r in problems]}))
     except OSError:  # the terminal hung up (SIGHUP): the exit code still tells
         pass
 

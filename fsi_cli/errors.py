@@ -50,15 +50,25 @@ class CaseError(FsiError):
 
     exit_code = EXIT_BAD_INPUT
 
-    def __init__(self, key: str, reason: str, source: str | None = None):
+    def __init__(self, key: str, reason: str, source: str | None = None, more: tuple = ()):
         # a key or a reason may quote the input (a user's boundary name, a file name): escaped, so
         # the error stays one line and nothing in it can move a terminal's cursor
         self.key = _one_line(key, KEY_LIMIT, middle=True)
         self.reason = _one_line(reason)
         self.source = None if source is None else _one_line(source, SOURCE_LIMIT, middle=True)
-        key, reason, source = self.key, self.reason, self.source
-        where = f"{source}: " if source else ""
-        super().__init__(f"{where}{key}: {reason}" if key else f"{where}{reason}")
+        # every problem found, this one first, as (key, reason): a file with three mistakes is
+        # fixed in one round, not three; each is a line of its own after the first
+        self.problems = [(self.key, self.reason)] + [(_one_line(k, KEY_LIMIT, middle=True), _one_line(r))
+                                                     for k, r in more]
+        super().__init__("\n".join(self.line(k, r) for k, r in self.problems))
+
+    def line(self, key: str, reason: str) -> str:
+        where = f"{self.source}: " if self.source else ""
+        return f"{where}{key}: {reason}" if key else f"{where}{reason}"
+
+    def with_source(self, source: str | None) -> "CaseError":
+        """The same problems, said of `source` (the file or option they came from)."""
+        return CaseError(self.key, self.reason, source, tuple(self.problems[1:]))
 
 
 class FreeFemError(FsiError):

@@ -21,6 +21,7 @@ from .schema import BoundaryCondition, Case
 from .types import HUGE, SIDES, UNION_TAGS
 
 MAX_CASE_BYTES = 1_000_000
+MAX_PROBLEMS = 20  # the problems of a case listed at most, the last line saying how many more
 
 
 # ---------------------------------------------------------------------- errors
@@ -104,16 +105,23 @@ def validate(data: dict, source: str | None = None, base_dir: Path | None = None
     except (RecursionError, OverflowError):
         raise CaseError("", "a value is nested too deeply or too large to be a case", source) from None
     except ValidationError as exc:
-        errors = exc.errors()
-        key, reason = _describe(errors[0])
-        if len(errors) > 1:
-            reason += f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})"
-        raise CaseError(key, reason, source) from None
+        raise _every_problem(exc.errors(), source) from None
     try:
         check_case(case)
     except CaseError as exc:
-        raise CaseError(exc.key, exc.reason, source) from None
+        raise exc.with_source(source) from None
     return case
+
+
+def _every_problem(errors: list[dict], source: str | None) -> CaseError:
+    """One CaseError listing every problem pydantic found, unknown keys first: a misspelt key is
+    usually also the cause of a 'required key is missing', and its did-you-mean is the fix."""
+    unknown = [_describe(e) for e in errors if e["type"] == "extra_forbidden"]
+    others = [_describe(e) for e in errors if e["type"] != "extra_forbidden"]
+    (key, reason), *more = dict.fromkeys(unknown + others)
+    if len(more) >= MAX_PROBLEMS:  # a generated file can hold thousands: the screen shows the first
+        more = more[: MAX_PROBLEMS - 1] + [("", f"and {len(more) - MAX_PROBLEMS + 1} more problems")]
+    return CaseError(key, reason, source, tuple(more))
 
 
 def parse_toml(text: str, source: str | None = None) -> dict:
