@@ -156,6 +156,8 @@ def _guarded(ctx: click.Context, debug: bool, func, *args, as_json: bool = False
         if debug:
             traceback.print_exc()
         _err(f"internal error: {type(exc).__name__}: {one_line(exc)} (rerun with --debug for the traceback)")
+        if as_json:
+            _json_error(EXIT_INTERNAL, None, f"internal error: {type(exc).__name__}: {one_line(exc)}")
         ctx.exit(EXIT_INTERNAL)
 
 
@@ -471,27 +473,55 @@ class _Group(click.Group):
         with formatter.section("Commands"):
             formatter.write_dl(rows)
 
-    def main(self, *args, **kwargs):
+    def main(self, args=None, *rest, **kwargs):
         kwargs["standalone_mode"] = False
+        args = list(sys.argv[1:] if args is None else args)
         try:
-            code = super().main(*args, **kwargs)
+            code = super().main(args, *rest, **kwargs)
         except click.UsageError as exc:
             if type(exc).__name__ == "NoArgsIsHelpError":  # plain `fsi`: the help, as before
                 click.echo(exc.ctx.get_help())
                 raise SystemExit(0) from None
             command = exc.ctx.command_path if exc.ctx else "fsi"
             _err(f"{one_line(exc.format_message())} (see: {command} --help)")
+            if _json_asked(args, exc.ctx):
+                _json_error(exc.exit_code, _usage_key(exc), one_line(exc.format_message()))
             raise SystemExit(exc.exit_code) from None
         except click.ClickException as exc:
             _err(one_line(exc.format_message()))
+            if _json_asked(args, getattr(exc, "ctx", None)):
+                _json_error(exc.exit_code, None, one_line(exc.format_message()))
             raise SystemExit(exc.exit_code) from None
         except click.exceptions.Abort:
             _err("interrupted")
+            if _json_asked(args, None):
+                _json_error(EXIT_INTERRUPTED, None, "interrupted")
             raise SystemExit(EXIT_INTERRUPTED) from None
         except click.exceptions.Exit as exc:
             raise SystemExit(exc.exit_code) from None
         # without standalone mode click returns ctx.exit()'s code instead of exiting with it
         raise SystemExit(code if isinstance(code, int) else 0)
+
+
+def _json_asked(args: list[str], ctx) -> bool:
+    """Whether the command line asks for JSON (--json, or report's --format json): a usage error is
+    found while the line is parsed, before any option has a value, so the words are read as given."""
+    words = list(itertools.takewhile(lambda w: w != "--", args))
+    formats = [w.split("=", 1)[1] for w in words if w.startswith("--format=")]
+    formats += [b for a, b in zip(words, words[1:]) if a == "--format"]
+    asked = ({"--json"} if "--json" in words else set()) | ({"--format"} if "json" in formats else set())
+    # the command the line names, whether or not click got as far as its context
+    names = [w for w in words if w in main.commands]
+    command = main.commands.get(names[0]) if names else (ctx.command if ctx is not None else None)
+    return command is not None and any(o in asked for p in command.params for o in p.opts)
+
+
+def _usage_key(exc: click.UsageError) -> str | None:
+    """The option a usage error is about (--jobs, --bogus), for the JSON error's key."""
+    param = getattr(exc, "param", None)
+    if param is not None:
+        return (param.opts or [param.name])[0] if getattr(param, "opts", None) else param.name
+    return getattr(exc, "option_name", None)
 
 
 @click.group(cls=_Group, epilog=EXIT_CODES_HELP,

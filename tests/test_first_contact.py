@@ -1,0 +1,99 @@
+"""What a new user meets first (issue 23): every problem of a case at once, the same validation
+behind the API as behind the file, --json on every error path, completion of real keys only."""
+
+import json
+
+import pytest
+from click.testing import CliRunner
+
+from conftest import default_case_dict
+from fsi_cli.cli import main
+
+
+def _misspelt(tmp_path):
+    """The quick start's case with two keys misspelt, as a user's sed would leave it."""
+    import tomli_w
+
+    data = default_case_dict()
+    data["structure"]["youngs_modulus"] = data["structure"].pop("young_modulus")
+    data["fluids"] = data.pop("fluid")
+    path = tmp_path / "bad.toml"
+    path.write_text(tomli_w.dumps(data))
+    return path
+
+
+def test_every_problem_of_a_case_is_named_unknown_keys_first(tmp_path):
+    res = CliRunner().invoke(main, ["check", str(_misspelt(tmp_path))])
+    assert res.exit_code == 2
+    lines = res.stderr.strip().splitlines()
+    assert all(line.startswith("fsi: error: ") for line in lines), lines
+    # the first line still names a key and the reason: the unknown key with its fix
+    assert lines[0].endswith("structure.youngs_modulus: unknown key (did you mean 'young_modulus'?)"), lines
+    assert any(line.endswith("fluids: unknown key (did you mean 'fluid'?)") for line in lines[:2]), lines
+    assert any(line.endswith("structure.young_modulus: required key is missing") for line in lines), lines
+    assert any(line.endswith("fluid: required key is missing") for line in lines), lines
+    assert not any("more problem" in line for line in lines)
+
+
+def test_json_lists_every_problem(tmp_path):
+    res = CliRunner().invoke(main, ["check", "--json", str(_misspelt(tmp_path))])
+    assert res.exit_code == 2
+    error = json.loads(res.stdout)
+    keys = [p["key"] for p in error["problems"]]
+    assert error["key"] == keys[0] == "structure.youngs_modulus"
+    assert set(keys[:2]) == {"structure.youngs_modulus", "fluids"}
+    assert {"structure.young_modulus", "fluid"} <= set(keys)
+    assert "did you mean 'fluid'" in error["problems"][keys.index("fluids")]["reason"]
+
+
+def test_the_api_error_holds_every_problem(tmp_path):
+    import fsi_cli
+    from fsi_cli.errors import CaseError
+
+    with pytest.raises(CaseError) as caught:
+        fsi_cli.load_case(_misspelt(tmp_path))
+    assert caught.value.key == "structure.youngs_modulus"
+    assert len(caught.value.problems) >= 4 and len(str(caught.value).splitlines()) == len(caught.value.problems)
+
+
+def test_a_thousand_problems_are_bounded(tmp_path):
+    from fsi_cli.case import loading, validate
+    from fsi_cli.errors import CaseError
+
+    data = default_case_dict()
+    data["probes"] = {f"p{i}": {"point": [0.0, 0.0], "field": "pressure", "colour": 1} for i in range(1000)}
+    with pytest.raises(CaseError) as caught:
+        validate(data)
+    problems = caught.value.problems
+    assert len(problems) == loading.MAX_PROBLEMS + 1
+    assert problems[-1][1] == f"and {1000 - loading.MAX_PROBLEMS} more problems"
+
+
+# ---------------------------------------------------------------- --json on every error path
+@pytest.mark.parametrize("argv, key", [
+    (["run", "--json", "--bogus"], "--bogus"),
+    (["run", "--bogus", "--json"], "--bogus"),
+    (["check", "--json", "--set"], "--set"),
+    (["sweep", "--json", "--jobs", "0", "--out", "x", "--vary", "a=1"], "--jobs"),
+    (["study", "--json", "--out", "", "--refine", "1"], "--out"),
+    (["sweep-eps", "--json", "--out", "x", "--executor", "mpi"], "--executor"),
+    (["report", "--format", "json", "--bogus", "x"], "--bogus"),
+    (["report", "--format=json"], "folders"),
+    (["run", "--json", "no_such_case.toml"], ""),
+])
+def test_json_error_on_stdout_for_usage_errors(tmp_path, monkeypatch, argv, key):
+    monkeypatch.chdir(tmp_path)
+    res = CliRunner().invoke(main, argv)
+    assert res.exit_code == 2
+    error = json.loads(res.stdout)
+    assert error["status"] == "error" and error["exit_code"] == 2 and error["key"] == key
+    assert error["reason"] and error["problems"][0]["key"] == key
+    assert res.stderr.startswith("fsi: error: ")  # the line for a person stays
+    assert not any(tmp_path.iterdir())
+
+
+def test_no_json_unless_asked_or_offered(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for argv in (["run", "--bogus"], ["render", "--json", "--out", "x"], ["report", "--format", "csv", "--bogus"]):
+        res = CliRunner().invoke(main, argv)
+        assert res.exit_code == 2 and res.stdout == "", argv
