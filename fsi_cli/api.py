@@ -8,7 +8,7 @@
     grid = result.pyvista("fluid")                   # or as a pyvista grid
 
 Errors are the core's typed errors (fsi_cli.errors): CaseError (bad input, with .key and
-.reason), FreeFemError, IOFailure; a run that does not converge returns a Result whose
+.reason, and .problems listing every problem found), FreeFemError, IOFailure; a run that does not converge returns a Result whose
 .converged is False.
 """
 
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from .case import Case, check_size, validate, with_overrides
+from .case import Case, check_size, revalidate, validate, with_overrides
 from .case import load as _load_file
 from . import files
 from .results import SummaryView
@@ -73,9 +73,12 @@ class Result(SummaryView):
 
 def run(case: Case, folder: str | Path | None = None, *, force: bool = False,
         progress: Callable[[dict], None] | None = None) -> Result:
-    """Run a case (as `fsi run` does: the size limit applies unless forced) and return its Result."""
+    """Run a case (as `fsi run` does: the size limit applies unless forced) and return its Result.
+    The case is validated again first, as its file was: a value changed on the Case since it was
+    loaded (case.structure.poisson_ratio = 0.7) meets the same checks, and a CaseError naming it."""
     from . import pipeline
 
+    case = revalidate(case)
     check_size(case, force=force)
     result = pipeline.run(case, Path(folder) if folder is not None else None, force=force, progress=progress)
     return Result(result.folder, result.summary)

@@ -2,6 +2,7 @@
 behind the API as behind the file, --json on every error path, completion of real keys only."""
 
 import json
+from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
@@ -97,3 +98,45 @@ def test_no_json_unless_asked_or_offered(tmp_path, monkeypatch):
     for argv in (["run", "--bogus"], ["render", "--json", "--out", "x"], ["report", "--format", "csv", "--bogus"]):
         res = CliRunner().invoke(main, argv)
         assert res.exit_code == 2 and res.stdout == "", argv
+
+
+# ---------------------------------------------------------------- the API validates as the file does
+@pytest.mark.parametrize("key, value, reason", [
+    ("young_modulus", "abc", "Input should be a valid number (got 'abc')"),
+    ("poisson_ratio", 0.7, "Input should be less than 0.5 (got 0.7)"),
+    ("poisson_ratio", 0.49999, "lambda/mu"),  # a cross-check of case/checks.py
+    ("density", object(), "not a value a case file can hold"),
+])
+def test_a_case_changed_through_the_api_is_validated_before_it_runs(tmp_path, key, value, reason):
+    import fsi_cli
+    from fsi_cli.errors import CaseError
+
+    case = fsi_cli.load_case(fsi_cli_case())
+    setattr(case.structure, key, value)
+    with pytest.raises(CaseError) as caught:
+        fsi_cli.run(case, tmp_path / "run")
+    assert caught.value.key == f"structure.{key}" and reason in caught.value.reason, str(caught.value)
+    assert not (tmp_path / "run").exists()
+
+
+def fsi_cli_case():
+    from fsi_cli.resources import default_case_path
+
+    return default_case_path()
+
+
+def test_an_unchanged_case_validates_to_itself_and_a_changed_choice_stays():
+    import fsi_cli
+    from fsi_cli.case import revalidate
+
+    case = fsi_cli.load_case(Path(__file__).parents[1] / "cases/validation/cantilever.toml")
+    assert revalidate(case).model_dump(mode="json") == case.model_dump(mode="json")
+    assert case.structure.element == "P2" and "structure.element" in [c.key for c in case.choices]
+    case.structure.element = "P1"  # the user's now: not chosen for again
+    assert revalidate(case).structure.element == "P1"
+
+
+def test_dir_lists_the_api():
+    import fsi_cli
+
+    assert {"load_case", "run", "resume", "Result", "__version__"} <= set(dir(fsi_cli))

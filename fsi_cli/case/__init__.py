@@ -17,12 +17,12 @@ Loading either returns a fully validated Case or raises CaseError naming the key
 from .assign import parse_assignment, parse_value, parse_values
 from .checks import probe_columns
 from .estimates import MAX_TRIANGLES, check_size, estimate
-from .loading import MAX_CASE_BYTES, load, parse_toml, to_toml, validate, with_overrides
+from .loading import MAX_CASE_BYTES, load, parse_toml, revalidate, to_toml, validate, with_overrides
 from .schema import Case, Effects
 from .types import NAME, SIDE_LABELS, SIDES, is_name
 
 __all__ = [
-    "Case", "Effects", "load", "to_toml", "validate", "with_overrides", "parse_toml", "parse_assignment", "parse_value",
+    "Case", "Effects", "load", "revalidate", "to_toml", "validate", "with_overrides", "parse_toml", "parse_assignment", "parse_value",
     "parse_values", "check_size", "estimate", "probe_columns", "is_name", "NAME", "SIDES", "SIDE_LABELS",
     "MAX_TRIANGLES", "MAX_CASE_BYTES",
 ]

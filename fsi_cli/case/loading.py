@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel, ValidationError
+from pydantic_core import PydanticSerializationError
 
 from ..errors import CaseError
 from . import paths
@@ -170,6 +171,42 @@ def with_overrides(case: Case, option: str = "--set", **changes: Any) -> Case:
     for dotted, value in changes.items():
         paths.assign(data, dotted, value, option)
     return validate(data, source=option if changes else None)
+
+
+def revalidate(case: Case, source: str = "case") -> Case:
+    """The case validated again as the file would be: a Case changed through the API
+    (case.structure.poisson_ratio = 0.7) is checked with the schema and the cross-checks before
+    it runs, and refused with a CaseError naming the key."""
+    if not isinstance(case, Case):
+        raise CaseError("", f"not a case but {type(case).__name__}: make one with fsi_cli.load_case", source)
+    try:
+        data = case.model_dump(mode="json", warnings=False)
+    except PydanticSerializationError:
+        key, value = _unwritable(case)
+        raise CaseError(key, f"not a value a case file can hold (got {_shown(value)})", source) from None
+    return validate(data, source=source)
+
+
+def _unwritable(model: BaseModel, prefix: str = "") -> tuple[str, Any]:
+    """The first key whose value has no place in a case file (an object assigned through the API)."""
+    from pydantic_core import to_jsonable_python
+
+    for name in type(model).model_fields:
+        value = getattr(model, name)
+        items = (value.items() if isinstance(value, dict) else enumerate(value) if isinstance(value, (list, tuple))
+                 else [(None, value)])
+        for sub, item in items:
+            key = f"{prefix}{name}" + ("" if sub is None else f".{sub}")
+            if isinstance(item, BaseModel):
+                found = _unwritable(item, key + ".")
+                if found[0]:
+                    return found
+                continue
+            try:
+                to_jsonable_python(item)
+            except Exception:  # noqa: BLE001 - whatever pydantic cannot write is what is looked for
+                return key, item
+    return "", None
 
 
 def to_toml(case: Case) -> str:

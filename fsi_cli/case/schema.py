@@ -173,6 +173,12 @@ class Probe(Strict):
     field: Literal["displacement", "velocity", "pressure"]
 
 
+def _still_chosen(value, chosen) -> bool:
+    if isinstance(chosen, dict):  # a chosen table: the keys it was chosen with, unchanged
+        return isinstance(value, dict) and all(value.get(k) == v for k, v in chosen.items())
+    return value == chosen
+
+
 class Case(Strict):
     case: CaseInfo
     constants: dict[str, Finite] = Field(default_factory=dict, max_length=1000)
@@ -195,14 +201,15 @@ class Case(Strict):
 
     @model_serializer(mode="wrap")
     def _chosen_as_left_out(self, handler):
-        # a chosen key is written back as left out, so that a changed scene is chosen for again
+        # a chosen key is written back as left out, so that a changed scene is chosen for again;
+        # one the API changed since (case.structure.element = "P1") is the user's now, and stays
         data = handler(self)
         for c in self._choices:
             *path, last = c.key.split(".")
             node = data
             for part in path:
                 node = node.get(part) if isinstance(node, dict) else None
-            if isinstance(node, dict):
+            if isinstance(node, dict) and _still_chosen(node.get(last), c.value):
                 node[last] = None
         return data
 
