@@ -359,44 +359,51 @@ def _set_debug(ctx: click.Context, param, value: bool) -> None:
 
 
 def _complete_keys(ctx, param, incomplete: str):
-    """Shell completion of --set and --vary: the case's dotted keys (docs/case-file.md); an array
-    of tables by index (geometry.holes.0.mesh_size=) and by the names the case file gives it."""
+    """Shell completion of --set and --vary: the keys of the case given (or of the default case),
+    entries of its tables by their names, and the choices of a key with a fixed set of values
+    (fsi_cli/completion.py)."""
+    from . import completion
     from .case import schema
 
-    names: dict[str, list[str]] = {}
-    case_file = (getattr(ctx, "params", None) or {}).get("case_file")
-    if case_file:
-        try:  # completion must never fail: an unreadable or broken file offers indices only
-            import stat
-            import tomllib
+    data: dict = {}
+    case_file = (getattr(ctx, "params", None) or {}).get("case_file") or _typed_case_file(ctx)
+    try:  # completion must never fail: an unreadable or broken file offers the schema's keys only
+        import stat
+        import tomllib
 
-            from .case import MAX_CASE_BYTES
+        from .case import MAX_CASE_BYTES
+        from .resources import default_case_path
 
-            info = Path(case_file).stat()
-            if not stat.S_ISREG(info.st_mode) or info.st_size > MAX_CASE_BYTES:  # a FIFO would hang the shell
-                raise ValueError(case_file)
-            data = tomllib.loads(Path(case_file).read_text())
-            holes = data.get("geometry", {}).get("holes", [])
-            names["geometry.holes."] = [h["name"] for h in holes if isinstance(h.get("name"), str)]
-        except Exception:
-            pass
+        path = Path(case_file) if case_file else default_case_path()
+        info = path.stat()
+        if not stat.S_ISREG(info.st_mode) or info.st_size > MAX_CASE_BYTES:  # a FIFO would hang the shell
+            raise ValueError(path)
+        data = tomllib.loads(path.read_text())
+    except Exception:
+        pass
+    many = getattr(param, "name", None) == "varies"
+    return completion.complete(schema.Case, data if isinstance(data, dict) else {}, incomplete, many=many)
 
-    def model_of(annotation):
-        args = getattr(annotation, "__args__", ()) or (annotation,)
-        return next((a for a in args if isinstance(a, type) and hasattr(a, "model_fields")), None)
 
-    def walk(model, prefix=""):
-        for name, field in model.model_fields.items():
-            inner = model_of(field.annotation)
-            if inner is not None and getattr(field.annotation, "__origin__", None) is list:
-                path = f"{prefix}{name}."
-                for entry in ["0", *names.get(path, [])]:
-                    yield from walk(inner, f"{path}{entry}.")
-            elif inner is not None:
-                yield from walk(inner, f"{prefix}{name}.")
-            else:
-                yield f"{prefix}{name}="
-    return [key for key in walk(schema.Case) if key.startswith(incomplete)]
+def _typed_case_file(ctx) -> str | None:
+    """The CASE_FILE on the line being completed. click parses that line up to the option whose
+    value is being completed, finds it without its value and drops the arguments before it, so
+    the line is read again from the shell's words without that last option."""
+    try:
+        from click.parser import split_arg_string
+
+        words = split_arg_string(os.environ.get("COMP_WORDS", ""))
+        cword = int(os.environ.get("COMP_CWORD", len(words)))
+        words = words[:cword]
+        if ctx is None or ctx.info_name not in words:
+            return None
+        rest = words[words.index(ctx.info_name) + 1:]
+        if rest and rest[-1].startswith("-"):
+            rest = rest[:-1]
+        sub = ctx.command.make_context(ctx.info_name, rest, resilient_parsing=True)
+        return sub.params.get("case_file")
+    except Exception:  # completion never fails
+        return None
 
 
 # The options every command shares mean the same everywhere: --out is the folder the command

@@ -140,3 +140,59 @@ def test_dir_lists_the_api():
     import fsi_cli
 
     assert {"load_case", "run", "resume", "Result", "__version__"} <= set(dir(fsi_cli))
+
+
+# ---------------------------------------------------------------- shell completion: real keys only
+CASES = Path(__file__).parents[1] / "cases"
+
+
+def _complete(line: str) -> list[str]:
+    """What bash is offered for the last word of `line`, through click's completion protocol
+    (the script `_FSI_COMPLETE=bash_source fsi` installs sets these variables)."""
+    import os
+    import subprocess
+    import sys
+
+    words = line.split(" ")
+    env = {**os.environ, "COMP_WORDS": line, "COMP_CWORD": str(len(words) - 1), "_FSI_COMPLETE": "bash_complete",
+           "PYTHONPATH": str(Path(__file__).parents[1])}
+    out = subprocess.run([sys.executable, "-c", "from fsi_cli.cli import main; main(prog_name='fsi')"],
+                         env=env, capture_output=True, text=True, check=True).stdout
+    return [row.split(",", 1)[1] for row in out.splitlines() if row]
+
+
+def test_a_table_of_named_entries_completes_by_its_names():
+    offered = _complete("fsi check --set fluid.boundary.")
+    assert "fluid.boundary.type=" not in offered and "fluid.boundary.x=" not in offered
+    assert {"fluid.boundary.left.type=", "fluid.boundary.left.x=", "fluid.boundary.top.y="} <= set(offered)
+    assert all(key.split(".")[2] in ("left", "right", "bottom", "top") for key in offered)
+
+
+def test_arrays_and_probes_complete_by_the_case_files_names():
+    case = CASES / "validation" / "fsi1.toml"
+    holes = _complete(f"fsi check {case} --set geometry.holes.")
+    assert "geometry.holes.cylinder.mesh_size=" in holes and "geometry.holes.0.mesh_size=" in holes
+    assert not any(k.startswith("geometry.holes.1.") for k in holes)  # the file has one hole
+    assert _complete(f"fsi check {case} --set probes.tip.") == ["probes.tip.point=", "probes.tip.field="]
+    assert _complete(f"fsi check {case} --set probes.tip.field=") == [
+        "probes.tip.field=displacement", "probes.tip.field=velocity", "probes.tip.field=pressure"]
+    # the default case has no holes: none are offered
+    assert _complete("fsi check --set geometry.holes.") == []
+
+
+def test_enum_values_complete_for_set_and_vary():
+    assert _complete("fsi check --set structure.element=") == ["structure.element=P1", "structure.element=P2"]
+    assert _complete("fsi sweep --vary structure.element=P1,") == ["structure.element=P1,P1", "structure.element=P1,P2"]
+    assert _complete("fsi study --vary coupling.method=a") == ["coupling.method=aitken"]
+    assert _complete("fsi check --set effects.gravity=") == ["effects.gravity=true", "effects.gravity=false"]
+    assert _complete("fsi check --set penalization.ep") == ["penalization.epsilon="]
+
+
+def test_every_offered_key_is_accepted_by_set():
+    from fsi_cli import completion
+    from fsi_cli.case import paths, schema
+    import tomllib
+
+    data = tomllib.loads((CASES / "validation" / "fsi1.toml").read_text())
+    for key, _ in completion.leaves(schema.Case, data):
+        assert paths.split_key(key) is not None, key
