@@ -390,7 +390,7 @@ def _typed_case_file(ctx) -> str | None:
     value is being completed, finds it without its value and drops the arguments before it, so
     the line is read again from the shell's words without that last option."""
     try:
-        from click.parser import split_arg_string
+        from click.shell_completion import split_arg_string
 
         words = split_arg_string(os.environ.get("COMP_WORDS", ""))
         cword = int(os.environ.get("COMP_CWORD", len(words)))
