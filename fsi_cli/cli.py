@@ -21,7 +21,7 @@ import click
 
 from . import __version__, files
 from .errors import (EXIT_BAD_INPUT, EXIT_FREEFEM, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_IO,
-                     EXIT_NOT_CONVERGED, EXIT_OK, CaseError, FsiError, one_line)
+                     EXIT_NOT_CONVERGED, EXIT_OK, CaseError, FsiError, exit_codes, one_line)
 from .escaping import printable
 from .results import status_exit_code, worst_exit_code
 
@@ -29,27 +29,26 @@ from .results import status_exit_code, worst_exit_code
 # installed package: 30 ms of every command's start. A user's own setting stands.
 os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
 
-EXIT_CODES_HELP = f"""\b
-Exit codes:
-  {EXIT_OK}    ZERO
-  {EXIT_INTERNAL}    internal error: a bug of fsi's (rerun with --debug for the traceback)
-  {EXIT_BAD_INPUT}    bad case file or arguments; nothing was written
-  {EXIT_NOT_CONVERGED}    not converged within the maximum iterations, or diverged;
-       results are still written, with "converged": false in summary.json
-  {EXIT_FREEFEM}    FreeFem++ missing or failed; the message names the log file
-       and shows its last lines
-  {EXIT_IO}    a file or folder could not be written (read-only, full disk);
-       the message names it
-  {EXIT_INVALID}    converged, but a validity check failed (status "converged_invalid"):
-       not the answer the case asks for; the check names the key to change
-       (--accept-invalid exits 0 for such runs)
-  {EXIT_INTERRUPTED}  interrupted (Ctrl-C, SIGTERM, SIGHUP): children ended, finished
-       results kept; continue a run with fsi run --resume DIR
-"""
-# commands that do not iterate (render, check, report, doctor) say so for 0 and 3
-TOOL_EXIT_CODES_HELP = EXIT_CODES_HELP.replace("ZERO", "the command succeeded")
-EXIT_CODES_HELP = EXIT_CODES_HELP.replace("ZERO", "converged (every run or point of the command)")
+def _exit_help(**kwargs) -> str:
+    """A command's "Exit codes:" epilog, from errors.py's one table of meanings."""
+    import textwrap
 
+    rows = [f"  {code:<4} " + "\n       ".join(textwrap.wrap(text, 80)) for code, text in exit_codes(**kwargs)]
+    return "\b\nExit codes:\n" + "\n".join(rows) + "\n"
+
+
+EXIT_CODES_HELP = _exit_help()
+# commands that do not iterate (render, check, doctor) give fewer codes, 0 in their own words
+TOOL_EXIT_CODES_HELP = _exit_help(
+    only=[EXIT_OK, EXIT_BAD_INPUT, EXIT_FREEFEM, EXIT_IO, EXIT_INTERRUPTED, EXIT_INTERNAL], ok="the command succeeded",
+    freefem="FreeFem++ missing or incomplete (render, doctor)")
+# report's code is the worst status among the runs it lists (results.worst_exit_code)
+REPORT_EXIT_CODES_HELP = _exit_help(
+    ok="every run listed converged", not_converged="a listed run did not converge, or is still running or not run",
+    freefem="a listed run failed in FreeFem++ (status freefem_failed)",
+    io="a listed run could not write its results, or the table could not be written",
+    invalid="a listed run converged but failed a validity check (converged_invalid)",
+    interrupted="a listed run was interrupted, or the report was")
 
 
 def _say(text: str, lines: bool = False) -> None:
@@ -817,16 +816,18 @@ def sweep(ctx, case_file, varies, out, jobs, force, quiet, assignments, as_json,
     _guard(ctx, body, as_json=as_json)
 
 
-@main.command(epilog=TOOL_EXIT_CODES_HELP)
-@click.argument("folders", nargs=-1, required=True, type=click.Path(file_okay=False))
+@main.command(epilog=REPORT_EXIT_CODES_HELP)
+@click.argument("folders", nargs=-1, required=True, type=click.Path())
 @click.option("--format", "fmt", type=click.Choice(["csv", "json", "markdown"]), default="csv", show_default=True,
               help="The table's format.")
 @click.option("--output", "output_file", type=click.Path(dir_okay=False), help="Write the table here instead of stdout.")
 @DEBUG
 @click.pass_context
 def report(ctx, folders, fmt, output_file):
-    """One table of the runs, sweeps and studies in FOLDERS (a shell glob works): status,
-    iterations and results, the varied keys beside them. For batches of `fsi run`."""
+    """One table of the runs, sweeps and studies in FOLDERS (a shell glob works; what is not a
+    folder is left out with a note): status, iterations and results, every probe, and beside
+    them the varied keys and the case values that differ between the runs. For batches of
+    `fsi run`."""
 
     def body():
         from . import report as report_mod

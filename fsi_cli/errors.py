@@ -10,6 +10,32 @@ EXIT_INTERRUPTED = 130  # 128 + SIGINT, as shells report it; SIGTERM ends a run 
 EXIT_INTERNAL = 1  # a bug of fsi's: the message says so
 
 
+# what each exit code means, the one source of every command's "Exit codes:" help (cli.py): a
+# command that does not iterate lists the ones it can give, with its own words where they differ
+EXIT_MEANINGS = {
+    EXIT_OK: "converged (every run or point of the command)",
+    EXIT_INTERNAL: "internal error: a bug of fsi's (rerun with --debug for the traceback)",
+    EXIT_BAD_INPUT: "bad case file or arguments; nothing was written",
+    EXIT_NOT_CONVERGED: 'not converged within the maximum iterations, or diverged; results are still written, with '
+                        '"converged": false in summary.json',
+    EXIT_FREEFEM: "FreeFem++ missing or failed; the message names the log file and shows its last lines",
+    EXIT_IO: "a file or folder could not be written (read-only, full disk); the message names it",
+    EXIT_INVALID: 'converged, but a validity check failed (status "converged_invalid"): not the answer the case asks '
+                  "for; the check names the key to change (--accept-invalid exits 0 for such runs)",
+    EXIT_INTERRUPTED: "interrupted (Ctrl-C, SIGTERM, SIGHUP): children ended, finished results kept; continue a run "
+                      "with fsi run --resume DIR",
+}
+
+
+def exit_codes(only=None, **own: str) -> list[tuple[int, str]]:
+    """(code, meaning) for a command's help: `only` the codes it can give (default: all), `own`
+    its words for some of them, keyed by the constant's name without EXIT_ (ok="...")."""
+    names = {value: name.removeprefix("EXIT_").lower() for name, value in globals().items()
+             if name.startswith("EXIT_") and isinstance(value, int)}
+    codes = sorted(EXIT_MEANINGS, key=lambda c: (c == EXIT_INTERNAL, c)) if only is None else only
+    return [(c, own.get(names[c], EXIT_MEANINGS[c])) for c in codes]
+
+
 class FsiError(Exception):
     """Base class: every error the core raises on purpose."""
 

@@ -26,9 +26,12 @@ from . import files, runlock
 from .errors import CaseError
 from .escaping import csv_cell, markdown_cell, printable
 from .results import RESULT_COLUMNS, SCHEMA_VERSION, result_row
+from .case.checks import probe_columns
 from .runner.folder import LOCK_FILE, read_marker
 
 LEAD_COLUMNS = ["folder", "kind", "point"]
+CASE = "\0case"  # a row's case while the table is made, never a column
+IGNORED_CASE_KEYS = ("output.folder",)
 FORMATS = ("csv", "json", "markdown")
 RUNNING, NOT_RUN = "running", "not_run"
 # a point folder as sweeps and studies name it, relative to the batch: at most two plain components
@@ -95,12 +98,12 @@ def _run_row(folder: Path, kind: str = "run", point: str = "", params: dict | No
         if _number(value) and _number(found) and float(found) != float(value):
             raise _Skip(f"{folder}: the index says {key} = {value!r}, its run.json says {found!r}")
     if runlock.is_held(folder / LOCK_FILE):
-        return {**lead, **result_row({"status": RUNNING})}
+        return {**lead, **result_row({"status": RUNNING}), CASE: case}
     path = folder / "summary.json"
     try:
         summary = files.read_json(path)
     except FileNotFoundError:
-        return {**lead, **result_row({"status": RUNNING})}  # started, no summary yet
+        return {**lead, **result_row({"status": RUNNING}), CASE: case}  # started, no summary yet
     except OSError as exc:
         raise _Skip(f"cannot read {path}: {exc.strerror or exc}") from None
     except (ValueError, RecursionError):
@@ -109,7 +112,42 @@ def _run_row(folder: Path, kind: str = "run", point: str = "", params: dict | No
         raise _Skip(f"{path} is not a run summary (no status)")
     if "case" in summary and summary["case"] != case:
         raise _Skip(f"{path} is not the summary of the case in its run.json")
-    return {**lead, **result_row(summary)}
+    return {**lead, **result_row(summary), **_probe_cells(summary.get("probes")), CASE: case}
+
+
+def _probe_cells(probes) -> dict:
+    """A summary's probe values in history.csv's probe columns (a vector probe as _x and _y)."""
+    out = {}
+    for name, probe in (probes.items() if isinstance(probes, dict) else ()):
+        if not (isinstance(probe, dict) and isinstance(name, str) and _COMPONENT.fullmatch(name)):
+            continue
+        value, columns = probe.get("value"), probe_columns(name, str(probe.get("field")))
+        values = [value] if len(columns) == 1 else (value if isinstance(value, list) and len(value) == 2 else [None, None])
+        out.update({c: v if _number(v) else None for c, v in zip(columns, values)})
+    return out
+
+
+def _leaves(node, prefix: str = ""):
+    """(dotted key, value) of every value of a case as run.json holds it; an array of tables by its
+    entries' names where they have them, a list of numbers as one value."""
+    if isinstance(node, dict):
+        for key, value in node.items():
+            yield from _leaves(value, f"{prefix}{key}.")
+    elif isinstance(node, list) and node and all(isinstance(e, dict) for e in node):
+        for i, entry in enumerate(node):
+            name = entry.get("name")
+            yield from _leaves(entry, f"{prefix}{name if isinstance(name, str) else i}.")
+    else:
+        yield prefix[:-1], json.dumps(node) if isinstance(node, list) else node
+
+
+def _differing(cases: list) -> list[tuple[str, dict]]:
+    """The case keys whose values differ between the runs (the one a batch of `fsi run` varied),
+    with each run's value; the output folder, which always differs, is the folder column already."""
+    flat = [dict(_leaves(c)) for c in cases]
+    keys = dict.fromkeys(k for f in flat for k in f)
+    return [(k, [f.get(k) for f in flat]) for k in keys
+            if k not in IGNORED_CASE_KEYS and len({json.dumps(f.get(k)) for f in flat}) > 1]
 
 
 def _batch_rows(folder: Path, entries: list, kind: str, notes: list[str], describe) -> list[dict]:
@@ -165,10 +203,29 @@ def rows_of(folder: Path, notes: list[str] | None = None) -> list[dict]:
 
 
 def collect(folders: list[Path], notes: list[str] | None = None) -> tuple[list[dict], list[str]]:
-    """Rows of every folder, and the columns: the lead ones, every varied key, the results."""
-    rows = [r for folder in folders for r in rows_of(folder, notes)]
-    varied = [k for k in dict.fromkeys(k for r in rows for k in r) if k not in LEAD_COLUMNS and k not in RESULT_COLUMNS]
-    return rows, LEAD_COLUMNS + varied + RESULT_COLUMNS
+    """Rows of every folder, and the columns: the lead ones, every varied key (a batch's, and the
+    case values that differ between the runs), the results, every probe. A path that is not a
+    folder (a shell glob that also matched a file) is left out with a note."""
+    notes = [] if notes is None else notes
+    rows = []
+    for folder in folders:
+        if Path(folder).exists() and not Path(folder).is_dir():
+            notes.append(printable(f"{folder}: left out: not a folder"))
+            continue
+        rows += rows_of(folder, notes)
+    if not rows and folders:
+        raise CaseError("FOLDERS", "none of them is a folder: " + ", ".join(printable(f) for f in folders[:3])
+                        + (", ..." if len(folders) > 3 else ""))
+    known = [r for r in rows if isinstance(r.get(CASE), dict)]  # a point not run yet has no case
+    for key, values in _differing([r[CASE] for r in known]):
+        for row, value in zip(known, values):
+            row.setdefault(key, value)
+    for row in rows:
+        row.pop(CASE, None)
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    probes = [k for k in keys if k.startswith("probe_") and k not in RESULT_COLUMNS]
+    varied = [k for k in keys if k not in LEAD_COLUMNS and k not in RESULT_COLUMNS and k not in probes]
+    return rows, LEAD_COLUMNS + varied + RESULT_COLUMNS + probes
 
 
 def render(rows: list[dict], columns: list[str], fmt: str) -> str:

@@ -196,3 +196,52 @@ def test_every_offered_key_is_accepted_by_set():
     data = tomllib.loads((CASES / "validation" / "fsi1.toml").read_text())
     for key, _ in completion.leaves(schema.Case, data):
         assert paths.split_key(key) is not None, key
+
+
+# ---------------------------------------------------------------- fsi report on a shell batch
+@pytest.mark.freefem
+def test_report_of_a_shell_batch_shows_what_differs_and_the_probes(tmp_path):
+    from conftest import make_case
+
+    path = make_case(tmp_path, output__pictures=False, output__vtk_every_iteration=False,
+                     probes={"top": {"point": [195.0, 170.0], "field": "displacement"},
+                             "wake": {"point": [400.0, 100.0], "field": "pressure"}})
+    batch = tmp_path / "batch"
+    for e in ("2.3e8", "4.6e8"):  # what `for E in ...; do fsi run --set ...; done` leaves
+        res = CliRunner().invoke(main, ["run", str(path), "--out", str(batch / f"E_{e}"), "--quiet",
+                                        "--set", f"structure.young_modulus={e}"])
+        assert res.exit_code == 0, res.output
+    (batch / "E_index.json").write_text("{}")  # what the glob batch/E_* matches too
+    res = CliRunner().invoke(main, ["report", "--format", "json", *sorted(str(p) for p in batch.glob("E_*"))])
+    assert res.exit_code == 0, res.output
+    assert "E_index.json: left out: not a folder" in res.stderr
+    table = json.loads(res.stdout)
+    columns = table["columns"]
+    assert "structure.young_modulus" in columns and "output.folder" not in columns
+    assert columns.index("structure.young_modulus") < columns.index("status")
+    assert {"probe_top_x", "probe_top_y", "probe_wake"} <= set(columns)
+    assert "case.name" not in columns and "geometry.fluid.mesh_size" not in columns  # the same in both runs
+    rows = table["rows"]
+    assert [r["structure.young_modulus"] for r in rows] == [2.3e8, 4.6e8]
+    # twice as stiff, about half the deflection: the probe columns hold each run's own value
+    assert rows[0]["probe_top_x"] > 0 and 1.8 < rows[0]["probe_top_x"] / rows[1]["probe_top_x"] < 2.2
+    assert all(isinstance(r["probe_wake"], float) for r in rows)
+
+
+def test_report_with_nothing_but_files_is_refused(tmp_path):
+    (tmp_path / "a.json").write_text("{}")
+    res = CliRunner().invoke(main, ["report", str(tmp_path / "a.json")])
+    assert res.exit_code == 2 and "none of them is a folder" in res.stderr
+
+
+def test_every_command_says_its_exit_codes():
+    from fsi_cli.errors import EXIT_MEANINGS
+
+    for name in [None, *main.commands]:
+        res = CliRunner().invoke(main, ([name] if name else []) + ["--help"])
+        assert res.exit_code == 0
+        codes = res.output.split("Exit codes:")[1].split()
+        listed = {int(w) for w in codes if w.isdigit() and int(w) in EXIT_MEANINGS}
+        assert {0, 1, 2} <= listed, name
+    report_help = CliRunner().invoke(main, ["report", "--help"]).output
+    assert "3    a listed run did not converge" in report_help
