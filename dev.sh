@@ -44,15 +44,30 @@ if [[ ! -x "$venv/bin/python" ]]; then
     "$python" -m venv "$venv"
     "$venv/bin/python" -m pip install -q --upgrade pip
 fi
-# a normal (not editable) install, so templates and cases come as package data
-say "installing fsi into $venv"
-if ! "$venv/bin/python" -m pip install -q "$here[test]" >"$venv/pip.log" 2>&1; then
-    tail -n 15 "$venv/pip.log" >&2
-    say "pip could not install fsi and its dependencies (whole log: $venv/pip.log)"
-    exit 1
-fi
+# what the install is made of: pyproject.toml and every file of the package and its data (names
+# and contents). The same stamp as at the last install means the installed fsi is these sources,
+# and pip (14 s even with nothing to do) is skipped.
+install_stamp() {
+    (cd "$here" && find pyproject.toml fsi_cli templates cases -type f ! -name '*.pyc' ! -path '*/__pycache__/*' \
+        -print0 | LC_ALL=C sort -z | xargs -0 sha256sum) | sha256sum | cut -d' ' -f1
+}
+stamp_file="$venv/.fsi-install-stamp"
+stamp="$(install_stamp)"
 # -I: not from the source folder, which would hide a failed install
-"$venv/bin/python" -I -c "import fsi_cli" || { say "the fsi package did not install"; exit 1; }
+if [[ -f "$stamp_file" && "$(cat "$stamp_file")" == "$stamp" ]] && "$venv/bin/python" -I -c "import fsi_cli" 2>/dev/null; then
+    say "fsi in $venv is current (its sources are unchanged since it was installed)"
+else
+    rm -f "$stamp_file"
+    # a normal (not editable) install, so templates and cases come as package data
+    say "installing fsi into $venv"
+    if ! "$venv/bin/python" -m pip install -q "$here[test]" >"$venv/pip.log" 2>&1; then
+        tail -n 15 "$venv/pip.log" >&2
+        say "pip could not install fsi and its dependencies (whole log: $venv/pip.log)"
+        exit 1
+    fi
+    "$venv/bin/python" -I -c "import fsi_cli" || { say "the fsi package did not install"; exit 1; }
+    printf '%s\n' "$stamp" >"$stamp_file"
+fi
 
 cmd="${1:-run}"
 shift || true

@@ -245,3 +245,48 @@ def test_every_command_says_its_exit_codes():
         assert {0, 1, 2} <= listed, name
     report_help = CliRunner().invoke(main, ["report", "--help"]).output
     assert "3    a listed run did not converge" in report_help
+
+
+# ---------------------------------------------------------------- ./dev.sh reinstalls only what changed
+def _dev_sh(root: Path, venv: Path) -> str:
+    import os
+    import subprocess
+
+    proc = subprocess.run(["bash", str(root / "dev.sh"), "fsi", "--version"], capture_output=True, text=True,
+                          env={**os.environ, "FSI_VENV": str(venv)})
+    assert proc.returncode == 0, proc.stderr
+    return proc.stderr
+
+
+def test_dev_sh_installs_again_only_when_the_sources_changed(tmp_path):
+    """dev.sh's own logic, on a copy of the sources, with a venv whose python records what pip is
+    asked to do (the real install is what every `./dev.sh test` does first)."""
+    import shutil
+
+    repo = Path(__file__).parents[1]
+    root = tmp_path / "src"
+    root.mkdir()
+    shutil.copy(repo / "dev.sh", root)
+    shutil.copy(repo / "pyproject.toml", root)
+    for folder in ("fsi_cli", "templates", "cases"):
+        shutil.copytree(repo / folder, root / folder, ignore=shutil.ignore_patterns("__pycache__"))
+    venv = tmp_path / "venv"
+    (venv / "bin").mkdir(parents=True)
+    log = tmp_path / "pip-calls"
+    (venv / "bin" / "python").write_text(f'#!/bin/sh\n[ "$2" = pip ] && echo "$*" >>{log}\nexit 0\n')
+    (venv / "bin" / "fsi").write_text("#!/bin/sh\nexit 0\n")
+    for name in ("python", "fsi"):
+        (venv / "bin" / name).chmod(0o755)
+
+    def installs() -> int:
+        return len(log.read_text().splitlines()) if log.exists() else 0
+
+    assert "installing fsi" in _dev_sh(root, venv) and installs() == 1
+    assert "is current" in _dev_sh(root, venv) and installs() == 1
+    (root / "fsi_cli" / "report.py").write_text((root / "fsi_cli" / "report.py").read_text() + "\n# changed\n")
+    assert "installing fsi" in _dev_sh(root, venv) and installs() == 2
+    assert "is current" in _dev_sh(root, venv) and installs() == 2
+    (root / "templates" / "new.edp.j2").write_text("")  # a new file counts
+    assert "installing fsi" in _dev_sh(root, venv) and installs() == 3
+    (root / "pyproject.toml").write_text((root / "pyproject.toml").read_text() + "\n")
+    assert "installing fsi" in _dev_sh(root, venv) and installs() == 4
