@@ -849,6 +849,34 @@ def report(ctx, folders, fmt, output_file):
 
 
 @main.command(epilog=TOOL_EXIT_CODES_HELP)
+@click.argument("folders", nargs=-1, required=True, type=click.Path(file_okay=False), metavar="DIR...")
+@click.option("--dry-run", is_flag=True, help="List what would be removed; remove nothing.")
+@DEBUG
+@click.pass_context
+def clean(ctx, folders, dry_run):
+    """Remove the run folders DIR... that fsi wrote: in each, only fsi's own entries (run.json,
+    run.lock, summary.json, history.csv, scripts/, logs/, work/, vtk/, figures/), then the folder
+    if nothing else is left. Refused, before anything is removed, for a folder without fsi's
+    run.json, with a link among those entries or a file in work/ fsi did not write, or whose run
+    is still going (its lock held): the rules `fsi run --force` follows. Sweep and study folders
+    are not cleaned as a whole: give their point folders."""
+
+    def body():
+        from .runner import folder as folder_mod
+
+        plans = [(Path(f), folder_mod.cleanable(Path(f))) for f in folders]  # every refusal before any removal
+        for path, entries in plans:
+            removed = entries if dry_run else folder_mod.clean(path)
+            for entry in removed:
+                click.echo(printable(str(entry)))
+            left = path.exists()
+            _say(f"{path}: {len(removed)} entries {'would be removed' if dry_run else 'removed'}"
+                 + ("" if dry_run else "; the folder kept: it holds other files" if left else "; the folder removed"))
+
+    _guard(ctx, body)
+
+
+@main.command(epilog=TOOL_EXIT_CODES_HELP)
 @click.option("--scheduler", metavar="tcp://HOST:PORT", help="Also check that this Dask scheduler answers.")
 @DEBUG
 @click.pass_context

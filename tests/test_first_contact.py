@@ -290,3 +290,64 @@ def test_dev_sh_installs_again_only_when_the_sources_changed(tmp_path):
     assert "installing fsi" in _dev_sh(root, venv) and installs() == 3
     (root / "pyproject.toml").write_text((root / "pyproject.toml").read_text() + "\n")
     assert "installing fsi" in _dev_sh(root, venv) and installs() == 4
+
+
+# ---------------------------------------------------------------- fsi clean
+@pytest.mark.freefem
+def test_clean_removes_fsi_entries_of_a_real_run_only(tmp_path):
+    from conftest import make_case
+
+    path = make_case(tmp_path, output__vtk_every_iteration=False)
+    run, alone = tmp_path / "run", tmp_path / "alone"
+    for folder in (run, alone):
+        assert CliRunner().invoke(main, ["run", str(path), "--out", str(folder), "--quiet"]).exit_code == 0
+    (run / "notes.txt").write_text("mine")
+    (run / "plots").mkdir()
+    before = sorted(p.name for p in run.iterdir())
+    res = CliRunner().invoke(main, ["clean", "--dry-run", str(run)])
+    assert res.exit_code == 0 and sorted(p.name for p in run.iterdir()) == before  # nothing removed
+    listed = {Path(line).name for line in res.stdout.splitlines()}
+    assert {"run.json", "summary.json", "history.csv", "work", "vtk", "figures", "logs", "scripts"} <= listed
+    assert not listed & {"notes.txt", "plots"}
+    res = CliRunner().invoke(main, ["clean", str(run), str(alone)])
+    assert res.exit_code == 0, res.output
+    assert sorted(p.name for p in run.iterdir()) == ["notes.txt", "plots"]
+    assert not alone.exists()  # nothing of the user's was in it
+    assert "the folder kept" in res.stderr and "the folder removed" in res.stderr
+
+
+def _fake_run(folder: Path) -> Path:
+    (folder / "work").mkdir(parents=True)
+    (folder / "run.json").write_text(json.dumps({"fsi_run": 1, "fsi_version": "0.1.0", "case": {}}))
+    (folder / "summary.json").write_text("{}")
+    return folder
+
+
+def test_clean_refuses_what_force_refuses_and_removes_nothing(tmp_path):
+    from fsi_cli import runlock
+
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "summary.json").write_text("{}")  # no run.json of fsi's
+    good = _fake_run(tmp_path / "good")
+    res = CliRunner().invoke(main, ["clean", str(good), str(mine)])
+    assert res.exit_code == 2 and "is not an fsi run folder" in res.stderr
+    assert (good / "run.json").exists() and (mine / "summary.json").exists()  # checked all before removing any
+
+    linked = _fake_run(tmp_path / "linked")
+    (linked / "vtk").symlink_to(tmp_path / "mine")
+    res = CliRunner().invoke(main, ["clean", str(linked)])
+    assert res.exit_code == 2 and "is a symbolic link" in res.stderr and (mine / "summary.json").exists()
+
+    planted = _fake_run(tmp_path / "planted")
+    (planted / "work" / "freefem++.pref").write_text("")
+    res = CliRunner().invoke(main, ["clean", str(planted)])
+    assert res.exit_code == 2 and "was not written by fsi" in res.stderr
+
+    with runlock.hold(good / "run.lock", "test"):
+        res = CliRunner().invoke(main, ["clean", "--dry-run", str(good)])
+        assert res.exit_code == 2 and "is in use by" in res.stderr
+        res = CliRunner().invoke(main, ["clean", str(good)])
+        assert res.exit_code == 2 and (good / "summary.json").exists()
+    res = CliRunner().invoke(main, ["clean", "--json", str(good)])
+    assert res.exit_code == 2 and res.stdout == ""  # clean has no --json

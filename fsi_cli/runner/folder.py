@@ -193,6 +193,44 @@ def clear(folder: Path) -> None:
             raise IOFailure.from_os(exc, target, "remove") from None
 
 
+def cleanable(folder: Path, key: str = "DIR") -> list[Path]:
+    """The entries `fsi clean` removes from a run folder, checked by the rules --force follows: a
+    folder fsi did not mark is refused, so is one with a link among fsi's entries, a file of work/
+    fsi did not write, or the lock held by a running fsi. Nothing else of the folder is listed."""
+    folder = Path(folder)
+    if not folder.is_dir() or folder.is_symlink():
+        raise CaseError(key, f"{folder} is not a folder" + (" (a symbolic link)" if folder.is_symlink() else ""))
+    if runlock.is_held(folder / LOCK_FILE):
+        raise CaseError(key, f"{folder} is in use by {runlock.holder(folder / LOCK_FILE)}: stop that run first")
+    if inspect_folder(folder, key):
+        refuse_links(folder, key)
+    names = [n for n in RUN_ENTRIES + (LOCK_FILE,) if os.path.lexists(folder / n)]
+    names += [n for n in sorted(os.listdir(folder)) if _TEMP_LEFTOVER.fullmatch(n)]
+    return [folder / n for n in names]
+
+
+def clean(folder: Path, key: str = "DIR") -> list[Path]:
+    """Remove what fsi wrote in a run folder (`cleanable`), the folder too when nothing else is
+    left in it; the entries removed. The lock is held throughout, so no run starts meanwhile, and
+    run.json goes last: a clean cut short leaves a folder fsi still knows as its own."""
+    folder = Path(folder)
+    entries = cleanable(folder, key)
+    if not entries:
+        return []
+    with locked(folder, key):
+        clear(folder)
+        for name in ("run.json", LOCK_FILE):
+            try:
+                (folder / name).unlink(missing_ok=True)
+            except OSError as exc:
+                raise IOFailure.from_os(exc, folder / name, "remove") from None
+    try:
+        folder.rmdir()
+    except OSError:  # the user's own files stay, and so does the folder holding them
+        pass
+    return entries
+
+
 def prepare_folder(folder: Path, force: bool, key: str = "output.folder") -> None:
     """Make `folder` ready for a new run, holding its lock: refuse to mix two runs in one folder,
     and to touch a folder fsi did not make; with force, clear the entries fsi writes, only them."""
