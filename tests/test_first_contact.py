@@ -119,6 +119,18 @@ def test_a_case_changed_through_the_api_is_validated_before_it_runs(tmp_path, ke
     assert not (tmp_path / "run").exists()
 
 
+def test_a_formula_assigned_through_the_api_meets_the_grammar(tmp_path):
+    import fsi_cli
+    from fsi_cli.errors import CaseError
+
+    case = fsi_cli.load_case(fsi_cli_case())
+    case.fluid.boundary["left"].x = 'exec("ls")'
+    with pytest.raises(CaseError) as caught:
+        fsi_cli.run(case, tmp_path / "run")
+    assert caught.value.key == "fluid.boundary.left.x" and "unknown function 'exec'" in caught.value.reason
+    assert not (tmp_path / "run").exists()
+
+
 def fsi_cli_case():
     from fsi_cli.resources import default_case_path
 

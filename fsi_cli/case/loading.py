@@ -181,17 +181,21 @@ def revalidate(case: Case, source: str = "case") -> Case:
         raise CaseError("", f"not a case but {type(case).__name__}: make one with fsi_cli.load_case", source)
     try:
         data = case.model_dump(mode="json", warnings=False)
-    except PydanticSerializationError:
+    except (PydanticSerializationError, AttributeError, TypeError, ValueError):
         key, value = _unwritable(case)
         raise CaseError(key, f"not a value a case file can hold (got {_shown(value)})", source) from None
     return validate(data, source=source)
 
 
 def _unwritable(model: BaseModel, prefix: str = "") -> tuple[str, Any]:
-    """The first key whose value has no place in a case file (an object assigned through the API)."""
-    from pydantic_core import to_jsonable_python
-
+    """The first key whose value the case cannot write back (an object, or a text where a formula
+    goes, assigned through the API), found by writing one key at a time."""
     for name in type(model).model_fields:
+        try:
+            model.model_dump(mode="json", include={name}, warnings=False)
+            continue
+        except (PydanticSerializationError, AttributeError, TypeError, ValueError):
+            pass
         value = getattr(model, name)
         items = (value.items() if isinstance(value, dict) else enumerate(value) if isinstance(value, (list, tuple))
                  else [(None, value)])
@@ -201,11 +205,7 @@ def _unwritable(model: BaseModel, prefix: str = "") -> tuple[str, Any]:
                 found = _unwritable(item, key + ".")
                 if found[0]:
                     return found
-                continue
-            try:
-                to_jsonable_python(item)
-            except Exception:  # noqa: BLE001 - whatever pydantic cannot write is what is looked for
-                return key, item
+        return f"{prefix}{name}", value
     return "", None
 
 

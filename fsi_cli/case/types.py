@@ -48,7 +48,9 @@ def _to_formula(value: Any, handler, info: ValidationInfo) -> formula_mod.Formul
 FormulaField = Annotated[
     formula_mod.Formula,
     WrapValidator(_to_formula),
-    PlainSerializer(lambda f: f.source, return_type=str),
+    # a text (assigned through the API) is written as it is, so that validating the case again
+    # parses it as the file's formulas are parsed
+    PlainSerializer(lambda f: f if isinstance(f, str) else f.source, return_type=str),
 ]
 
 
