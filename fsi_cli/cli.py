@@ -854,7 +854,7 @@ def report(ctx, folders, fmt, output_file):
 @DEBUG
 @click.pass_context
 def clean(ctx, folders, dry_run):
-    """Remove the run folders DIR... that fsi wrote: in each, only fsi's own entries (run.json,
+    """Remove the run folders fsi wrote: in each DIR, only fsi's own entries (run.json,
     run.lock, summary.json, history.csv, scripts/, logs/, work/, vtk/, figures/), then the folder
     if nothing else is left. Refused, before anything is removed, for a folder without fsi's
     run.json, with a link among those entries or a file in work/ fsi did not write, or whose run

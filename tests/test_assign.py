@@ -148,14 +148,15 @@ def test_completion_offers_array_entries_by_index_and_by_the_files_names(tmp_pat
     assert {"geometry.holes.0.mesh_size=", "geometry.holes.cylinder.mesh_size=", "geometry.holes.plate.radius="} <= set(keys)
     assert "geometry.holes.mesh_size=" not in keys  # not a key: an entry must be named
     assert all(case_mod.parse_assignment(k + "1") for k in keys)  # every offered key parses
-    # a case "file" that is a FIFO is not read (it would block the shell), only indices are offered
+    # a case "file" that is a FIFO is not read (it would block the shell): its holes are unknown,
+    # and none is offered (completion offers only keys the case has)
     import os
 
     fifo = tmp_path / "fifo.toml"
     os.mkfifo(fifo)
     Ctx.params = {"case_file": str(fifo)}
     keys = _complete_keys(Ctx, None, "geometry.holes.")
-    assert "geometry.holes.0.mesh_size=" in keys and not any("cylinder" in k for k in keys)
+    assert keys == []
 
 
 def test_a_fine_border_adds_the_linear_grading_out_to_the_box():

@@ -28,12 +28,14 @@ def test_bad_case_is_refused_with_its_key(path, tmp_path):
     out = tmp_path / "run"
     res = CliRunner().invoke(main, ["run", str(path), "--out", str(out)])
     assert res.exit_code == 2, res.output
+    # one line per problem, the first naming the expected key (every problem is listed: issue 23)
     lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1, res.stderr
+    assert 1 <= len(lines) <= 20, res.stderr
     line = lines[0]
-    assert line.startswith("fsi: error: ") and "Traceback" not in res.output
+    assert all(x.startswith("fsi: error: ") for x in lines) and "Traceback" not in res.output
     # bounded and plain whatever the input: a 100 KB key, a control character, a look-alike letter
-    assert len(line) <= 1000 and line.isprintable() and all(ch.isascii() or ch == "\u00b1" for ch in line), line[:2000]
+    for x in lines:
+        assert len(x) <= 1000 and x.isprintable() and all(ch.isascii() or ch == "\u00b1" for ch in x), x[:2000]
     if key:
         assert f": {key}: " in line, line
     assert message in line, line
