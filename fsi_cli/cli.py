@@ -21,7 +21,7 @@ import click
 
 from . import __version__, files
 from .errors import (EXIT_BAD_INPUT, EXIT_FREEFEM, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_IO,
-                     EXIT_NOT_CONVERGED, EXIT_OK, CaseError, FsiError, one_line)
+                     EXIT_NOT_CONVERGED, EXIT_OK, CaseError, FsiError, exit_codes, one_line)
 from .escaping import printable
 from .results import status_exit_code, worst_exit_code
 
@@ -29,27 +29,26 @@ from .results import status_exit_code, worst_exit_code
 # installed package: 30 ms of every command's start. A user's own setting stands.
 os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
 
-EXIT_CODES_HELP = f"""\b
-Exit codes:
-  {EXIT_OK}    ZERO
-  {EXIT_INTERNAL}    internal error: a bug of fsi's (rerun with --debug for the traceback)
-  {EXIT_BAD_INPUT}    bad case file or arguments; nothing was written
-  {EXIT_NOT_CONVERGED}    not converged within the maximum iterations, or diverged;
-       results are still written, with "converged": false in summary.json
-  {EXIT_FREEFEM}    FreeFem++ missing or failed; the message names the log file
-       and shows its last lines
-  {EXIT_IO}    a file or folder could not be written (read-only, full disk);
-       the message names it
-  {EXIT_INVALID}    converged, but a validity check failed (status "converged_invalid"):
-       not the answer the case asks for; the check names the key to change
-       (--accept-invalid exits 0 for such runs)
-  {EXIT_INTERRUPTED}  interrupted (Ctrl-C, SIGTERM, SIGHUP): children ended, finished
-       results kept; continue a run with fsi run --resume DIR
-"""
-# commands that do not iterate (render, check, report, doctor) say so for 0 and 3
-TOOL_EXIT_CODES_HELP = EXIT_CODES_HELP.replace("ZERO", "the command succeeded")
-EXIT_CODES_HELP = EXIT_CODES_HELP.replace("ZERO", "converged (every run or point of the command)")
+def _exit_help(**kwargs) -> str:
+    """A command's "Exit codes:" epilog, from errors.py's one table of meanings."""
+    import textwrap
 
+    rows = [f"  {code:<4} " + "\n       ".join(textwrap.wrap(text, 80)) for code, text in exit_codes(**kwargs)]
+    return "\b\nExit codes:\n" + "\n".join(rows) + "\n"
+
+
+EXIT_CODES_HELP = _exit_help()
+# commands that do not iterate (render, check, doctor) give fewer codes, 0 in their own words
+TOOL_EXIT_CODES_HELP = _exit_help(
+    only=[EXIT_OK, EXIT_BAD_INPUT, EXIT_FREEFEM, EXIT_IO, EXIT_INTERRUPTED, EXIT_INTERNAL], ok="the command succeeded",
+    freefem="FreeFem++ missing or incomplete (render, doctor)")
+# report's code is the worst status among the runs it lists (results.worst_exit_code)
+REPORT_EXIT_CODES_HELP = _exit_help(
+    ok="every run listed converged", not_converged="a listed run did not converge, or is still running or not run",
+    freefem="a listed run failed in FreeFem++ (status freefem_failed)",
+    io="a listed run could not write its results, or the table could not be written",
+    invalid="a listed run converged but failed a validity check (converged_invalid)",
+    interrupted="a listed run was interrupted, or the report was")
 
 
 def _say(text: str, lines: bool = False) -> None:
@@ -128,10 +127,15 @@ def _guarded(ctx: click.Context, debug: bool, func, *args, as_json: bool = False
     except FsiError as exc:
         if debug:
             traceback.print_exc()
-        _err(str(exc))
+        problems = getattr(exc, "problems", None)
+        if problems:  # a case's every problem, each its own error line
+            for key, reason in problems:
+                _err(exc.line(key, reason))
+        else:
+            _err(str(exc))
         if as_json:
             _json_error(exc.exit_code, getattr(exc, "key", None), getattr(exc, "reason", str(exc).splitlines()[0]),
-                        getattr(exc, "source", None))
+                        getattr(exc, "source", None), problems)
         ctx.exit(exc.exit_code)
     except BrokenPipeError:  # `fsi check | head`: the reader left, nothing is wrong
         try:
@@ -151,6 +155,8 @@ def _guarded(ctx: click.Context, debug: bool, func, *args, as_json: bool = False
         if debug:
             traceback.print_exc()
         _err(f"internal error: {type(exc).__name__}: {one_line(exc)} (rerun with --debug for the traceback)")
+        if as_json:
+            _json_error(EXIT_INTERNAL, None, f"internal error: {type(exc).__name__}: {one_line(exc)}")
         ctx.exit(EXIT_INTERNAL)
 
 
@@ -173,12 +179,17 @@ def _resumable(folder: Path):
         raise
 
 
-def _json_error(code: int, key: str | None, reason: str, source: str | None = None) -> None:
+def _json_error(code: int, key: str | None, reason: str, source: str | None = None,
+                problems: list | None = None) -> None:
+    """The error as one JSON object on stdout; `problems` lists every problem found, the first
+    one (key, reason) included, so a script needs to read only the list."""
     from .results import SCHEMA_VERSION
 
+    problems = problems or [(key, reason)]
     try:
         click.echo(json.dumps({"schema_version": SCHEMA_VERSION, "status": "error", "exit_code": code, "key": key,
-                               "reason": reason, "source": source}))
+                               "reason": reason, "source": source,
+                               "problems": [{"key": k, "reason": r} for k, r in problems]}))
     except OSError:  # the terminal hung up (SIGHUP): the exit code still tells
         pass
 
@@ -347,44 +358,51 @@ def _set_debug(ctx: click.Context, param, value: bool) -> None:
 
 
 def _complete_keys(ctx, param, incomplete: str):
-    """Shell completion of --set and --vary: the case's dotted keys (docs/case-file.md); an array
-    of tables by index (geometry.holes.0.mesh_size=) and by the names the case file gives it."""
+    """Shell completion of --set and --vary: the keys of the case given (or of the default case),
+    entries of its tables by their names, and the choices of a key with a fixed set of values
+    (fsi_cli/completion.py)."""
+    from . import completion
     from .case import schema
 
-    names: dict[str, list[str]] = {}
-    case_file = (getattr(ctx, "params", None) or {}).get("case_file")
-    if case_file:
-        try:  # completion must never fail: an unreadable or broken file offers indices only
-            import stat
-            import tomllib
+    data: dict = {}
+    case_file = (getattr(ctx, "params", None) or {}).get("case_file") or _typed_case_file(ctx)
+    try:  # completion must never fail: an unreadable or broken file offers the schema's keys only
+        import stat
+        import tomllib
 
-            from .case import MAX_CASE_BYTES
+        from .case import MAX_CASE_BYTES
+        from .resources import default_case_path
 
-            info = Path(case_file).stat()
-            if not stat.S_ISREG(info.st_mode) or info.st_size > MAX_CASE_BYTES:  # a FIFO would hang the shell
-                raise ValueError(case_file)
-            data = tomllib.loads(Path(case_file).read_text())
-            holes = data.get("geometry", {}).get("holes", [])
-            names["geometry.holes."] = [h["name"] for h in holes if isinstance(h.get("name"), str)]
-        except Exception:
-            pass
+        path = Path(case_file) if case_file else default_case_path()
+        info = path.stat()
+        if not stat.S_ISREG(info.st_mode) or info.st_size > MAX_CASE_BYTES:  # a FIFO would hang the shell
+            raise ValueError(path)
+        data = tomllib.loads(path.read_text())
+    except Exception:
+        pass
+    many = getattr(param, "name", None) == "varies"
+    return completion.complete(schema.Case, data if isinstance(data, dict) else {}, incomplete, many=many)
 
-    def model_of(annotation):
-        args = getattr(annotation, "__args__", ()) or (annotation,)
-        return next((a for a in args if isinstance(a, type) and hasattr(a, "model_fields")), None)
 
-    def walk(model, prefix=""):
-        for name, field in model.model_fields.items():
-            inner = model_of(field.annotation)
-            if inner is not None and getattr(field.annotation, "__origin__", None) is list:
-                path = f"{prefix}{name}."
-                for entry in ["0", *names.get(path, [])]:
-                    yield from walk(inner, f"{path}{entry}.")
-            elif inner is not None:
-                yield from walk(inner, f"{prefix}{name}.")
-            else:
-                yield f"{prefix}{name}="
-    return [key for key in walk(schema.Case) if key.startswith(incomplete)]
+def _typed_case_file(ctx) -> str | None:
+    """The CASE_FILE on the line being completed. click parses that line up to the option whose
+    value is being completed, finds it without its value and drops the arguments before it, so
+    the line is read again from the shell's words without that last option."""
+    try:
+        from click.shell_completion import split_arg_string
+
+        words = split_arg_string(os.environ.get("COMP_WORDS", ""))
+        cword = int(os.environ.get("COMP_CWORD", len(words)))
+        words = words[:cword]
+        if ctx is None or ctx.info_name not in words:
+            return None
+        rest = words[words.index(ctx.info_name) + 1:]
+        if rest and rest[-1].startswith("-"):
+            rest = rest[:-1]
+        sub = ctx.command.make_context(ctx.info_name, rest, resilient_parsing=True)
+        return sub.params.get("case_file")
+    except Exception:  # completion never fails
+        return None
 
 
 # The options every command shares mean the same everywhere: --out is the folder the command
@@ -461,27 +479,55 @@ class _Group(click.Group):
         with formatter.section("Commands"):
             formatter.write_dl(rows)
 
-    def main(self, *args, **kwargs):
+    def main(self, args=None, *rest, **kwargs):
         kwargs["standalone_mode"] = False
+        args = list(sys.argv[1:] if args is None else args)
         try:
-            code = super().main(*args, **kwargs)
+            code = super().main(args, *rest, **kwargs)
         except click.UsageError as exc:
             if type(exc).__name__ == "NoArgsIsHelpError":  # plain `fsi`: the help, as before
                 click.echo(exc.ctx.get_help())
                 raise SystemExit(0) from None
             command = exc.ctx.command_path if exc.ctx else "fsi"
             _err(f"{one_line(exc.format_message())} (see: {command} --help)")
+            if _json_asked(args, exc.ctx):
+                _json_error(exc.exit_code, _usage_key(exc), one_line(exc.format_message()))
             raise SystemExit(exc.exit_code) from None
         except click.ClickException as exc:
             _err(one_line(exc.format_message()))
+            if _json_asked(args, getattr(exc, "ctx", None)):
+                _json_error(exc.exit_code, None, one_line(exc.format_message()))
             raise SystemExit(exc.exit_code) from None
         except click.exceptions.Abort:
             _err("interrupted")
+            if _json_asked(args, None):
+                _json_error(EXIT_INTERRUPTED, None, "interrupted")
             raise SystemExit(EXIT_INTERRUPTED) from None
         except click.exceptions.Exit as exc:
             raise SystemExit(exc.exit_code) from None
         # without standalone mode click returns ctx.exit()'s code instead of exiting with it
         raise SystemExit(code if isinstance(code, int) else 0)
+
+
+def _json_asked(args: list[str], ctx) -> bool:
+    """Whether the command line asks for JSON (--json, or report's --format json): a usage error is
+    found while the line is parsed, before any option has a value, so the words are read as given."""
+    words = list(itertools.takewhile(lambda w: w != "--", args))
+    formats = [w.split("=", 1)[1] for w in words if w.startswith("--format=")]
+    formats += [b for a, b in zip(words, words[1:]) if a == "--format"]
+    asked = ({"--json"} if "--json" in words else set()) | ({"--format"} if "json" in formats else set())
+    # the command the line names, whether or not click got as far as its context
+    names = [w for w in words if w in main.commands]
+    command = main.commands.get(names[0]) if names else (ctx.command if ctx is not None else None)
+    return command is not None and any(o in asked for p in command.params for o in p.opts)
+
+
+def _usage_key(exc: click.UsageError) -> str | None:
+    """The option a usage error is about (--jobs, --bogus), for the JSON error's key."""
+    param = getattr(exc, "param", None)
+    if param is not None:
+        return (param.opts or [param.name])[0] if getattr(param, "opts", None) else param.name
+    return getattr(exc, "option_name", None)
 
 
 @click.group(cls=_Group, epilog=EXIT_CODES_HELP,
@@ -770,16 +816,18 @@ def sweep(ctx, case_file, varies, out, jobs, force, quiet, assignments, as_json,
     _guard(ctx, body, as_json=as_json)
 
 
-@main.command(epilog=TOOL_EXIT_CODES_HELP)
-@click.argument("folders", nargs=-1, required=True, type=click.Path(file_okay=False))
+@main.command(epilog=REPORT_EXIT_CODES_HELP)
+@click.argument("folders", nargs=-1, required=True, type=click.Path())
 @click.option("--format", "fmt", type=click.Choice(["csv", "json", "markdown"]), default="csv", show_default=True,
               help="The table's format.")
 @click.option("--output", "output_file", type=click.Path(dir_okay=False), help="Write the table here instead of stdout.")
 @DEBUG
 @click.pass_context
 def report(ctx, folders, fmt, output_file):
-    """One table of the runs, sweeps and studies in FOLDERS (a shell glob works): status,
-    iterations and results, the varied keys beside them. For batches of `fsi run`."""
+    """One table of the runs, sweeps and studies in FOLDERS (a shell glob works; what is not a
+    folder is left out with a note): status, iterations and results, every probe, and beside
+    them the varied keys and the case values that differ between the runs. For batches of
+    `fsi run`."""
 
     def body():
         from . import report as report_mod
@@ -798,6 +846,34 @@ def report(ctx, folders, fmt, output_file):
         ctx.exit(worst_exit_code(status_exit_code(str(r.get("status"))) for r in rows))
 
     _guard(ctx, body, as_json=fmt == "json")
+
+
+@main.command(epilog=TOOL_EXIT_CODES_HELP)
+@click.argument("folders", nargs=-1, required=True, type=click.Path(file_okay=False), metavar="DIR...")
+@click.option("--dry-run", is_flag=True, help="List what would be removed; remove nothing.")
+@DEBUG
+@click.pass_context
+def clean(ctx, folders, dry_run):
+    """Remove the run folders fsi wrote: in each DIR, only fsi's own entries (run.json,
+    run.lock, summary.json, history.csv, scripts/, logs/, work/, vtk/, figures/), then the folder
+    if nothing else is left. Refused, before anything is removed, for a folder without fsi's
+    run.json, with a link among those entries or a file in work/ fsi did not write, or whose run
+    is still going (its lock held): the rules `fsi run --force` follows. Sweep and study folders
+    are not cleaned as a whole: give their point folders."""
+
+    def body():
+        from .runner import folder as folder_mod
+
+        plans = [(Path(f), folder_mod.cleanable(Path(f))) for f in folders]  # every refusal before any removal
+        for path, entries in plans:
+            removed = entries if dry_run else folder_mod.clean(path)
+            for entry in removed:
+                click.echo(printable(str(entry)))
+            left = path.exists()
+            _say(f"{path}: {len(removed)} entries {'would be removed' if dry_run else 'removed'}"
+                 + ("" if dry_run else "; the folder kept: it holds other files" if left else "; the folder removed"))
+
+    _guard(ctx, body)
 
 
 @main.command(epilog=TOOL_EXIT_CODES_HELP)

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel, ValidationError
+from pydantic_core import PydanticSerializationError
 
 from ..errors import CaseError
 from . import paths
@@ -21,6 +22,7 @@ from .schema import BoundaryCondition, Case
 from .types import HUGE, SIDES, UNION_TAGS
 
 MAX_CASE_BYTES = 1_000_000
+MAX_PROBLEMS = 20  # the problems of a case listed at most, the last line saying how many more
 
 
 # ---------------------------------------------------------------------- errors
@@ -104,16 +106,23 @@ def validate(data: dict, source: str | None = None, base_dir: Path | None = None
     except (RecursionError, OverflowError):
         raise CaseError("", "a value is nested too deeply or too large to be a case", source) from None
     except ValidationError as exc:
-        errors = exc.errors()
-        key, reason = _describe(errors[0])
-        if len(errors) > 1:
-            reason += f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})"
-        raise CaseError(key, reason, source) from None
+        raise _every_problem(exc.errors(), source) from None
     try:
         check_case(case)
     except CaseError as exc:
-        raise CaseError(exc.key, exc.reason, source) from None
+        raise exc.with_source(source) from None
     return case
+
+
+def _every_problem(errors: list[dict], source: str | None) -> CaseError:
+    """One CaseError listing every problem pydantic found, unknown keys first: a misspelt key is
+    usually also the cause of a 'required key is missing', and its did-you-mean is the fix."""
+    unknown = [_describe(e) for e in errors if e["type"] == "extra_forbidden"]
+    others = [_describe(e) for e in errors if e["type"] != "extra_forbidden"]
+    (key, reason), *more = dict.fromkeys(unknown + others)
+    if len(more) >= MAX_PROBLEMS:  # a generated file can hold thousands: the screen shows the first
+        more = more[: MAX_PROBLEMS - 1] + [("", f"and {len(more) - MAX_PROBLEMS + 1} more problems")]
+    return CaseError(key, reason, source, tuple(more))
 
 
 def parse_toml(text: str, source: str | None = None) -> dict:
@@ -162,6 +171,42 @@ def with_overrides(case: Case, option: str = "--set", **changes: Any) -> Case:
     for dotted, value in changes.items():
         paths.assign(data, dotted, value, option)
     return validate(data, source=option if changes else None)
+
+
+def revalidate(case: Case, source: str = "case") -> Case:
+    """The case validated again as the file would be: a Case changed through the API
+    (case.structure.poisson_ratio = 0.7) is checked with the schema and the cross-checks before
+    it runs, and refused with a CaseError naming the key."""
+    if not isinstance(case, Case):
+        raise CaseError("", f"not a case but {type(case).__name__}: make one with fsi_cli.load_case", source)
+    try:
+        data = case.model_dump(mode="json", warnings=False)
+    except (PydanticSerializationError, AttributeError, TypeError, ValueError):
+        key, value = _unwritable(case)
+        raise CaseError(key, f"not a value a case file can hold (got {_shown(value)})", source) from None
+    return validate(data, source=source)
+
+
+def _unwritable(model: BaseModel, prefix: str = "") -> tuple[str, Any]:
+    """The first key whose value the case cannot write back (an object, or a text where a formula
+    goes, assigned through the API), found by writing one key at a time."""
+    for name in type(model).model_fields:
+        try:
+            model.model_dump(mode="json", include={name}, warnings=False)
+            continue
+        except (PydanticSerializationError, AttributeError, TypeError, ValueError):
+            pass
+        value = getattr(model, name)
+        items = (value.items() if isinstance(value, dict) else enumerate(value) if isinstance(value, (list, tuple))
+                 else [(None, value)])
+        for sub, item in items:
+            key = f"{prefix}{name}" + ("" if sub is None else f".{sub}")
+            if isinstance(item, BaseModel):
+                found = _unwritable(item, key + ".")
+                if found[0]:
+                    return found
+        return f"{prefix}{name}", value
+    return "", None
 
 
 def to_toml(case: Case) -> str:
