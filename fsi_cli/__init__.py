@@ -5,7 +5,8 @@ so that `fsi --version` and `fsi check` pay nothing for it. (The run's modules a
 fsi_cli.runner, not fsi_cli.run, so that importing them never hides the API's run.)
 """
 
-__version__ = "0.1.0"
+from .version import __version__
+
 __all__ = ["load_case", "run", "resume", "Result", "__version__"]
 
 

@@ -19,7 +19,8 @@ from pathlib import Path
 
 import click
 
-from . import __version__, files
+from . import files
+from .version import __version__
 from .errors import (EXIT_BAD_INPUT, EXIT_FREEFEM, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_IO,
                      EXIT_NOT_CONVERGED, EXIT_OK, CaseError, FsiError, one_line)
 from .escaping import printable

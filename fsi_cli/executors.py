@@ -467,9 +467,7 @@ def slurm_settings(case_table: dict | None, config: dict) -> dict:
 def _same_fsi_prologue() -> list[str]:
     """A job's worker imports the driver's fsi_cli: a checkout that is not installed (a developer's)
     goes on PYTHONPATH; an installed one is found by the same Python anyway."""
-    import fsi_cli
-
-    root = Path(fsi_cli.__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parent.parent
     if "site-packages" in root.parts or "dist-packages" in root.parts:
         return []
     quoted = "'" + str(root).replace("'", "'\\''") + "'"

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import jinja2
 
-from . import __version__, physics, protocol, scene
+from . import physics, protocol, scene
+from .version import __version__
 from .files import atomic_write_text
 from .formula import number
 from .case import SIDE_LABELS, Case

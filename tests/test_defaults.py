@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from fsi_cli import case as case_mod
-from fsi_cli import validity
+from fsi_cli import validity, verdicts
 from fsi_cli.errors import EXIT_BAD_INPUT, EXIT_INVALID, CaseError
 
 CASES = Path(__file__).resolve().parents[1] / "cases" / "validation"
@@ -87,11 +87,11 @@ def test_a_structure_overlapping_a_hole_is_refused_under_an_indicator_that_would
 
 # ------------------------------------------------------------------ validity (pure)
 def test_judge_reads_the_thresholds_in_the_direction_they_are_bad():
-    assert validity.judge("a", 0.5, 1, 2, "").verdict == "pass"
-    assert validity.judge("a", 1.5, 1, 2, "").verdict == "warn"
-    assert validity.judge("a", 2.5, 1, 2, "").verdict == "fail"
-    assert validity.judge("r", 3.0, 4, 2, "", below=True).verdict == "warn"
-    assert validity.judge("r", 1.0, 4, 2, "", below=True).verdict == "fail"
+    assert verdicts.judge("a", 0.5, 1, 2, "").verdict == "pass"
+    assert verdicts.judge("a", 1.5, 1, 2, "").verdict == "warn"
+    assert verdicts.judge("a", 2.5, 1, 2, "").verdict == "fail"
+    assert verdicts.judge("r", 3.0, 4, 2, "", below=True).verdict == "warn"
+    assert verdicts.judge("r", 1.0, 4, 2, "", below=True).verdict == "fail"
 
 
 def test_strain_measures_of_a_rotation_and_of_a_stretch():

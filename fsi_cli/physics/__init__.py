@@ -52,7 +52,7 @@ class Effect:
     warnings: Callable[[Any], list] = field(default=lambda case: [])
     forces_fluid: Callable[[Any], bool] = field(default=lambda case: False)  # does it set the fluid moving?
     fragment: "str | Path | None" = None       # templates/effects/<name>.edp.j2 (a Path: a file anywhere)
-    # its checks of a finished run (fsi_cli/validity.py): a list of validity.Check, empty when they do not apply
+    # its checks of a finished run (fsi_cli/validity.py): a list of verdicts.Check, empty when they do not apply
     validity: Callable[[Any], list] = field(default=lambda outcome: [])
 
 

@@ -143,7 +143,7 @@ RESOLUTION_WARN, RESOLUTION_FAIL = None, 2.0  # the force balance judges what a 
 
 
 def _validity(outcome) -> list:
-    from ..validity import judge
+    from ..verdicts import judge
 
     case = outcome.case
     if not case.has_structure or not outcome.plan.fluid_solve or case.effects.indicator == "conforming":

@@ -21,7 +21,8 @@ import re
 import shutil
 from pathlib import Path
 
-from .. import __version__, files, protocol, runlock
+from .. import files, protocol, runlock
+from ..version import __version__
 from ..files import write_json
 from ..case import Case
 from ..errors import CaseError, IOFailure

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from ..results import INVALID, SCHEMA_VERSION
-from .. import __version__, fields, freefem, norms, protocol as p, scene, validity
+from .. import fields, freefem, norms, protocol as p, scene, validity, verdicts
+from ..version import __version__
 from ..case import Case
 from .loop import DIVERGED, Stop
 from .records import max_norm, most, probe_values
@@ -119,7 +120,7 @@ def build(case: Case, plan: scene.Plan, st: RunState, history: list[dict], *, st
         valid=None if not checks and status != "converged" else not validity.failed(checks),
         validity=[c.as_dict() for c in checks],
         choices=[c.as_dict() for c in case.choices],
-        warnings=warnings + residual_warnings(case, history) + [c.line() for c in checks if c.verdict != validity.PASS],
+        warnings=warnings + residual_warnings(case, history) + [c.line() for c in checks if c.verdict != verdicts.PASS],
         error=error,
         files={k: v for k, v in FILES.items() if (folder / v).exists()},
         fsi_version=__version__,
