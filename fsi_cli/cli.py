@@ -1,7 +1,7 @@
 """The command line. The only module that imports click: it parses arguments,
 prints progress, and maps the core's typed errors to exit codes. One module by design
-(about 600 lines, each command a small body on the core's API): keeping click here alone
-is worth more than splitting it."""
+(each command a small body on the core's functions): keeping click here alone is worth more
+than splitting it."""
 
 from __future__ import annotations
 

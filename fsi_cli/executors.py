@@ -1,5 +1,5 @@
-"""Where a batch's points run (`--executor`). (About 380 lines: three backends behind one small
-interface, with the shared-folder check they all need.)
+"""Where a batch's points run (`--executor`): three backends behind one abstract interface
+(Backend), with the shared-folder check they all need.
 
 threads  threads of this process, the default: a point's work is in its FreeFem++ children.
 dask     the workers of a Dask cluster: the one at --scheduler tcp://HOST:PORT, or a LocalCluster
@@ -15,6 +15,7 @@ wrote there. Dask and dask-jobqueue are the optional extra `cluster`, imported o
 
 from __future__ import annotations
 
+import abc
 import concurrent.futures as cf
 import ipaddress
 import logging
@@ -224,14 +225,70 @@ def host() -> str:
 
 
 # ------------------------------------------------------------------ backends
-class Backend:
-    """Threads of this process. A backend is made in two steps: the constructor checks what it
-    can without writing anything (a scheduler's answer, Slurm's verdict on the job), and
-    `start` then starts what writes (a cluster, Slurm jobs and their logs), once the batch
-    folder is made and locked."""
+class Backend(abc.ABC):
+    """What batch.run_points needs of a place where points run. A backend is made in two steps:
+    the constructor checks what it can without writing anything (a scheduler's answer, Slurm's
+    verdict on the job), and `start` then starts what writes (a cluster, Slurm jobs and their
+    logs), once the batch folder is made and locked. Its attributes: `kind` (its --executor
+    name), `needs_token` (do its workers check the shared-folder token), `slots` (points at
+    once) and `threads` (FreeFem++'s BLAS threads per point, None for the default)."""
+
+    kind: str
+    needs_token: bool = False
+    slots: int = 1
+    threads: int | None = None
+
+    @abc.abstractmethod
+    def start(self) -> None:
+        """Start what writes: called once the batch folder exists and is locked."""
+
+    @abc.abstractmethod
+    def check_memory(self, point_mb: float, points: int) -> None:
+        """Refuse (CaseError naming the option or key) points at once that the workers' memory cannot hold."""
+
+    @abc.abstractmethod
+    def submit(self, fn, *args, **kwargs) -> cf.Future:
+        """Run fn(*args, **kwargs) on a worker: a concurrent.futures future of its result."""
+
+    @abc.abstractmethod
+    def stop_running(self) -> None:
+        """After an interrupt: make every worker's running points stop (their FreeFem++ children killed)."""
+
+    @abc.abstractmethod
+    def allow(self) -> None:
+        """Let the workers take points again (after stop_running)."""
+
+    @property
+    @abc.abstractmethod
+    def stop_seconds(self) -> float | None:
+        """How long the driver waits for stopped points to end (None: without limit)."""
+
+    @abc.abstractmethod
+    def abandon(self, futures) -> None:
+        """Give up futures that have not finished."""
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Release the workers and what start made; safe after a failed start."""
+
+
+def _check_machine_memory(slots: int, point_mb: float, points: int) -> None:
+    from .case.estimates import available_memory_mb
+
+    at_once = min(slots, points)
+    have = available_memory_mb()
+    if at_once * point_mb > have:
+        fits = int(have // point_mb) if point_mb > 0 else at_once
+        raise CaseError("--jobs", f"{at_once} points at once need about {at_once} x {_mb(point_mb)} = "
+                                  f"{_mb(at_once * point_mb)} (fsi check's estimate per point), more than the "
+                                  f"{_mb(have)} this machine has available; "
+                                  + (f"use --jobs {fits} or fewer" if fits >= 1 else "no point fits"))
+
+
+class ThreadBackend(Backend):
+    """Threads of this process: a point's work is in its FreeFem++ children."""
 
     kind = "threads"
-    needs_token = False
 
     def __init__(self, jobs: int):
         self.slots = max(1, jobs)
@@ -242,17 +299,7 @@ class Backend:
         self._pool = cf.ThreadPoolExecutor(max_workers=self.slots)
 
     def check_memory(self, point_mb: float, points: int) -> None:
-        """Refuse (CaseError under --jobs) points at once that this machine's memory cannot hold."""
-        from .case.estimates import available_memory_mb
-
-        at_once = min(self.slots, points)
-        have = available_memory_mb()
-        if at_once * point_mb > have:
-            fits = int(have // point_mb) if point_mb > 0 else at_once
-            raise CaseError("--jobs", f"{at_once} points at once need about {at_once} x {_mb(point_mb)} = "
-                                      f"{_mb(at_once * point_mb)} (fsi check's estimate per point), more than the "
-                                      f"{_mb(have)} this machine has available; "
-                                      + (f"use --jobs {fits} or fewer" if fits >= 1 else "no point fits"))
+        _check_machine_memory(self.slots, point_mb, points)
 
     def submit(self, fn, *args, **kwargs) -> cf.Future:
         return self._pool.submit(fn, *args, **kwargs)
@@ -319,7 +366,7 @@ class DaskBackend(Backend):
 
     def check_memory(self, point_mb: float, points: int) -> None:
         if self.scheduler is None:  # a LocalCluster: its workers share this machine's memory
-            return super().check_memory(point_mb, points)
+            return _check_machine_memory(self.slots, point_mb, points)
         try:
             workers = _bounded(lambda: self.client.scheduler_info(n_workers=-1), CLIENT_SECONDS).get("workers", {})
         except Exception:  # noqa: BLE001 - the limits are a courtesy check; the points will tell
@@ -352,6 +399,10 @@ class DaskBackend(Backend):
 
     def stop_running(self) -> None:
         self._everywhere(stop_here)
+
+    @property
+    def stop_seconds(self) -> float | None:
+        return STOP_SECONDS
 
     def allow(self) -> None:
         # an existing cluster outlives the batch: its workers must take the next one's points
@@ -480,7 +531,7 @@ def open_backend(spec: Spec, jobs: int, folder: Path) -> Backend:
         return DaskBackend(jobs, spec.scheduler)
     if spec.kind == "slurm":
         return SlurmBackend(jobs, spec.slurm, Path(folder) / ".slurm")
-    return Backend(jobs)
+    return ThreadBackend(jobs)
 
 
 def write_token(folder: Path) -> tuple[Path, str]:

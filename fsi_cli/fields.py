@@ -1,5 +1,5 @@
-"""Field files exchanged with FreeFem++, read and written with numpy. (About 350 lines: every
-format's reader shares the same count, length and finiteness checks.)
+"""Field files exchanged with FreeFem++, read and written with numpy. Every format's reader
+shares the same count, length and finiteness checks, which is why they stay together.
 
 Formats (all text, written by FreeFEM's ``<<`` or by :func:`write_array`):
 

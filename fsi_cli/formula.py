@@ -1,5 +1,5 @@
-"""Formulas from case files: a small grammar, parsed here, never passed through. (About 350 lines:
-the tokenizer, parser, emitter and the two evaluators must agree on one tree, so they stay together.)
+"""Formulas from case files: a small grammar, parsed here, never passed through. The tokenizer,
+parser, emitter and the two evaluators must agree on one tree, so they stay together.
 
 A case file is untrusted and FreeFEM's language can run shell commands, so a
 formula is tokenized and parsed into a tree, and only that tree is written

@@ -1,5 +1,5 @@
-"""Finding and running FreeFem++. (About 300 lines: the runner, the child registry interrupts use
-and the plugin search belong together; each is short.)
+"""Finding and running FreeFem++: the runner, the child registry interrupts use and the plugin
+search belong together; each is short.
 
 One function runs one script: an argv list, no shell, a timeout, one log
 file per call, and on failure an exception carrying the log's last lines.

@@ -1,5 +1,5 @@
-"""Meshes from gmsh files (read with meshio), converted for FreeFEM. (About 420 lines: a gmsh
-file is untrusted input; its header, names and cells are checked here before and after meshio.)
+"""Meshes from gmsh files (read with meshio), converted for FreeFEM. A gmsh file is untrusted
+input: its header, names and cells are checked here before and after meshio.
 
 A gmsh mesh brings triangles and named boundary lines (physical groups of
 dimension 1); FreeFEM gets the same mesh in its own format, with each

@@ -1,6 +1,6 @@
 """`fsi sweep-eps` (the paper's Table 1) and `fsi sweep` (a Cartesian product of case values): their
-points, folder names and the merged index. (About 340 lines: the two sweeps share their point naming
-and index code, which is why they stay one module.)"""
+points, folder names and tables. Each names its points and writes its index in its own way; what
+they share is the batch that runs the points (batch.py) and the result columns (results.py)."""
 
 from __future__ import annotations
 

@@ -87,7 +87,7 @@ def test_points_at_once_beyond_the_available_memory_are_refused_naming_jobs(tmp_
 
 def test_jobs_beyond_the_points_do_not_count_against_the_memory(monkeypatch):
     monkeypatch.setattr(estimates, "available_memory_mb", lambda: 1000.0)
-    backend = executors.Backend(64)
+    backend = executors.ThreadBackend(64)
     backend.check_memory(400.0, 2)  # 64 slots, but only two points: 800 MB
     with pytest.raises(CaseError, match=r"--jobs: 3 points at once need about 3 x 400 MB = 1.2 GB .* than the 1,000 MB this machine has available; use --jobs 2 or fewer"):
         backend.check_memory(400.0, 3)

@@ -277,7 +277,7 @@ def _alive(pid: int) -> bool:
 
 
 # ------------------------------------------------------------------ a folder the workers do not see
-class _BlindWorkers(executors.Backend):
+class _BlindWorkers(executors.ThreadBackend):
     """Threads standing in for workers on another machine: the token is never there for them."""
 
     needs_token = True
