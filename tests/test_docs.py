@@ -191,3 +191,87 @@ def test_the_line_count_pattern_finds_what_it_is_for():
     assert LINE_COUNT.search("(About 380 lines: three backends")
     assert LINE_COUNT.search("a module of 1 156 lines")
     assert not LINE_COUNT.search("one line per point; lines of the scalars file")
+
+
+# ------------------------------------------------------------------ every case key has its row
+CASE_FILE = ROOT / "docs" / "case-file.md"
+
+
+def key_paths(model, prefix: tuple = ()) -> list[tuple]:
+    """Every key a case file may set, as a path through the models (a dict's names as "*")."""
+    import typing
+
+    from pydantic import BaseModel
+
+    def inner(tp):
+        """The models and dict layers inside a field's type: [(model, through_dict)]."""
+        origin, args = typing.get_origin(tp), typing.get_args(tp)
+        if isinstance(tp, type) and issubclass(tp, BaseModel):
+            return [(tp, False)]
+        if origin is dict:
+            return [(m, True) for m, _ in inner(args[1])]
+        return [found for a in args for found in inner(a)]
+
+    out = []
+    for name, info in model.model_fields.items():
+        path = prefix + (name,)
+        out.append(path)
+        for sub, through_dict in inner(info.annotation):
+            out += key_paths(sub, path + (("*",) if through_dict else ()))
+    return out
+
+
+def documented_tables(doc: Path) -> dict[str, str]:
+    """case-file.md's sections by the table their heading names ("" for the top level)."""
+    text, found = doc.read_text(), {}
+    headings = list(re.finditer(r"^#{2,3} (.*)$", text, re.M))
+    for i, h in enumerate(headings):
+        body = text[h.end(): headings[i + 1].start() if i + 1 < len(headings) else len(text)]
+        named = re.match(r"`\[\[?([a-z_.]+)\]\]?`", h.group(1))
+        if named:
+            found[named.group(1)] = body
+        elif h.group(1).strip() == "Top level":
+            found[""] = body
+    return found
+
+
+def documented(path: tuple, tables: dict[str, str]) -> bool:
+    segs = [s for s in path if s != "*"]
+    if any(t.startswith(".".join(segs) + ".") for t in tables):
+        return True  # a table of tables ([geometry]): each of its tables has its section
+    for k in range(len(segs), -1, -1):
+        body = tables.get(".".join(segs[:k]))
+        if body is None:
+            continue
+        rest = segs[k:]
+        if not rest:
+            return True
+        cells = {n for row in body.splitlines() if row.startswith("|")
+                 for n in re.findall(r"`([a-z_]+)`", row.split("|")[1])}
+        header = {n for row in body.splitlines() if row.startswith("|") for n in re.findall(r"`([a-z_]+)`", row)}
+        if rest[0] not in cells and rest[0] not in header and not re.search(rf"\b{rest[0]} =", body):
+            return False
+        row = next((r for r in body.splitlines() if r.startswith("|") and f"`{rest[0]}`" in r.split("|")[1]), body)
+        return all(f"`{s}`" in row or re.search(rf"\b{s} =", row) for s in rest[1:])
+    return False
+
+
+def test_every_case_key_has_its_row_in_case_file_md():
+    from fsi_cli.case.schema import Case
+
+    tables = documented_tables(CASE_FILE)
+    missing = [".".join(p) for p in key_paths(Case) if not documented(p, tables)]
+    assert not missing, f"case keys with no row in docs/case-file.md: {missing}"
+
+
+def test_the_key_walk_reaches_nested_tables_and_the_effects():
+    from fsi_cli import physics
+    from fsi_cli.case.schema import Case
+
+    paths = {".".join(p) for p in key_paths(Case)}
+    assert {"run.slurm.queue", "geometry.holes.radius", "fluid.boundary.*.type", "case.references",
+            "geometry.fluid.refinement.margin", "probes.*.point"} <= paths
+    assert {f"effects.{e.name}" for e in physics.effects()} <= paths
+    tables = documented_tables(CASE_FILE)
+    assert not documented(("run", "no_such_key"), tables)
+    assert not documented(("geometry", "fluid", "refinement", "no_such_key"), tables)
