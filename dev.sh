@@ -15,9 +15,6 @@ say() { printf '[dev.sh] %s\n' "$*" >&2; }
 need_apt=()
 command -v FreeFem++ >/dev/null 2>&1 || need_apt+=(freefem++)
 dpkg -s libfreefem++ >/dev/null 2>&1 || need_apt+=(libfreefem++)
-# off-screen pictures: VTK renders through Mesa's EGL
-dpkg -s libegl1 >/dev/null 2>&1 || need_apt+=(libegl1)
-dpkg -s libgl1-mesa-dri >/dev/null 2>&1 || need_apt+=(libgl1-mesa-dri)
 # an optimized BLAS under MUMPS: its dense kernels take a quarter off each fluid solve against the
 # reference BLAS freefem++ pulls in (benchmarks/overhead.py). Single-threaded, so that `--jobs N`
 # runs N solves on N cores without oversubscribing them; Debian's alternatives switch to it.

@@ -1,4 +1,5 @@
-"""The Python API, for notebooks and scripts; the command line is built on the same calls.
+"""The Python API, for notebooks and scripts. It and the command line (cli.py) both call the core
+(case.load, pipeline.run, pipeline.resume): the API adds the Result wrapper, the CLI its printing.
 
     import fsi_cli as fsi
     case = fsi.load_case("cases/tall_building.toml", **{"penalization.epsilon": 1e-4})

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Callable
 
 from . import executors, pipeline, runlock
+from .runner import folder as run_folder
 from .case import Case
 from .errors import EXIT_FREEFEM, CaseError, FsiError, IOFailure
 from .results import INVALID, status_exit_code, worst_exit_code
@@ -186,7 +187,7 @@ def session(points: list[Point], folder: Path, jobs: int):
             from .case import estimate
 
             backend.check_memory(max(estimate(p.case)["memory_mb"] for p in points), len(points))
-        pipeline.make_folder(folder)
+        run_folder.make_folder(folder)
         with runlock.hold(folder / BATCH_LOCK, "--out"):
             backend.start()
             yield backend
@@ -204,7 +205,7 @@ def check_point_folder(point: Point) -> None:
     if folder.is_symlink():
         raise CaseError("--out", f"{folder} is a symbolic link (to {os.readlink(folder)}); a point writes only "
                                  "in a folder fsi made for it: remove the link")
-    pipeline.inspect_folder(folder, "--out")
+    run_folder.inspect_folder(folder, "--out")
     if (folder.parent / MESH_CACHE).is_symlink():
         raise CaseError("--out", f"{folder.parent / MESH_CACHE} is a symbolic link; fsi keeps its mesh cache "
                                  "only in a folder of its own: remove it")

@@ -784,7 +784,7 @@ def report(ctx, folders, fmt, output_file):
 
     def body():
         from . import report as report_mod
-        from .fields import atomic_write_text
+        from .files import atomic_write_text
 
         notes: list[str] = []
         rows, columns = report_mod.collect([Path(f) for f in folders], notes)

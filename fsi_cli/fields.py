@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from . import files
+from .files import atomic_write_text
 from .errors import FieldFileError, NonFiniteFieldError
-from .files import atomic_write_text, link_or_copy, replacing  # noqa: F401  (their home was here)
 
 
 @dataclass(frozen=True)
@@ -127,13 +127,6 @@ def read_binary_array(path: Path, expected: int | None = None) -> np.ndarray:
     n = int(np.frombuffer(data, dtype="<i8", count=1)[0])
     _check_length(path, n, (len(data) - 8) / 8, expected)
     return _finite(np.frombuffer(data, dtype="<f8", offset=8).copy(), path)
-
-
-def write_binary_array(path: Path, values: np.ndarray) -> None:
-    """Write an array in the format FreeFEM's bfstream ``f.read(u[])`` reads."""
-    values = np.asarray(values, dtype="<f8").ravel()
-    with replacing(Path(path)) as tmp:
-        tmp.write_bytes(np.array([values.size], dtype="<i8").tobytes() + values.tobytes())
 
 
 def read_named_arrays(path: Path) -> dict[str, np.ndarray]:

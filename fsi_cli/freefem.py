@@ -186,11 +186,6 @@ def allow_children() -> None:
         _stopping = False
 
 
-def live_children() -> list[int]:
-    with _children_lock:
-        return list(_children)
-
-
 def _register(proc: subprocess.Popen) -> None:
     # under the lock, so that stop_children either sees this child or it sees the stop
     with _children_lock:

@@ -19,7 +19,6 @@ import hashlib
 import json
 import os
 import shutil
-import stat
 from pathlib import Path
 
 from .files import atomic_write_text, read_bytes, replacing

@@ -33,7 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import one_line
-from .fields import TriMesh, atomic_write_text
+from .fields import TriMesh
+from .files import atomic_write_text
 
 MAX_FILE_BYTES = 200 * 1024 * 1024
 MAX_VERTICES = 4_000_000

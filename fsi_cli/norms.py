@@ -10,10 +10,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# exact P1 element mass matrix on a triangle of unit area
-_P1_LOCAL = np.array([[2.0, 1.0, 1.0], [1.0, 2.0, 1.0], [1.0, 1.0, 2.0]]) / 12.0
-
-
 @dataclass(frozen=True)
 class SparseMatrix:
     """A matrix in coordinate form (repeated entries add up)."""
@@ -31,28 +27,6 @@ class SparseMatrix:
         dense = np.zeros(self.shape)
         np.add.at(dense, (self.rows, self.cols), self.vals)
         return dense
-
-
-def p1_mass_matrix(points: np.ndarray, triangles: np.ndarray) -> SparseMatrix:
-    """M_ij = integral of phi_i phi_j over the mesh, for scalar P1 hat functions."""
-    points = np.asarray(points, dtype=float)
-    triangles = np.asarray(triangles, dtype=np.int64)
-    a, b, c = (points[triangles[:, i]] for i in range(3))
-    area = 0.5 * np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
-    rows = np.repeat(triangles, 3, axis=1).ravel()
-    cols = np.tile(triangles, (1, 3)).ravel()
-    vals = (area[:, None, None] * _P1_LOCAL[None, :, :]).ravel()
-    n = len(points)
-    return SparseMatrix(rows, cols, vals, (n, n))
-
-
-def l2_norm(field: np.ndarray, mass: SparseMatrix) -> float:
-    """sqrt(integral |f|^2) for a P1 field given at the vertices, shape (n,) or (n, components)."""
-    field = np.asarray(field, dtype=float)
-    if field.ndim == 1:
-        field = field[:, None]
-    total = sum(float(field[:, j] @ (mass @ field[:, j])) for j in range(field.shape[1]))
-    return float(np.sqrt(max(total, 0.0)))
 
 
 def dof_norm(vector: np.ndarray, mass: SparseMatrix) -> float:

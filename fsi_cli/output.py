@@ -15,8 +15,8 @@ from html import escape
 import numpy as np
 
 from .escaping import csv_cell
-from .fields import TriMesh, atomic_write_text, replacing
-from .files import write_json  # noqa: F401  (its home was here)
+from .fields import TriMesh
+from .files import atomic_write_text, replacing
 
 
 def write_csv(path: Path, rows: list[dict], columns: list[str] | None = None) -> None:

@@ -22,9 +22,9 @@ from . import freefem
 from .case import Case
 from .errors import CaseError, FsiError, IOFailure
 from .files import write_json
-from .runner.folder import (  # noqa: F401  (re-exported: sweep, batch and the tests use them from here)
-    CHECKPOINT, LOCK_FILE, RESULT_FOLDERS, RESUMABLE, RUN_ENTRIES, RUN_MARKER, holds_run, inspect_folder,
-    is_marker, locked, make_folder, prepare_folder, read_json, read_marker, refuse_links, symlinks, write_marker,
+from .runner.folder import (
+    CHECKPOINT, RESUMABLE, inspect_folder, is_marker, locked, make_folder, prepare_folder, read_json, refuse_links,
+    write_marker,
 )
 from .runner.prelude import Prelude
 from .results import SummaryView
@@ -122,7 +122,7 @@ def _new_run(case: Case, folder: Path, ff: freefem.FreeFem, progress: Progress |
 
 
 def _warm_up(case: Case) -> None:
-    """What only the end of a run needs: meshio for VTK, pyvista and its renderer for pictures."""
+    """What only the end of a run needs: meshio for VTK, matplotlib for the pictures."""
     import meshio  # noqa: F401
 
     if case.output.pictures:

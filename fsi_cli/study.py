@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from . import batch, output
+from . import batch, files, output
 from .case import Case, with_overrides
 from .errors import CaseError
 from . import error_estimates
@@ -157,7 +157,7 @@ def _study_rows(case: Case, knobs: list[Knob], points: list, outcomes: list[batc
     for r in rows:
         r.pop("_quantities", None)
     output.write_csv(out / "study.csv", rows, columns)
-    output.write_json(out / "study.json", {"schema_version": SCHEMA_VERSION, "case": case.name,
+    files.write_json(out / "study.json", {"schema_version": SCHEMA_VERSION, "case": case.name,
                                            "quantities": names, "references": references, "rows": rows})
     plot(out / "study.png", rows, names, references)
     return rows

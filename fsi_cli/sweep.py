@@ -15,7 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from . import batch, files, output, pipeline, runlock
+from . import batch, files, output, runlock
+from .runner import folder as run_folder
 from .case import Case, parse_values, paths, with_overrides
 from .results import RESULT_COLUMNS, SCHEMA_VERSION, result_row, worst_exit_code
 from .errors import CaseError
@@ -91,7 +92,7 @@ def sweep_eps(case: Case, eps_values: list[float], out: Path, *, jobs: int = 1, 
     if (out / "sweep.csv").exists() and not force:
         raise CaseError("--out", f"{out} holds another sweep; choose another folder or use --force")
     for p in points:
-        if pipeline.holds_run(p.folder) and not force:
+        if run_folder.holds_run(p.folder) and not force:
             raise CaseError("--out", f"{p.folder} holds another run; use --force")
     # the executor checked, then the folder made (a read-only or full disk is an I/O error naming it) and locked
     with batch.session(points, out, jobs) as backend, output.plotting_in_background():
@@ -119,7 +120,7 @@ def _eps_result(case: Case, eps_values: list[float], outcomes: list[batch.Outcom
         rows.append(row)
     reference = case.case.reference
     output.write_csv(out / "sweep.csv", rows, COLUMNS)
-    output.write_json(out / "sweep.json", {"schema_version": SCHEMA_VERSION, "case": case.name, "reference": reference,
+    files.write_json(out / "sweep.json", {"schema_version": SCHEMA_VERSION, "case": case.name, "reference": reference,
                                            "rows": rows})
     plot(out / "sweep.png", rows, reference == "paper-section-8")
     return SweepResult(out, rows, reference)
@@ -285,7 +286,7 @@ def _read_manifest(out: Path) -> list[dict]:
     path = Path(out) / "manifest.json"
     if not path.exists():
         return []
-    data = pipeline.read_json(path, "--out")
+    data = run_folder.read_json(path, "--out")
     entries = data.get("points") if isinstance(data, dict) else None
     if not isinstance(entries, list) or not all(
             isinstance(e, dict) and isinstance(e.get("folder"), str) and _POINT_FOLDER.fullmatch(e["folder"])
@@ -296,7 +297,7 @@ def _read_manifest(out: Path) -> list[dict]:
 
 def _results(folder: Path) -> dict | None:
     """The summary of the run in `folder`, if fsi ran one there that got to write it."""
-    if pipeline.read_marker(folder) is None:
+    if run_folder.read_marker(folder) is None:
         return None
     summary = batch.read_json_file(folder / "summary.json")
     return summary if isinstance(summary, dict) and isinstance(summary.get("status"), str) else None
@@ -324,7 +325,7 @@ def write_index(case: Case, varies: list[tuple[str, list]], outcomes: list[batch
     new = [_entry(o.point.params, os.path.relpath(o.point.folder, out), o.summary, o.skipped, True) for o in outcomes]
     ran = {e["folder"] for e in new}
     with runlock.hold(out / MANIFEST_LOCK, "--out", wait=True):
-        old_manifest = pipeline.read_json(out / "manifest.json", "--out") if (out / "manifest.json").exists() else {}
+        old_manifest = run_folder.read_json(out / "manifest.json", "--out") if (out / "manifest.json").exists() else {}
         kept = []
         for e in _read_manifest(out):
             summary = None if e["folder"] in ran else _results(out / e["folder"])
@@ -346,7 +347,7 @@ def write_index(case: Case, varies: list[tuple[str, list]], outcomes: list[batch
             "not_converged": [e["label"] for e in entries if e["status"] != "converged"],
             "points": entries,
         }
-        output.write_json(out / "manifest.json", manifest)
+        files.write_json(out / "manifest.json", manifest)
         keys = list(dict.fromkeys(k for e in entries for k in e["params"]))
         rows = [{**e["params"], **result_row({**e["summary"], "status": e["status"]}), "folder": e["folder"]}
                 for e in entries]

@@ -159,3 +159,37 @@ def same_result(resumed: Path, reference) -> None:
     assert np.allclose(a, b, rtol=1e-12, atol=1e-14)
     history = (resumed / "history.csv").read_text().splitlines()
     assert len(history) == 1 + n  # no iteration counted twice or lost
+
+
+# ------------------------------------------------------------------ a reference P1 mass matrix
+# The product reads the structure's mass matrix from FreeFEM (work/mass.txt); this one, built from
+# the mesh alone, is what the tests hold FreeFEM's matrix and norms against.
+_P1_LOCAL = [[2.0, 1.0, 1.0], [1.0, 2.0, 1.0], [1.0, 1.0, 2.0]]  # times area / 12: exact on a triangle
+
+
+def p1_mass_matrix(points, triangles):
+    """M_ij = integral of phi_i phi_j over the mesh, for scalar P1 hat functions."""
+    import numpy as np
+
+    from fsi_cli.norms import SparseMatrix
+
+    points, triangles = np.asarray(points, dtype=float), np.asarray(triangles, dtype=np.int64)
+    a, b, c = (points[triangles[:, i]] for i in range(3))
+    area = 0.5 * np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+    rows = np.repeat(triangles, 3, axis=1).ravel()
+    cols = np.tile(triangles, (1, 3)).ravel()
+    vals = (area[:, None, None] * np.array(_P1_LOCAL)[None, :, :] / 12.0).ravel()
+    return SparseMatrix(rows, cols, vals, (len(points), len(points)))
+
+
+def l2_norm(field, mass) -> float:
+    """sqrt(integral |f|^2) of a P1 field at the vertices, (n,) or (n, components), through the
+    product's own dof_norm, one component at a time."""
+    import numpy as np
+
+    from fsi_cli.norms import dof_norm
+
+    field = np.asarray(field, dtype=float)
+    columns = field[:, None] if field.ndim == 1 else field
+    return float(np.sqrt(sum(dof_norm(columns[:, j], mass) ** 2 for j in range(columns.shape[1]))))
+

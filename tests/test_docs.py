@@ -275,3 +275,27 @@ def test_the_key_walk_reaches_nested_tables_and_the_effects():
     tables = documented_tables(CASE_FILE)
     assert not documented(("run", "no_such_key"), tables)
     assert not documented(("geometry", "fluid", "refinement", "no_such_key"), tables)
+
+
+# ------------------------------------------------------------------ declared dependencies
+def test_every_package_the_code_imports_is_declared_in_pyproject():
+    import importlib.metadata
+    import sys
+    import tomllib
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    declared = {re.match(r"[A-Za-z0-9_.-]+", d).group(0).lower().replace("_", "-")
+                for d in project["dependencies"] + [d for ds in project["optional-dependencies"].values() for d in ds]}
+    providers = importlib.metadata.packages_distributions()
+    undeclared = set()
+    for rel, path in modules().items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module] if isinstance(node, ast.ImportFrom) and not node.level else [])
+            for top in {n.split(".")[0] for n in names}:
+                if top in sys.stdlib_module_names or top == "fsi_cli":
+                    continue
+                dists = {d.lower().replace("_", "-") for d in providers.get(top, [top])}
+                if not dists & declared:
+                    undeclared.add(f"{top} ({rel})")
+    assert not undeclared, f"imported but not declared in pyproject.toml: {sorted(undeclared)}"

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from fsi_cli import fields
+from fsi_cli import fields, files
 from fsi_cli.errors import FieldFileError, NonFiniteFieldError
 
 TINY_MESH = """4 2 4
@@ -111,11 +111,11 @@ def test_replacing_leaves_the_old_file_and_no_temporary_on_failure(tmp_path):
     target = tmp_path / "summary.json"
     target.write_text("old")
     with pytest.raises(RuntimeError):
-        with fields.replacing(target) as tmp:
+        with files.replacing(target) as tmp:
             tmp.write_text("half")
             raise RuntimeError("killed")
     assert target.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["summary.json"]
-    with fields.replacing(target) as tmp:
+    with files.replacing(target) as tmp:
         assert tmp.suffix == ".json"
         tmp.write_text("new")
     assert target.read_text() == "new" and len(list(tmp_path.iterdir())) == 1
@@ -139,14 +139,20 @@ def test_scalars_round_trip_every_digit_and_links_share_content(tmp_path):
     assert fields.read_scalars(tmp_path / "s.scalars") == values
     (tmp_path / "a.txt").write_text("2\n1 2\n")
     (tmp_path / "b.txt").write_text("stale")
-    fields.link_or_copy(tmp_path / "a.txt", tmp_path / "b.txt")
+    files.link_or_copy(tmp_path / "a.txt", tmp_path / "b.txt")
     assert fields.read_array(tmp_path / "b.txt").tolist() == [1.0, 2.0]
+
+
+def _write_bfstream(path, values):
+    """An array as FreeFEM's bfstream `f << u[]` writes it: the count (int64), then the values (float64)."""
+    values = np.asarray(values, dtype="<f8").ravel()
+    path.write_bytes(np.array([values.size], dtype="<i8").tobytes() + values.tobytes())
 
 
 def test_binary_arrays_round_trip_and_refuse_truncation_and_nan(tmp_path):
     values = np.array([0.1, -2.5e-300, 7.0, 1 / 3])
     f = tmp_path / "flow.bin"
-    fields.write_binary_array(f, values)
+    _write_bfstream(f, values)
     assert f.stat().st_size == 8 + 8 * 4
     assert np.array_equal(fields.read_binary_array(f, expected=4), values)
     with pytest.raises(FieldFileError, match="expected 5"):
@@ -154,7 +160,7 @@ def test_binary_arrays_round_trip_and_refuse_truncation_and_nan(tmp_path):
     f.write_bytes(f.read_bytes()[:-3])
     with pytest.raises(FieldFileError, match="truncated"):
         fields.read_binary_array(f)
-    fields.write_binary_array(f, np.array([1.0, np.nan]))
+    _write_bfstream(f, np.array([1.0, np.nan]))
     with pytest.raises(NonFiniteFieldError):
         fields.read_binary_array(f)
     with pytest.raises(FieldFileError, match="missing"):

@@ -19,7 +19,8 @@ from click.testing import CliRunner
 
 from conftest import make_case, make_fake_freefem, relative_folder
 from fsi_cli import case as case_mod
-from fsi_cli import fields, output, pipeline, sweep
+from fsi_cli import fields, files, output, pipeline, sweep
+from fsi_cli.runner import folder as run_folder
 from fsi_cli.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -89,7 +90,7 @@ def test_the_mark_is_written_before_any_step(tmp_path, monkeypatch):
     path = make_case(tmp_path, **TINY)
     res = cli("run", path)
     assert res.exit_code == 4, res.output
-    assert pipeline.read_marker(tmp_path / "run") is not None  # so a --force after a failed mesh step may clear it
+    assert run_folder.read_marker(tmp_path / "run") is not None  # so a --force after a failed mesh step may clear it
     assert cli("run", path, "--force").exit_code == 4
 
 
@@ -196,13 +197,12 @@ def test_a_damaged_manifest_is_refused_before_anything_runs(tmp_path):
 def test_writes_replace_a_link_never_its_target(tmp_path):
     target = tmp_path / "precious"
     target.write_text("keep me")
-    for i, write in enumerate((lambda p: output.write_json(p, {"a": 1}), lambda p: fields.write_array(p, np.ones(3)),
-                               lambda p: fields.write_binary_array(p, np.ones(3)))):
+    for i, write in enumerate((lambda p: files.write_json(p, {"a": 1}), lambda p: fields.write_array(p, np.ones(3)))):
         link = tmp_path / f"link{i}"
         link.symlink_to(target)
         write(link)
         assert not link.is_symlink() and target.read_text() == "keep me"
-    assert sorted(os.listdir(tmp_path)) == ["link0", "link1", "link2", "precious"]  # no temporaries left
+    assert sorted(os.listdir(tmp_path)) == ["link0", "link1", "precious"]  # no temporaries left
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@ import pytest
 
 from fsi_cli import fields, freefem
 from fsi_cli.errors import FreeFemError
-from fsi_cli.norms import l2_norm, p1_mass_matrix
+from conftest import l2_norm, p1_mass_matrix
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from fsi_cli.norms import l2_norm, p1_mass_matrix
+from conftest import l2_norm, p1_mass_matrix
 
 
 def unit_square(n: int):

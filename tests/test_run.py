@@ -312,7 +312,7 @@ def test_vertex_fields_are_read_from_the_solution_vector(coarse_run):
 
 
 def test_freefem_mass_matrix_is_the_p1_mass_matrix(coarse_run):
-    from fsi_cli.norms import p1_mass_matrix
+    from conftest import p1_mass_matrix
 
     result, _ = coarse_run
     work = result.folder / "work"

@@ -22,7 +22,7 @@ import pytest
 from click.testing import CliRunner
 
 from conftest import make_case
-from fsi_cli import freefem, mesh_cache, pipeline, templates
+from fsi_cli import freefem, mesh_cache, templates
 from fsi_cli import case as case_mod
 from fsi_cli.cli import main
 from fsi_cli.runner import folder as run_folder

@@ -171,7 +171,7 @@ def test_stop_children_kills_the_live_steps_and_refuses_new_ones_until_allowed(t
     worker.start()
     try:
         end = time.monotonic() + 60
-        while not freefem.live_children():
+        while not _processes_running(fake):
             assert time.monotonic() < end and worker.is_alive()
             time.sleep(0.02)
         assert freefem.stop_children() == 1
@@ -184,7 +184,10 @@ def test_stop_children_kills_the_live_steps_and_refuses_new_ones_until_allowed(t
         freefem.allow_children()
         _kill_leftovers(fake)
     assert freefem.run_script(ff, tmp_path / "ok.edp", tmp_path, tmp_path / "ok.log") > 0
-    assert freefem.live_children() == [] and _processes_running(fake) == []
+    assert _processes_running(fake) == []
+    left = freefem.stop_children()  # none still registered: an interrupt now would kill nothing
+    freefem.allow_children()
+    assert left == 0
 
 
 def test_a_sigkilled_fsi_takes_its_freefem_child_with_it(tmp_path):

@@ -4,7 +4,6 @@ Each table checks only its own keys; what concerns two tables is in checks.py.""
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Annotated, Literal
 

@@ -35,7 +35,7 @@ def save(work: Path, iteration: int, changes: list[float], updater: coupling.Upd
                        "vtk_series": vtk_series, "warnings": warnings}, default=files.jsonable)
     arrays = {f"updater_{k}": v for k, v in updater.state().items()}
     arrays[META] = np.frombuffer(meta.encode("utf-8"), dtype=np.uint8)
-    with fields.replacing(work / CHECKPOINT) as tmp:
+    with files.replacing(work / CHECKPOINT) as tmp:
         np.savez(tmp, **arrays)
 
 

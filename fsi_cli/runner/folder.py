@@ -34,7 +34,7 @@ RUN_MARKER = 1  # run.json's "fsi_run": the version of this folder layout
 RESUMABLE = ("interrupted", "freefem_failed", "io_failed")
 CHECKPOINT = "checkpoint.npz"  # in work/: the whole checkpoint, one file (runner/checkpoint.py)
 _OLD_CHECKPOINT = "checkpoint.json"  # beside it, from fsi before the checkpoint was one file
-# what fields.replacing leaves of summary.json, history.csv or run.json when killed mid-write
+# what files.replacing leaves of summary.json, history.csv or run.json when killed mid-write
 _TEMP_LEFTOVER = re.compile(r"\.(summary|history|run)\.tmp\d+(-[0-9a-f]{8})?\.(json|csv)")
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import fields, freefem, geometry_checks, mesh_cache, protocol as p
+from .. import fields, files, freefem, geometry_checks, mesh_cache, protocol as p
 from ..case import Case
 from ..errors import CaseError, FreeFemError, IOFailure, NonFiniteFieldError
 from ..timing import Timer
@@ -137,7 +137,7 @@ class Steps:
             carried = {name: value for name, value in previous.scalars.items() if not name.startswith(STEP_OWN)}
             fscal = {**carried, **fscal}
             with self.timer.measure("write_fields"):
-                fields.link_or_copy(self.work / p.flow(k - 1), self.work / p.flow(k))
+                files.link_or_copy(self.work / p.flow(k - 1), self.work / p.flow(k))
                 fields.write_scalars(self.work / p.fluid_scalars(k), fscal)
             flow = previous.flow
         else:
