@@ -299,3 +299,23 @@ def test_every_package_the_code_imports_is_declared_in_pyproject():
                 if not dists & declared:
                     undeclared.add(f"{top} ({rel})")
     assert not undeclared, f"imported but not declared in pyproject.toml: {sorted(undeclared)}"
+
+
+# ------------------------------------------------------------------ no code kept for the tests alone
+def test_every_public_function_is_used_by_the_product_or_documented():
+    """A public function or class of fsi_cli/ is named elsewhere in fsi_cli/ or templates/, or in
+    the docs (the API, the registration calls, hooks a library calls by name)."""
+    from collections import Counter
+
+    sources = {p: p.read_text() for p in [*PACKAGE.rglob("*.py"), *(ROOT / "templates").rglob("*.j2")]}
+    words = Counter(w for text in sources.values() for w in re.findall(r"\w+", text))
+    documented = {w for p in (ROOT / "docs").glob("*.md") for span in re.findall(r"`([^`\n]+)`", p.read_text())
+                  for w in re.findall(r"\w+", span)}
+    unused = []
+    for rel, path in modules().items():
+        for node in ast.parse(sources[path]).body:
+            if not isinstance(node, (ast.FunctionDef, ast.ClassDef)) or node.name.startswith("_"):
+                continue
+            if words[node.name] <= 1 and node.name not in documented:  # its def is its one mention
+                unused.append(f"{rel}: {node.name}")
+    assert not unused, f"public but used by nothing of the product nor documented: {unused}"
