@@ -354,6 +354,8 @@ def _complete_keys(ctx, param, incomplete: str):
 
     names: dict[str, list[str]] = {}
     case_file = (getattr(ctx, "params", None) or {}).get("case_file")
+    if case_file is None:  # completing `--set <TAB>`, click's parse stops at the bare --set and leaves the file unparsed
+        case_file = next((a for a in getattr(ctx, "args", None) or [] if not a.startswith("-")), None)
     if case_file:
         try:  # completion must never fail: an unreadable or broken file offers indices only
             import stat

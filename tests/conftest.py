@@ -193,3 +193,15 @@ def l2_norm(field, mass) -> float:
     columns = field[:, None] if field.ndim == 1 else field
     return float(np.sqrt(sum(dof_norm(columns[:, j], mass) ** 2 for j in range(columns.shape[1]))))
 
+
+
+def complete(*words: str) -> list[str]:
+    """What the shell's completion of `fsi WORDS...` offers for the last word, as bash asks click."""
+    from click.testing import CliRunner
+
+    from fsi_cli.cli import main
+
+    res = CliRunner().invoke(main, [], prog_name="fsi", env={
+        "_FSI_COMPLETE": "bash_complete", "COMP_WORDS": " ".join(("fsi",) + words), "COMP_CWORD": str(len(words))})
+    assert res.exit_code == 0, res.output
+    return [line.split(",", 1)[1] for line in res.output.splitlines() if "," in line]

@@ -14,7 +14,8 @@ from conftest import relative_folder
 from fsi_cli import case as case_mod
 from fsi_cli import sweep as sweep_mod
 from fsi_cli.case import grading, paths
-from fsi_cli.cli import _complete_keys, main
+from conftest import complete
+from fsi_cli.cli import main
 from fsi_cli.errors import EXIT_BAD_INPUT, CaseError
 from fsi_cli.resources import cases_dir
 
@@ -141,10 +142,7 @@ def test_study_varies_an_entry_of_an_array(tmp_path):
 
 
 def test_completion_offers_array_entries_by_index_and_by_the_files_names(tmp_path):
-    class Ctx:
-        params = {"case_file": str(two_holes(tmp_path))}
-
-    keys = _complete_keys(Ctx, None, "geometry.holes.")
+    keys = complete("run", str(two_holes(tmp_path)), "--set", "geometry.holes.")
     assert {"geometry.holes.0.mesh_size=", "geometry.holes.cylinder.mesh_size=", "geometry.holes.plate.radius="} <= set(keys)
     assert "geometry.holes.mesh_size=" not in keys  # not a key: an entry must be named
     assert all(case_mod.parse_assignment(k + "1") for k in keys)  # every offered key parses
@@ -153,8 +151,7 @@ def test_completion_offers_array_entries_by_index_and_by_the_files_names(tmp_pat
 
     fifo = tmp_path / "fifo.toml"
     os.mkfifo(fifo)
-    Ctx.params = {"case_file": str(fifo)}
-    keys = _complete_keys(Ctx, None, "geometry.holes.")
+    keys = complete("run", str(fifo), "--set", "geometry.holes.")
     assert "geometry.holes.0.mesh_size=" in keys and not any("cylinder" in k for k in keys)
 
 

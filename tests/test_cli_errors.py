@@ -57,10 +57,11 @@ def test_debug_is_accepted_after_the_command_too(tmp_path):
 
 
 def test_set_keys_complete_in_the_shell():
-    from fsi_cli.cli import _complete_keys
+    from conftest import complete
 
-    assert _complete_keys(None, None, "penalization.ep") == ["penalization.epsilon="]
-    keys = _complete_keys(None, None, "")
+    assert complete("run", "--set", "penalization.ep") == ["penalization.epsilon="]
+    assert complete("sweep", "--vary", "penalization.ep") == ["penalization.epsilon="]
+    keys = complete("run", "--set", "")
     assert "effects.convection=" in keys and "geometry.fluid.mesh_size=" in keys and "coupling.tolerance=" in keys
 
 

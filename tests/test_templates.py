@@ -1,5 +1,7 @@
 """Rendering: only parsed numbers and formulas reach the scripts; undefined variables are errors."""
 
+from pathlib import Path
+
 import jinja2
 import pytest
 
@@ -7,12 +9,15 @@ from conftest import case_with
 from fsi_cli import templates
 
 
-def test_undefined_variables_are_errors_not_empty_text():
-    ctx = templates.context(case_with())
-    del ctx["epsilon"]
-    env = templates._environment()
+def test_undefined_variables_are_errors_not_empty_text(monkeypatch):
+    full = templates.context
+
+    def without_epsilon(case, plugin_dir=None):
+        return {k: v for k, v in full(case, plugin_dir).items() if k != "epsilon"}
+
+    monkeypatch.setattr(templates, "context", without_epsilon)
     with pytest.raises(jinja2.UndefinedError, match="epsilon"):
-        env.get_template("fluid.edp.j2").render(**templates.script_context(ctx, "fluid"))
+        templates.render(case_with())
 
 
 def test_numbers_keep_full_precision_and_negatives_are_parenthesized():
@@ -24,11 +29,12 @@ def test_numbers_keep_full_precision_and_negatives_are_parenthesized():
 
 
 def test_fluid_weight_choice_is_visible_in_the_scripts():
+    # what each choice computes is run through FreeFem++ in test_run.py (the hydrostatic pressure's
+    # slope, the body force's gravity current); here, that each reaches the fluid's equations
     hydro = templates.render(case_with())
-    assert "fFx" not in hydro["fluid"] and "p_h gives the buoyancy" in hydro["fluid"]
+    assert "fluidForcing" not in hydro["fluid"] and "totalPressure(p)" in hydro["fluid"]
     body = templates.render(case_with(effects__fluid_weight="body"))
     assert "real fFx = 0.0, fFy = (-12.262500000000001);" in body["fluid"]  # 1.25 * -9.81, every digit
-    assert "macro fluidForcing(wx, wy) (fFx * wx + fFy * wy) //" in body["fluid"]
     assert "+ int2d(Th)(fluidForcing(wx, wy))" in body["fluid"]
 
 
@@ -55,20 +61,26 @@ def test_render_is_deterministic():
 
 
 def test_a_vanished_template_cache_costs_only_a_compile(tmp_path):
-    import shutil
+    """Jinja's bytecode cache is a folder under TMPDIR; removed under a running process (a cleaner
+    of /tmp), the next templates that process compiles still render."""
+    import subprocess
+    import sys
 
-    env = templates._environment()
-    cache = env.bytecode_cache
-    if cache is None:
-        pytest.skip("no bytecode cache on this machine")
-    folder = tmp_path / "cache"
-    folder.mkdir()
-    old = cache.directory
-    try:
-        cache.directory = str(folder)
-        env.cache.clear()
-        shutil.rmtree(folder)  # the folder disappears under a running process
-        scripts = templates.render(case_with())
-        assert "fluidStep" in scripts["fluid"]
-    finally:
-        cache.directory = old
+    script = """
+import shutil, sys, tempfile
+sys.path.insert(0, "tests")
+from conftest import case_with
+from fsi_cli import templates
+case = case_with()
+assert "fluidStep" in templates.render(case)["fluid"]
+caches = [p for p in __import__("pathlib").Path(tempfile.gettempdir()).iterdir() if p.name.startswith("_jinja2-cache")]
+assert caches, "no bytecode cache was made"
+for p in caches:
+    shutil.rmtree(p)
+scripts = templates.render_by_hand(case, "FreeFem++", None)  # templates not compiled yet in this process
+assert "FreeFem++" in scripts["run.sh"] and "stop.edp" in scripts
+"""
+    env = {**__import__("os").environ, "TMPDIR": str(tmp_path)}
+    res = subprocess.run([sys.executable, "-c", script], cwd=Path(__file__).resolve().parent.parent, env=env,
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
