@@ -240,7 +240,7 @@ def _progress_printer(quiet: bool):
             _say(f"stopped at iteration {event['iteration']}: {event['status']}: {event['diagnosis']}")
         elif kind in ("batch_start", "point_submitted", "point"):
             batch.update(event)
-    batch = _BatchDisplay(quiet)
+    batch = BatchDisplay(quiet)
     _DISPLAYS.append(batch)
     return show
 
@@ -248,7 +248,7 @@ def _progress_printer(quiet: bool):
 _DISPLAYS: list = []  # live displays of this process, stopped by _guard whatever ends the command
 
 
-class _BatchDisplay:
+class BatchDisplay:
     """Progress of a sweep or a study: points done, running and failed, elapsed time, ETA, and the
     iteration each running point is at (read from its history.csv, so it works wherever the points
     run: threads, Dask workers, Slurm jobs, as long as the folder is shared). A live display on a
@@ -303,11 +303,14 @@ class _BatchDisplay:
             out.append((label, iteration))
         return out
 
+    def lines(self) -> list[str]:
+        """What the live display shows on a terminal: the counts, then each running point's iteration."""
+        return [self._counts()] + [printable(f"  {label}: iteration {it + 1} running") for label, it in self._running()]
+
     def _render(self):
         from rich.text import Text
 
-        lines = [self._counts()] + [printable(f"  {label}: iteration {it + 1} running") for label, it in self._running()]
-        return Text("\n".join(lines))
+        return Text("\n".join(self.lines()))
 
     def close(self) -> None:
         if self.live is not None:

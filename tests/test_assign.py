@@ -155,40 +155,38 @@ def test_completion_offers_array_entries_by_index_and_by_the_files_names(tmp_pat
     assert "geometry.holes.0.mesh_size=" in keys and not any("cylinder" in k for k in keys)
 
 
+def _strip(hf, hc, d, n=10_000):
+    """The integral of 1/h^2 - 1/hc^2 across a strip of width d where h grows linearly from hf to hc."""
+    return sum(1 / (hf + (hc - hf) * (i + 0.5) / n) ** 2 - 1 / hc**2 for i in range(n)) * d / n
+
+
+def _wedge(hf, hc, d, n=10_000):
+    """The same over a unit angle of a wedge of radius d (the integrand times the radius)."""
+    return sum((i + 0.5) / n * d * (1 / (hf + (hc - hf) * (i + 0.5) / n) ** 2 - 1 / hc**2) for i in range(n)) * d / n
+
+
 def test_a_fine_border_adds_the_linear_grading_out_to_the_box():
-    # a border of size hf whose size grows linearly to hc over distance d: the integral of
-    # 1/(k h^2) over the strip, less the box's own 1/(k hc^2)
-    hf, hc, d = 0.01, 0.05, 0.4
-    strip = sum(1 / (hf + (hc - hf) * (i + 0.5) / 10_000) ** 2 - 1 / hc**2 for i in range(10_000)) * d / 10_000
-    assert grading._strip(hf, hc, d) == pytest.approx(strip, rel=1e-6)
-    wedge = sum((i + 0.5) / 10_000 * d * (1 / (hf + (hc - hf) * (i + 0.5) / 10_000) ** 2 - 1 / hc**2)
-                for i in range(10_000)) * d / 10_000
-    assert grading._wedge(hf, hc, d) == pytest.approx(wedge, rel=1e-6)
-    assert grading._strip(hc, hc, d) == grading._wedge(hc, hc, d) == 0
+    # a border of size hf whose size grows linearly to hc: the integral of 1/(k h^2) over the
+    # graded region, less the box's own 1/(k hc^2)
+    hf, hc = 0.01, 0.05
     # a square hole, centred in a box: four strips and four quarter wedges, each out to REACH times
     # the radius of the largest empty circle tangent there, at most to the box
     loop = grading.polygon([(0.4, 0.4), (0.6, 0.4), (0.6, 0.6), (0.4, 0.6)], hf)
     gap = 0.4
     side = min(gap, grading.REACH * gap / 2)  # the circle touches the side the border faces
     corner = min(gap * math.sqrt(2), grading.REACH * gap / (1 + 1 / math.sqrt(2)))  # and both sides at a corner
-    expected = (4 * 0.2 * grading._strip(hf, hc, side) + 2 * math.pi * grading._wedge(hf, hc, corner)) / grading.K
-    assert grading.extra_triangles(loop, hc, (0.0, 1.0, 0.0, 1.0)) == pytest.approx(expected)
+    expected = (4 * 0.2 * _strip(hf, hc, side) + 2 * math.pi * _wedge(hf, hc, corner)) / grading.K
+    assert grading.extra_triangles(loop, hc, (0.0, 1.0, 0.0, 1.0)) == pytest.approx(expected, rel=1e-6)
     # clockwise points are the same border
     assert grading.extra_triangles(grading.polygon([p for p, _ in loop][::-1], hf), hc, (0.0, 1.0, 0.0, 1.0)) == \
-        pytest.approx(expected)
+        pytest.approx(expected, rel=1e-6)
+    # a border as coarse as the box adds nothing
+    assert grading.extra_triangles(grading.polygon([p for p, _ in loop], hc), hc, (0.0, 1.0, 0.0, 1.0)) == 0
 
 
-def test_the_estimate_grows_with_a_finer_hole_and_merges_the_flap_with_its_cylinder():
+def test_the_estimate_grows_with_a_finer_hole():
+    # how close the estimate is to the mesh FreeFEM builds (the flap's border merged with its
+    # cylinder's): tests/test_mesh_estimates.py, through FreeFem++
     c = case_mod.load(FSI1)
     finer = case_mod.with_overrides(c, **{"geometry.holes.cylinder.mesh_size": 0.001})
     assert case_mod.estimate(finer)["fluid_triangles"] > case_mod.estimate(c)["fluid_triangles"]
-    # the flap's border leaves the cylinder and comes back to it: one closed loop, its concave
-    # corners where flap and cylinder meet
-    from fsi_cli.case import estimates
-
-    loop, merged = estimates._structure_loop(c)
-    assert merged == 0
-    pts = [p for p, _ in loop]
-    assert all(math.dist(p, (0.2, 0.2)) >= 0.05 - 1e-9 for p in pts)
-    area = estimates._area(loop) - math.pi * 0.05**2
-    assert area == pytest.approx(0.02 * (0.6 - 0.2 - math.sqrt(0.05**2 - 0.01**2)), rel=0.02)

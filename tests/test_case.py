@@ -216,21 +216,36 @@ def _doubles_back(pts) -> bool:
                for i in range(n))
 
 
-def test_a_polygon_holes_formula_samples_are_bounded():
+def test_a_polygon_holes_formula_samples_are_bounded(monkeypatch):
     import math
 
+    from fsi_cli import formula
     from fsi_cli.case import checks
 
     n = 10_000
     points = [[500 + 100 * math.cos(2 * math.pi * k / n), 300 + 100 * math.sin(2 * math.pi * k / n)] for k in range(n)]
     hole = {"name": "p", "shape": "polygon", "mesh_size": 1e-6, "points": points,
             "condition": "velocity", "velocity": {"x": "y", "y": "-x"}}
+    asked = []
+    real = formula.Formula.first_bad_point
+
+    def counting(self, where):
+        where = list(where)
+        asked.append(where)
+        return real(self, where)
+
+    monkeypatch.setattr(formula.Formula, "first_bad_point", counting)
     c = validate_with(geometry__holes=[hole])  # each edge as finely as the longest took hours
-    samples = checks._hole_samples(c.geometry.holes[0])
-    assert len(samples) <= checks.MAX_POLYGON_SAMPLES + 2 * n
-    assert min(x for x, _ in samples) == pytest.approx(400) and max(x for x, _ in samples) == pytest.approx(600)
+    on_hole = [w for w in asked if w and all(math.dist(q, (500, 300)) <= 100 + 1e-6 for q in w)]
+    assert len(on_hole) == 2  # the velocity's x and y, each at the hole's samples
+    assert all(len(w) <= checks.MAX_POLYGON_SAMPLES + 2 * n for w in on_hole)
     with pytest.raises(CaseError, match="boundary segments on one border"):
         case_mod.check_size(c)
+    # the samples reach the hole's extremes: a formula that blows up only at its rightmost point is caught
+    monkeypatch.undo()
+    hole["velocity"] = {"x": "1 / (x - 600)", "y": "0"}
+    with pytest.raises(CaseError, match=r"geometry\.holes\.0\.velocity\.x: .* at \(600, 300\)"):
+        validate_with(geometry__holes=[hole])
 
 
 def test_a_polygons_simplicity_costs_a_bounded_number_of_comparisons_per_edge(monkeypatch):
