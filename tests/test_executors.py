@@ -188,7 +188,7 @@ def test_another_clones_slurm_runs_beside_ours_and_its_stop_leaves_ours_running(
         subprocess.run(["bash", str(SLURM_SCRIPT), "stop"], capture_output=True, env=env, timeout=120)
         subprocess.run(["rm", "-rf", str(other)])
     # the other clone's teardown left ours alone
-    ok, how = executors._slurm_controller()
+    ok, how = next((ok, how) for kind, ok, how in executors.report() if kind == "slurm")  # what fsi doctor says
     assert ok and "partitions: debug" in how, how
 
 

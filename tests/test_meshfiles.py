@@ -264,11 +264,13 @@ def test_physical_names_must_be_plain(tmp_path, line, shown):
     assert f"physical name {shown}" in message and "is not a plain name" in message
 
 
-def test_a_trailing_newline_is_not_a_plain_name():
-    # re.match(r"...$") would accept "outlet\n"; the names are checked with fullmatch
-    with pytest.raises(meshfiles.MeshFileError, match=r"'outlet\\n' is not a plain name"):
-        meshfiles._check_groups([(1, 2, "outlet\n")], "m.msh")
-    assert meshfiles._check_groups([(1, 2, "o" * 64)], "m.msh") == {"o" * 64: 2}
+def test_a_name_ending_in_a_line_break_is_not_a_plain_name(tmp_path):
+    # a name is the whole quoted text: a "\r" before the line's end stays in it and is refused,
+    # and a name of the longest plain length is read whole
+    cr = [n.replace('"outlet"', '"outlet\r"') for n in SQUARE_NAMES]
+    assert r"'outlet\r' is not a plain name" in refused(write(tmp_path, gmsh22(names=cr)))
+    longest = [n.replace('"outlet"', f'"{"o" * 64}"') for n in SQUARE_NAMES]
+    assert meshfiles.read_gmsh(write(tmp_path, gmsh22(names=longest), "long.msh")).boundaries["o" * 64] == 2
 
 
 def with_line(*extra):
