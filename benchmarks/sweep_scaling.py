@@ -142,7 +142,7 @@ def executors_part(args, tmp: Path) -> None:
     os.environ["SLURM_CONF"] = started.stdout.strip().rsplit("=", 1)[-1]
     rows = []
     t0 = time.perf_counter()
-    backend = executors.Backend(2)
+    backend = executors.ThreadBackend(2)
     rows.append(("threads", time.perf_counter() - t0, _task_round_trip(backend)))
     backend.close()
     for repeat in range(args.repeat):
