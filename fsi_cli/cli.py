@@ -1,7 +1,7 @@
 """The command line. The only module that imports click: it parses arguments,
 prints progress, and maps the core's typed errors to exit codes. One module by design
-(about 600 lines, each command a small body on the core's API): keeping click here alone
-is worth more than splitting it."""
+(each command a small body on the core's functions): keeping click here alone is worth more
+than splitting it."""
 
 from __future__ import annotations
 
@@ -19,7 +19,8 @@ from pathlib import Path
 
 import click
 
-from . import __version__, files
+from . import files
+from .version import __version__
 from .errors import (EXIT_BAD_INPUT, EXIT_FREEFEM, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_IO,
                      EXIT_NOT_CONVERGED, EXIT_OK, CaseError, FsiError, exit_codes, one_line)
 from .escaping import printable
@@ -250,7 +251,7 @@ def _progress_printer(quiet: bool):
             _say(f"stopped at iteration {event['iteration']}: {event['status']}: {event['diagnosis']}")
         elif kind in ("batch_start", "point_submitted", "point"):
             batch.update(event)
-    batch = _BatchDisplay(quiet)
+    batch = BatchDisplay(quiet)
     _DISPLAYS.append(batch)
     return show
 
@@ -258,7 +259,7 @@ def _progress_printer(quiet: bool):
 _DISPLAYS: list = []  # live displays of this process, stopped by _guard whatever ends the command
 
 
-class _BatchDisplay:
+class BatchDisplay:
     """Progress of a sweep or a study: points done, running and failed, elapsed time, ETA, and the
     iteration each running point is at (read from its history.csv, so it works wherever the points
     run: threads, Dask workers, Slurm jobs, as long as the folder is shared). A live display on a
@@ -313,11 +314,14 @@ class _BatchDisplay:
             out.append((label, iteration))
         return out
 
+    def lines(self) -> list[str]:
+        """What the live display shows on a terminal: the counts, then each running point's iteration."""
+        return [self._counts()] + [printable(f"  {label}: iteration {it + 1} running") for label, it in self._running()]
+
     def _render(self):
         from rich.text import Text
 
-        lines = [self._counts()] + [printable(f"  {label}: iteration {it + 1} running") for label, it in self._running()]
-        return Text("\n".join(lines))
+        return Text("\n".join(self.lines()))
 
     def close(self) -> None:
         if self.live is not None:
@@ -831,7 +835,7 @@ def report(ctx, folders, fmt, output_file):
 
     def body():
         from . import report as report_mod
-        from .fields import atomic_write_text
+        from .files import atomic_write_text
 
         notes: list[str] = []
         rows, columns = report_mod.collect([Path(f) for f in folders], notes)

@@ -1,5 +1,5 @@
-"""Meshes from gmsh files (read with meshio), converted for FreeFEM. (About 420 lines: a gmsh
-file is untrusted input; its header, names and cells are checked here before and after meshio.)
+"""Meshes from gmsh files (read with meshio), converted for FreeFEM. A gmsh file is untrusted
+input: its header, names and cells are checked here before and after meshio.
 
 A gmsh mesh brings triangles and named boundary lines (physical groups of
 dimension 1); FreeFEM gets the same mesh in its own format, with each
@@ -33,7 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import one_line
-from .fields import TriMesh, atomic_write_text
+from .fields import TriMesh
+from .files import atomic_write_text
 
 MAX_FILE_BYTES = 200 * 1024 * 1024
 MAX_VERTICES = 4_000_000

@@ -188,7 +188,7 @@ def test_another_clones_slurm_runs_beside_ours_and_its_stop_leaves_ours_running(
         subprocess.run(["bash", str(SLURM_SCRIPT), "stop"], capture_output=True, env=env, timeout=120)
         subprocess.run(["rm", "-rf", str(other)])
     # the other clone's teardown left ours alone
-    ok, how = executors._slurm_controller()
+    ok, how = next((ok, how) for kind, ok, how in executors.report() if kind == "slurm")  # what fsi doctor says
     assert ok and "partitions: debug" in how, how
 
 
@@ -277,7 +277,7 @@ def _alive(pid: int) -> bool:
 
 
 # ------------------------------------------------------------------ a folder the workers do not see
-class _BlindWorkers(executors.Backend):
+class _BlindWorkers(executors.ThreadBackend):
     """Threads standing in for workers on another machine: the token is never there for them."""
 
     needs_token = True

@@ -13,7 +13,6 @@ from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel, ValidationError
-from pydantic_core import PydanticSerializationError
 
 from ..errors import CaseError
 from . import paths
@@ -181,7 +180,7 @@ def revalidate(case: Case, source: str = "case") -> Case:
         raise CaseError("", f"not a case but {type(case).__name__}: make one with fsi_cli.load_case", source)
     try:
         data = case.model_dump(mode="json", warnings=False)
-    except (PydanticSerializationError, AttributeError, TypeError, ValueError):
+    except (AttributeError, TypeError, ValueError):  # pydantic's serialization error is a ValueError
         key, value = _unwritable(case)
         raise CaseError(key, f"not a value a case file can hold (got {_shown(value)})", source) from None
     return validate(data, source=source)
@@ -194,7 +193,7 @@ def _unwritable(model: BaseModel, prefix: str = "") -> tuple[str, Any]:
         try:
             model.model_dump(mode="json", include={name}, warnings=False)
             continue
-        except (PydanticSerializationError, AttributeError, TypeError, ValueError):
+        except (AttributeError, TypeError, ValueError):  # pydantic's serialization error is a ValueError
             pass
         value = getattr(model, name)
         items = (value.items() if isinstance(value, dict) else enumerate(value) if isinstance(value, (list, tuple))
