@@ -723,7 +723,7 @@ def study(ctx, case_file, refine, coarse, varies, out, jobs, force, quiet, assig
             click.echo(files.read_text(Path(out) / "study.json"))
         else:
             click.echo("\n".join(printable(line) for line in study_mod.table(rows).splitlines()))
-            click.echo(f"results in {out}/ (study.csv, study.png)")
+            click.echo(f"results in {out}/ (study.csv, study.{case.output.picture_format})")
         ctx.exit(worst_exit_code(status_exit_code(r["status"], accept_invalid) for r in rows))
 
     _guard(ctx, body, as_json=as_json)

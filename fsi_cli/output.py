@@ -16,7 +16,7 @@ import numpy as np
 
 from .escaping import csv_cell
 from .fields import TriMesh, atomic_write_text, replacing
-from .files import write_json  # noqa: F401  (its home was here)
+from .files import write_json
 
 
 def write_csv(path: Path, rows: list[dict], columns: list[str] | None = None) -> None:
@@ -45,14 +45,16 @@ def _vector3d(vec2: np.ndarray) -> np.ndarray:
 
 UNITS = {"velocity": "m/s", "velocity_magnitude": "m/s", "pressure": "Pa", "pressure_dynamic": "Pa",
          "chi": "1 (indicator of the structure)", "displacement": "m", "displacement_magnitude": "m"}
+FIELDS_SIDECAR = "fields.json"  # beside the .vtu files: their text (units, case), which VTU field data cannot carry
 
 
 def write_vtu(path: Path, mesh: TriMesh, point_data: dict, cell_data: dict | None = None, *,
               scalars: str | None = None, vectors: str | None = None, meta: dict | None = None) -> None:
     """A .vtu of the mesh and its fields. `scalars` and `vectors` become the active point fields
-    (ParaView colours by them on opening instead of a solid colour); the units of every field
-    and `meta` (epsilon, iteration, case name) go in as field data, text as its UTF-8 bytes
-    (bytes(mesh.field_data["units"]).decode() with meshio)."""
+    (ParaView colours by them on opening instead of a solid colour); the numbers of `meta`
+    (epsilon, iteration) go in as field data. Text goes in the sidecar (write_fields_sidecar):
+    VTK's String arrays, the only text pyvista and ParaView show as text, make meshio refuse the
+    whole file, and text as UInt8 codes reads as numbers in both."""
     import meshio  # imported here: it costs start-up time and only output needs it
 
     path = Path(path)
@@ -62,14 +64,18 @@ def write_vtu(path: Path, mesh: TriMesh, point_data: dict, cell_data: dict | Non
     out = meshio.Mesh(_points3d(mesh), cells, point_data=point_data, cell_data=cdata)
     with replacing(path) as tmp:
         meshio.write(tmp, out, file_format="vtu")
-        _annotate_vtu(tmp, scalars, vectors, {"units": "; ".join(f"{k}: {UNITS[k]}" for k in
-                                                                 [*point_data, *(cell_data or {})] if k in UNITS),
-                                              **(meta or {})})
+        _annotate_vtu(tmp, scalars, vectors, meta or {})
+
+
+def write_fields_sidecar(folder: Path, case_name: str, meta: dict | None = None) -> None:
+    """vtk/fields.json: the text the .vtu files of a run carry no other way (the case's name,
+    each field's unit), with their numbers (epsilon) again, for a reader that opens one file."""
+    write_json(Path(folder) / FIELDS_SIDECAR, {"case": case_name, "units": dict(UNITS), **(meta or {})})
 
 
 def _annotate_vtu(path: Path, scalars: str | None, vectors: str | None, field_data: dict) -> None:
-    """What meshio's VTU writer leaves out: active fields and field data (VTK's XML, inserted
-    into the header meshio wrote; the arrays after it stay as written)."""
+    """What meshio's VTU writer leaves out: active fields and numeric field data (VTK's XML,
+    inserted into the header meshio wrote; the arrays after it stay as written)."""
     text = Path(path).read_text(encoding="ascii")
     attrs = "".join(f' {kind}="{escape(name, quote=True)}"' for kind, name in (("Scalars", scalars), ("Vectors", vectors))
                     if name)
@@ -77,16 +83,12 @@ def _annotate_vtu(path: Path, scalars: str | None, vectors: str | None, field_da
     arrays = []
     for name, value in field_data.items():
         label = escape(str(name), quote=True)
-        if isinstance(value, bool) or value is None:
-            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            continue  # text belongs in the sidecar: see write_vtu
         if isinstance(value, int):
             arrays.append(f'<DataArray type="Int64" Name="{label}" NumberOfTuples="1" format="ascii">{value}</DataArray>')
-        elif isinstance(value, float):
+        else:
             arrays.append(f'<DataArray type="Float64" Name="{label}" NumberOfTuples="1" format="ascii">{value!r}</DataArray>')
-        else:  # text as its UTF-8 bytes: VTK's String arrays would be nicer, but meshio cannot read them
-            data = str(value).encode("utf-8")
-            codes = " ".join(str(b) for b in data)
-            arrays.append(f'<DataArray type="UInt8" Name="{label}" NumberOfTuples="{len(data)}" format="ascii">{codes}</DataArray>')
     if arrays:
         text = text.replace("<UnstructuredGrid>", "<UnstructuredGrid>\n<FieldData>\n" + "\n".join(arrays) + "\n</FieldData>", 1)
     Path(path).write_text(text, encoding="ascii")
@@ -147,19 +149,84 @@ def plotting_in_background():
     return in_background(_pyplot)
 
 
-def new_figure(figsize: tuple[float, float]):
-    """(figure, axes) of a new matplotlib figure, off screen."""
-    return _pyplot().subplots(figsize=figsize)
+def new_figure(figsize: tuple[float, float], layout: str | None = None):
+    """(figure, axes) of a new matplotlib figure, off screen; layout="constrained" keeps its labels inside."""
+    return _pyplot().subplots(figsize=figsize, layout=layout)
 
 
-def save_figure(fig, path: Path, close: bool = True) -> None:
-    """A matplotlib figure as a PNG, written atomically, the figure closed (unless asked not to)."""
+PICTURE_FORMATS = ("png", "pdf", "svg")
+DEFAULT_DPI = 120
+
+
+def picture_path(folder: Path, stem: str, picture_format: str = "png") -> Path:
+    return Path(folder) / f"{stem}.{picture_format}"
+
+
+def drawn_texts(fig, draw: bool = True) -> list[tuple[str, list[float]]]:
+    """(text, [x0, y0, x1, y1] in figure pixels) of every text the figure draws: titles, axis
+    labels, offsets, the tick labels in view, legends and notes, colour bars' too (each is an axes)."""
+    if draw:  # the layout engine places everything on a draw
+        fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    texts = list(fig.texts) + ([fig._suptitle] if fig._suptitle is not None else [])
+    legends = list(fig.legends)
+    for ax in fig.axes:
+        texts += [ax.title, ax._left_title, ax._right_title, *ax.texts]
+        for axis in (ax.xaxis, ax.yaxis):
+            texts += [axis.label, axis.offsetText]
+            for tick in axis._update_ticks():  # the ticks in view: the others are not drawn
+                texts += [tick.label1, tick.label2]
+        if ax.get_legend() is not None:
+            legends.append(ax.get_legend())
+    for legend in legends:
+        texts += [*legend.get_texts(), legend.get_title()]
+    out = []
+    for t in texts:
+        if t.get_visible() and t.get_text().strip() and (t.axes is None or t.axes.get_visible()):
+            bb = t.get_window_extent(renderer)
+            out.append((t.get_text(), [float(bb.x0), float(bb.y0), float(bb.x1), float(bb.y1)]))
+    return out
+
+
+def texts_outside(fig, draw: bool = True) -> list[str]:
+    """The texts of the figure that reach beyond its edges: cut off in the saved picture."""
+    width, height = fig.bbox.width, fig.bbox.height
+    return [text for text, (x0, y0, x1, y1) in drawn_texts(fig, draw)
+            if x0 < -0.5 or y0 < -0.5 or x1 > width + 0.5 or y1 > height + 0.5]
+
+
+def save_figure(fig, path: Path, close: bool = True, dpi: int = DEFAULT_DPI) -> list[str]:
+    """A matplotlib figure as a PNG, PDF or SVG (from the file name), written atomically, the
+    figure closed (unless asked not to). A text the layout left outside the figure (a very long
+    title) still shows: the saved picture grows around it. Returns those texts."""
     plt = _pyplot()
+    path = Path(path)
+    fmt = path.suffix.lstrip(".").lower()
+    if fmt not in PICTURE_FORMATS:
+        raise ValueError(f"{path.name}: pictures are {', '.join(PICTURE_FORMATS)}")
+    # drawn once at the picture's own resolution: the texts measured are where the file has them,
+    # and a PNG is that drawing's pixels (a second draw cost as much as the first)
+    fig.set_dpi(dpi)
+    outside = texts_outside(fig)
+    extra: dict = {"bbox_inches": "tight", "pad_inches": 0.05} if outside else {}
+    if fmt == "svg":
+        extra["metadata"] = {"Date": None}  # the same picture, the same file
+    elif fmt == "pdf":
+        extra["metadata"] = {"CreationDate": None}
     with replacing(path) as tmp:
-        # zlib's fastest level: a third of the encoding time for files a fifth larger
-        fig.savefig(tmp, dpi=120, format="png", pil_kwargs={"compress_level": 1})
+        if fmt == "png" and not outside:
+            from PIL import Image
+
+            # zlib's fastest level: a third of the encoding time for files a fifth larger
+            Image.frombuffer("RGBA", fig.canvas.get_width_height(), fig.canvas.buffer_rgba(), "raw", "RGBA", 0, 1) \
+                .save(tmp, format="png", compress_level=1, dpi=(dpi, dpi))
+        else:
+            if fmt == "png":
+                extra["pil_kwargs"] = {"compress_level": 1}
+            fig.savefig(tmp, dpi=dpi, format=fmt, **extra)
     if close:
         plt.close(fig)
+    return outside
 
 
 def write_pvd(path: Path, entries: list[tuple[float, str]]) -> None:

@@ -159,7 +159,7 @@ def _study_rows(case: Case, knobs: list[Knob], points: list, outcomes: list[batc
     output.write_csv(out / "study.csv", rows, columns)
     output.write_json(out / "study.json", {"schema_version": SCHEMA_VERSION, "case": case.name,
                                            "quantities": names, "references": references, "rows": rows})
-    plot(out / "study.png", rows, names, references)
+    plot(output.picture_path(out, "study", case.output.picture_format), rows, names, references, dpi=case.output.dpi)
     return rows
 
 
@@ -204,28 +204,65 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def plot(path: Path, rows: list[dict], names: list[str], references: dict) -> None:
+KNOB_MARKERS = ("o", "s", "^", "D", "v", "P")
+ROUND_OFF = 1e-12  # a relative error below this is a double's round-off: 0 for a log axis
+
+
+def plot(path: Path, rows: list[dict], names: list[str], references: dict, dpi: int = output.DEFAULT_DPI) -> dict:
     """What accuracy costs: the estimated relative error of each quantity (solid) and, where the
-    case gives a reference, its true error (dashed), against the wall time of each level."""
-    fig, ax = output.new_figure((7.0, 5.0))
+    case gives a reference, its true error (dashed), against the wall time of each level. Each
+    knob has its marker and its own colours; errors of 0 (or at round-off), which a log axis
+    cannot draw, are counted in the legend; the error axis spans the decades of what is drawn.
+    Returns what it drew (tests read it)."""
+    from matplotlib.ticker import FuncFormatter, NullFormatter
+
+    fig, ax = output.new_figure((7.5, 5.5), layout="constrained")
     shown = [q for q in names if q in references] or [q for q in ("max_displacement", "drag", "lift", "v_structure_l2")
                                                        if q in names]
-    for knob in dict.fromkeys(r["knob"] for r in rows):
+    drawn: list[float] = []
+    notes: list[str] = []
+    lines = 0
+    for k, knob in enumerate(dict.fromkeys(r["knob"] for r in rows)):
+        marker = KNOB_MARKERS[k % len(KNOB_MARKERS)]
         mine = sorted((r for r in rows if r["knob"] == knob and r.get("seconds")), key=lambda r: r["level"])
-        for i, q in enumerate(shown[:6]):
-            color = f"C{i}"
-            est = [(r["seconds"], 100 * r[f"{q}_estimated_relative_error"]) for r in mine
-                   if r.get(f"{q}_estimated_relative_error")]
-            if est:
-                ax.loglog(*zip(*est), "o-", color=color, label=f"{knob}: {q}, estimated")
-            true = [(r["seconds"], 100 * r[f"{q}_error"]) for r in mine if r.get(f"{q}_error")]
-            if true:
-                ax.loglog(*zip(*true), "x--", color=color, label=f"{knob}: {q}, true (against the reference)")
+        hidden = 0
+        for q in shown[:6]:
+            color = f"C{lines % 10}"
+            lines += 1
+            for suffix, style, what in (("_estimated_relative_error", "-", "estimated"),
+                                        ("_error", "--", "true (against the reference)")):
+                values = [(r["seconds"], r.get(f"{q}{suffix}")) for r in mine]
+                values = [(s, float(v)) for s, v in values if isinstance(v, (int, float)) and not isinstance(v, bool)]
+                pts = [(s, 100 * v) for s, v in values if abs(v) >= ROUND_OFF]
+                hidden += len(values) - len(pts)
+                if pts:
+                    ax.loglog(*zip(*pts), marker=marker, linestyle=style, color=color,
+                              markerfacecolor=color if style == "-" else "none", label=f"{knob}: {q}, {what}")
+                    drawn += [v for _, v in pts]
+        if hidden:
+            notes.append(f"{knob}: {hidden} point{'s' if hidden > 1 else ''} at 0 (below {100 * ROUND_OFF:g} %, "
+                         "round-off) not shown")
     ax.set_xlabel("wall time of the run (s)")
     ax.set_ylabel("relative error (%)")
     ax.set_title("what accuracy costs: error of each level against its wall time", fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
-    if ax.lines:
-        ax.legend(fontsize=7)
-    fig.tight_layout()
-    output.save_figure(fig, path)
+    if drawn:  # the decades of what is drawn, not of the autoscaler's margins
+        ax.set_ylim(10 ** math.floor(math.log10(min(drawn))), 10 ** math.ceil(math.log10(max(drawn))))
+    plain = FuncFormatter(lambda v, _: f"{v:g}")
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_formatter(plain)
+    lo, hi = ax.get_xlim()
+    # within a decade the minor ticks are the only labels: 5x10^0 is written 5
+    ax.xaxis.set_minor_formatter(plain if hi / lo < 10 else NullFormatter())
+    ax.yaxis.set_minor_formatter(NullFormatter())
+    if not ax.lines:
+        notes.append("no level has an error to draw")
+    handles = ax.get_legend_handles_labels()[0]
+    from matplotlib.lines import Line2D
+
+    handles += [Line2D([], [], linestyle="none", label=n) for n in notes]
+    if handles:
+        fig.legend(handles=handles, loc="outside lower center", fontsize=7, ncols=2 if len(handles) > 4 else 1)
+    outside = output.save_figure(fig, path, dpi=dpi)
+    return {"lines": [line.get_label() for line in ax.lines], "notes": notes, "ylim": list(ax.get_ylim()),
+            "texts_outside": outside}

@@ -134,6 +134,9 @@ class Output(Strict):
     vtk_every_iteration: Flag = True
     pictures: Flag = True
     magnification: Positive | None = None  # None: chosen from the displacement (pictures.magnification_for)
+    # a paper wants vector pictures; dpi is the raster's (PNG, and the shaded fields inside a PDF or SVG)
+    picture_format: Literal["png", "pdf", "svg"] = "png"
+    dpi: Annotated[int, Field(strict=True, ge=50, le=1200)] = 120
 
 
 class Run(Strict):

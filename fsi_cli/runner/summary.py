@@ -20,10 +20,15 @@ FILES = {
     "structure_vtk": "vtk/structure_final.vtu",
     "fluid_series": "vtk/fluid.pvd",
     "structure_series": "vtk/structure.pvd",
-    "deformed_structure_png": "figures/deformed_structure.png",
-    "velocity_png": "figures/velocity.png",
-    "convergence_png": "figures/convergence.png",
+    "fields_text": "vtk/fields.json",
 }
+PICTURES = ("deformed_structure", "velocity", "convergence")
+
+
+def result_files(case: Case) -> dict[str, str]:
+    """summary.json's `files`, by key: the pictures in the case's format (`velocity_png`, `velocity_pdf`)."""
+    fmt = case.output.picture_format
+    return {**FILES, **{f"{name}_{fmt}": f"figures/{name}.{fmt}" for name in PICTURES}}
 
 
 @dataclass
@@ -121,7 +126,7 @@ def build(case: Case, plan: scene.Plan, st: RunState, history: list[dict], *, st
         choices=[c.as_dict() for c in case.choices],
         warnings=warnings + residual_warnings(case, history) + [c.line() for c in checks if c.verdict != validity.PASS],
         error=error,
-        files={k: v for k, v in FILES.items() if (folder / v).exists()},
+        files={k: v for k, v in result_files(case).items() if (folder / v).exists()},
         fsi_version=__version__,
         freefem={"executable": ff.executable, "plugin_dir": ff.plugin_dir},
         case=case.model_dump(mode="json"),

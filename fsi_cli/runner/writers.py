@@ -22,6 +22,13 @@ class Writers:
         self.vtk_series: dict[str, list[tuple[float, str]]] = {"fluid": [], "structure": []}
         self._pool: ThreadPoolExecutor | None = None
         self._pending: Future | None = None
+        self._sidecar_written = False
+
+    def _sidecar(self) -> None:
+        """vtk/fields.json, the text of the .vtu files (output.write_vtu), once per run."""
+        if not self._sidecar_written:
+            output.write_fields_sidecar(self.vtk, self.case.name, self._meta(None))
+            self._sidecar_written = True
 
     def _meta(self, iteration: int | None) -> dict:
         meta = {"case": self.case.name}
@@ -41,6 +48,7 @@ class Writers:
         disp = g.vertex_displacement(u)
 
         def write() -> None:
+            self._sidecar()
             output.fluid_vtu(self.vtk / fname, g.fluid_mesh, fluid, meta=self._meta(iteration))
             output.structure_vtu(self.vtk / sname, g.structure_mesh, disp, meta=self._meta(iteration))
             output.write_pvd(self.vtk / "fluid.pvd", series["fluid"])
@@ -73,6 +81,7 @@ class Writers:
         if not has_fluid and (disp is None or not st.iterations):
             return  # nothing valid was computed
         with self.timer.measure("write_vtk"):
+            self._sidecar()
             if has_fluid:
                 self._final_file("fluid", st.iterations,
                                  lambda path: output.fluid_vtu(path, g.fluid_mesh, st.fluid.vertices, meta=self._meta(st.iterations)))
@@ -102,13 +111,15 @@ class Writers:
         from .. import pictures  # matplotlib: loaded only by runs that draw
 
         g = st.geometry
+        out = self.case.output
+        fmt, dpi = out.picture_format, out.dpi
         if disp is not None and self.case.elastic:
-            pictures.deformed_structure(self.figures / "deformed_structure.png", g.structure_mesh, disp,
-                                        self.case.output.magnification)
+            pictures.deformed_structure(output.picture_path(self.figures, "deformed_structure", fmt), g.structure_mesh,
+                                        disp, out.magnification, dpi=dpi)
         if has_fluid:
             velocity = np.column_stack([st.fluid.vertices["velocity_x"], st.fluid.vertices["velocity_y"]])
-            pictures.velocity_around_structure(self.figures / "velocity.png", g.fluid_mesh, velocity,
-                                               g.structure_mesh, disp)
+            pictures.velocity_around_structure(output.picture_path(self.figures, "velocity", fmt), g.fluid_mesh, velocity,
+                                               g.structure_mesh, disp, dpi=dpi)
         if history and self.case.coupling is not None and any(r.get("convergence_measure") is not None for r in history):
-            pictures.convergence(self.figures / "convergence.png", history, self.case.coupling.tolerance,
-                                 self.case.coupling.measure)
+            pictures.convergence(output.picture_path(self.figures, "convergence", fmt), history,
+                                 self.case.coupling.tolerance, self.case.coupling.measure, dpi=dpi)
