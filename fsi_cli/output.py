@@ -208,6 +208,11 @@ def save_figure(fig, path: Path, close: bool = True, dpi: int = DEFAULT_DPI) -> 
     # and a PNG is that drawing's pixels (a second draw cost as much as the first)
     fig.set_dpi(dpi)
     outside = texts_outside(fig)
+    if outside and fig.get_layout_engine() is None:
+        # fixed margins (chosen for speed: the layout engine costs a draw or two) that did not
+        # hold this figure's texts: lay it out after all
+        fig.set_layout_engine("constrained")
+        outside = texts_outside(fig)
     extra: dict = {"bbox_inches": "tight", "pad_inches": 0.05} if outside else {}
     if fmt == "svg":
         extra["metadata"] = {"Date": None}  # the same picture, the same file

@@ -229,8 +229,10 @@ def convergence(path: Path, history: list[dict], tolerance: float, measure: str,
                   ("drag", "drag on the structure (N/m)")]
         panels = [p for p in panels if any(_number(r.get(p[0])) for r in rows)]
         height = 2.3 * len(panels) + 0.6
-        fig, axes = plt.subplots(len(panels), 1, figsize=(6.4, height), sharex=True, squeeze=False,
-                                 layout="constrained")
+        fig, axes = plt.subplots(len(panels), 1, figsize=(6.4, height), sharex=True, squeeze=False)
+        # fixed margins, wide enough for tick labels of a few digits: the constrained layout took half
+        # of this picture's time (save_figure still lays it out if a text does not fit)
+        fig.subplots_adjust(left=0.15, right=0.87, top=1 - 0.45 / height, bottom=0.5 / height, hspace=0.12)
         axes = axes[:, 0]
         layout: dict = {"panels": [p[0] for p in panels], "not_shown": 0}
         for ax, (key, label) in zip(axes, panels):

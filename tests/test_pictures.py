@@ -201,6 +201,16 @@ def test_a_text_wider_than_the_figure_still_shows_whole(tmp_path):
     assert Image.open(tmp_path / "wide.png").size[0] > 200  # ...and the saved picture grows around it
 
 
+def test_fixed_margins_that_cut_a_label_are_replaced_by_a_layout(tmp_path):
+    fig, ax = output.new_figure((4.0, 3.0))
+    fig.subplots_adjust(left=0.0, bottom=0.0)  # the y label and the ticks fall off the left and bottom
+    ax.set_ylabel("max |u| (m)")
+    ax.plot([1, 2], [0.1022917, 0.1022912])
+    assert output.texts_outside(fig)
+    assert output.save_figure(fig, tmp_path / "m.png", close=False) == []
+    inside(fig)
+
+
 @pytest.mark.parametrize("fmt, magic", [("pdf", b"%PDF"), ("svg", b"<?xml")])
 def test_pictures_for_a_paper_come_as_vector_files(tmp_path, fmt, magic):
     mesh = flap()
