@@ -252,8 +252,10 @@ def plot(path: Path, rows: list[dict], names: list[str], references: dict, dpi: 
     for axis in (ax.xaxis, ax.yaxis):
         axis.set_major_formatter(plain)
     lo, hi = ax.get_xlim()
-    # within a decade the minor ticks are the only labels: 5x10^0 is written 5
-    ax.xaxis.set_minor_formatter(plain if hi / lo < 10 else NullFormatter())
+    # over a decade or two the minor ticks carry most labels (written 5, not 5x10^0): all of them
+    # within a decade, the 2s and 5s up to two
+    some = FuncFormatter(lambda v, _: f"{v:g}" if f"{v:.0e}"[0] in "25" else "")
+    ax.xaxis.set_minor_formatter(plain if hi / lo < 10 else some if hi / lo < 100 else NullFormatter())
     ax.yaxis.set_minor_formatter(NullFormatter())
     if not ax.lines:
         notes.append("no level has an error to draw")
