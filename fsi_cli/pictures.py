@@ -228,11 +228,11 @@ def convergence(path: Path, history: list[dict], tolerance: float, measure: str,
         panels = [("convergence_measure", f"{measure} change"), ("max_displacement", "max |u| (m)"),
                   ("drag", "drag on the structure (N/m)")]
         panels = [p for p in panels if any(_number(r.get(p[0])) for r in rows)]
-        height = 2.3 * len(panels) + 0.6
+        height = 2.3 * len(panels) + 0.9  # the legend sits between the title and the first panel
         fig, axes = plt.subplots(len(panels), 1, figsize=(6.4, height), sharex=True, squeeze=False)
         # fixed margins, wide enough for tick labels of a few digits: the constrained layout took half
         # of this picture's time (save_figure still lays it out if a text does not fit)
-        fig.subplots_adjust(left=0.15, right=0.87, top=1 - 0.45 / height, bottom=0.5 / height, hspace=0.12)
+        fig.subplots_adjust(left=0.15, right=0.87, top=1 - 0.8 / height, bottom=0.5 / height, hspace=0.12)
         axes = axes[:, 0]
         layout: dict = {"panels": [p[0] for p in panels], "not_shown": 0}
         for ax, (key, label) in zip(axes, panels):
@@ -268,13 +268,13 @@ def convergence(path: Path, history: list[dict], tolerance: float, measure: str,
                     twin.axhline(0.0, color="C2", linewidth=0.6, alpha=0.5)
                 handles += twin.get_legend_handles_labels()[0]
                 layout["relaxation_limits"] = list(twin.get_ylim())
-                # the legend on the top axes, so the factors' line never hides it
-                twin.legend(handles=handles, fontsize=7, loc="best", framealpha=0.85)
-            else:
-                ax.legend(handles=handles, fontsize=7, loc="best", framealpha=0.85)
+            # above the first panel, off the data: inside it, "best" covered the first iterations
+            # (it avoids one axes' lines, not its twin's)
+            ax.legend(handles=handles, fontsize=7, loc="lower left", bbox_to_anchor=(0.0, 1.01, 1.0, 0.2),
+                      mode="expand", ncols=min(3, len(handles)), frameon=False, borderaxespad=0.0)
         axes[-1].set_xlabel("coupling iteration")
         axes[-1].xaxis.get_major_locator().set_params(integer=True)
-        fig.suptitle("convergence of the fixed point (Algorithm 1)", fontsize=10)
+        fig.suptitle("convergence of the fixed point (Algorithm 1)", fontsize=10, y=1 - 0.08 / height, va="top")
         layout["texts_outside"] = save_figure(fig, path, close=False, dpi=dpi)
         layout["axes"] = [_box(ax, fig) for ax in fig.axes]
         _close(fig)

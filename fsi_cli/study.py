@@ -214,7 +214,7 @@ def plot(path: Path, rows: list[dict], names: list[str], references: dict, dpi: 
     knob has its marker and its own colours; errors of 0 (or at round-off), which a log axis
     cannot draw, are counted in the legend; the error axis spans the decades of what is drawn.
     Returns what it drew (tests read it)."""
-    from matplotlib.ticker import FuncFormatter, NullFormatter
+    from matplotlib.ticker import FuncFormatter, MaxNLocator, NullFormatter
 
     fig, ax = output.new_figure((7.5, 5.5), layout="constrained")
     shown = [q for q in names if q in references] or [q for q in ("max_displacement", "drag", "lift", "v_structure_l2")
@@ -252,10 +252,12 @@ def plot(path: Path, rows: list[dict], names: list[str], references: dict, dpi: 
     for axis in (ax.xaxis, ax.yaxis):
         axis.set_major_formatter(plain)
     lo, hi = ax.get_xlim()
-    # over a decade or two the minor ticks carry most labels (written 5, not 5x10^0): all of them
-    # within a decade, the 2s and 5s up to two
-    some = FuncFormatter(lambda v, _: f"{v:g}" if f"{v:.0e}"[0] in "25" else "")
-    ax.xaxis.set_minor_formatter(plain if hi / lo < 10 else some if hi / lo < 100 else NullFormatter())
+    if hi / lo < 10:  # within a decade a log axis has a tick or two: evenly spaced ones instead
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=6, steps=[1, 2, 2.5, 5, 10]))
+        ax.xaxis.set_minor_formatter(NullFormatter())
+    else:  # the minor ticks carry most labels (written 5, not 5x10^0): the 2s and 5s up to two decades
+        some = FuncFormatter(lambda v, _: f"{v:g}" if f"{v:.0e}"[0] in "25" else "")
+        ax.xaxis.set_minor_formatter(some if hi / lo < 100 else NullFormatter())
     ax.yaxis.set_minor_formatter(NullFormatter())
     if not ax.lines:
         notes.append("no level has an error to draw")
