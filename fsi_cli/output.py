@@ -168,13 +168,17 @@ def drawn_texts(fig, draw: bool = True) -> list[tuple[str, list[float]]]:
     if draw:  # the layout engine places everything on a draw
         fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
-    texts = list(fig.texts) + ([fig._suptitle] if fig._suptitle is not None else [])
+    # matplotlib keeps some of these private; read with getattr, so another version measures less
+    # rather than failing a run's pictures
+    texts = list(fig.texts) + [t for t in [getattr(fig, "_suptitle", None)] if t is not None]
     legends = list(fig.legends)
     for ax in fig.axes:
-        texts += [ax.title, ax._left_title, ax._right_title, *ax.texts]
+        texts += [ax.title, *(getattr(ax, name) for name in ("_left_title", "_right_title") if hasattr(ax, name)),
+                  *ax.texts]
         for axis in (ax.xaxis, ax.yaxis):
             texts += [axis.label, axis.offsetText]
-            for tick in axis._update_ticks():  # the ticks in view: the others are not drawn
+            in_view = getattr(axis, "_update_ticks", None)  # the ticks in view: the others are not drawn
+            for tick in (in_view() if in_view is not None else []):
                 texts += [tick.label1, tick.label2]
         if ax.get_legend() is not None:
             legends.append(ax.get_legend())
