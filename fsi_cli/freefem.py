@@ -37,6 +37,7 @@ TAIL_LINES = 15
 MAX_TIMER_SECONDS = 1e7
 
 
+SCOTCH_THREADS = "SCOTCH_PTHREAD_NUMBER"
 GLIBC_TUNABLES = "glibc.malloc.hugetlb=1:glibc.malloc.top_pad=268435456"
 
 
@@ -53,6 +54,11 @@ class FreeFem:
         # transparent huge pages and growing it in large steps cuts the page faults tenfold and
         # takes 8% off the step (measured on the 34k-triangle mesh). A user's own setting stands.
         env.setdefault("GLIBC_TUNABLES", GLIBC_TUNABLES)
+        # MUMPS orders the matrix with Scotch, and Scotch 7 orders with a thread per core: the
+        # threads race, the ordering differs from one start to the next, and so do the last bits of
+        # every solve, which a fixed point amplifies (a resumed run then missed the uninterrupted
+        # one). One ordering thread makes each step a function of its input files alone.
+        env[SCOTCH_THREADS] = "1"
         if threads is not None:
             for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
                 env[var] = str(threads)

@@ -133,6 +133,7 @@ FREEFEM_MODULES = {
     "test_run", "test_faults", "test_examples", "test_hard_cases", "test_signals", "test_executors", "test_fsi1",
     "test_physics", "test_render", "test_freefem", "test_folders", "test_study", "test_meshfiles", "test_pictures",
     "test_report", "test_install", "test_mesh_estimates", "test_shared_folders", "test_state", "test_batch_limits",
+    "test_resume_exact", "test_solver_reports",
 }
 
 
