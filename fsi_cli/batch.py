@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import csv
 import json
+import math
 import os
 import queue as queues
 import stat
@@ -23,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from . import executors, pipeline, runlock
+from . import executors, files, pipeline, runlock
 from .case import Case
 from .errors import EXIT_FREEFEM, CaseError, FsiError, IOFailure
 from .results import INVALID, status_exit_code, worst_exit_code
@@ -194,6 +196,79 @@ def session(points: list[Point], folder: Path, jobs: int):
         backend.close()
 
 
+# ------------------------------------------------------------------ what a display shows of a batch
+# Wall time of a run grows as the fluid unknowns to this power (docs/performance.md, measured with
+# the single FreeFem++ process over 17 000 to 68 000 triangles): a point's share of the batch.
+WORK_EXPONENT = 1.1
+
+
+def point_work(case: Case) -> float:
+    """What a point costs, in units of one fluid unknown (the ETA's weight of it), before it runs."""
+    from .case import estimate
+
+    return float(estimate(case)["fluid_unknowns"]) ** WORK_EXPONENT
+
+
+def watch(point: Point) -> dict:
+    """What a display needs to tell how far a point is: its folder, its estimated work, and the
+    stopping test its history is judged by."""
+    c = point.case.coupling
+    return {"label": point.label, "folder": str(point.folder), "work": point_work(point.case),
+            "tolerance": c.tolerance if c else None, "min_iterations": c.min_iterations if c else 1,
+            "max_iterations": c.max_iterations if c else 1}
+
+
+def _mtime(path: Path) -> float | None:
+    try:
+        return os.stat(path, follow_symlinks=False).st_mtime
+    except OSError:
+        return None
+
+
+def point_state(w: dict, since: float) -> dict | None:
+    """Where a submitted point stands, read from its folder (so for every executor): None while it
+    has not started in this batch (queued, or a finished point a rerun skips: its run.json is older
+    than `since`, the batch's start in wall time); else its iterations done and its phase: "meshing",
+    "iterating" (iteration `iterations` + 1 runs), or "finishing" (its history meets the stopping
+    test, or a stop, or the cap: the results are being written)."""
+    folder = Path(w["folder"])
+    started = _mtime(folder / "run.json")
+    if started is None or started < since:
+        return None
+    try:
+        lines = files.read_bytes(folder / "history.csv", files.JSON_LIMIT).decode("utf-8", "replace").splitlines()
+    except OSError:
+        lines = []
+    rows = list(csv.DictReader(lines))
+    n = len(rows)
+    ended = _mtime(folder / "summary.json")
+    if ended is not None and ended >= started:
+        return {"iterations": n, "phase": "finishing"}
+    if n == 0:
+        return {"iterations": 0, "phase": "meshing"}
+    last = rows[-1]
+    try:
+        measure = float(last.get("convergence_measure") or "nan")
+    except ValueError:
+        measure = math.nan
+    tol = w.get("tolerance")
+    done = ((tol is not None and measure <= tol and n >= w.get("min_iterations", 1))
+            or n >= w.get("max_iterations", n + 1) or (last.get("note") or "").startswith(("rejected", "single")))
+    return {"iterations": n, "phase": "finishing" if done else "iterating",
+            "newton_iterations": last.get("newton_iterations") or None}
+
+
+def eta_seconds(rate: float | None, remaining: list[float], slots: int) -> float | None:
+    """Seconds left: each unfinished point's estimated seconds (`remaining`: the measured rate times
+    its work, less what it has run), spread over `slots` parallel slots, but never less than the
+    longest of them (one big point left runs alone). None before any point has been measured."""
+    if rate is None:
+        return None
+    if not remaining:
+        return 0.0
+    return max(sum(remaining) / max(slots, 1), max(remaining))
+
+
 WINDOW = 4  # points handed out per slot at once: enough to keep workers busy, few to drain on an interrupt
 
 
@@ -261,11 +336,11 @@ def run_points(points: list[Point], *, jobs: int = 1, skip_finished: bool = Fals
                 i, p = nxt
                 fut = backend.submit(run_point, p, skip_finished, force, backend.threads, mesh_cache_dir, token)
                 inflight[fut] = i
-                progress({"event": "point_submitted", "label": p.label, "folder": str(p.folder)})
+                progress({"event": "point_submitted", **watch(p)})
                 fut.add_done_callback(arrived.put)
 
         try:
-            progress({"event": "batch_start", "total": total})
+            progress({"event": "batch_start", "total": total, "slots": backend.slots})
             fill()
             while inflight:
                 try:

@@ -248,21 +248,28 @@ _DISPLAYS: list = []  # live displays of this process, stopped by _guard whateve
 
 
 class _BatchDisplay:
-    """Progress of a sweep or a study: points done, running and failed, elapsed time, ETA, and the
-    iteration each running point is at (read from its history.csv, so it works wherever the points
-    run: threads, Dask workers, Slurm jobs, as long as the folder is shared). A live display on a
-    terminal; on a batch log, one plain line per finished point."""
+    """Progress of a sweep or a study: points converged, skipped (finished by an earlier run),
+    failed, running and queued, elapsed time, an ETA from each point's estimated work, and where
+    each running point is (batch.point_state: read from its folder, so it works wherever the
+    points run: threads, Dask workers, Slurm jobs, as long as the folder is shared). A live display
+    on a terminal; on a batch log, one plain line per finished point."""
 
     def __init__(self, quiet: bool):
-        self.quiet, self.total, self.start = quiet, 0, time.monotonic()
-        self.submitted: dict[str, Path] = {}
-        self.finished: dict[str, str] = {}
+        self.quiet, self.total, self.slots, self.start = quiet, 0, 1, time.monotonic()
+        self.since = time.time()
+        self.submitted: dict[str, dict] = {}
+        self.finished: dict[str, dict] = {}
+        self.first_seen: dict[str, float] = {}  # when each point was first seen running (monotonic)
         self.live = None
 
     def update(self, event: dict) -> None:
         kind = event["event"]
         if kind == "batch_start":
             self.total, self.start = event["total"], time.monotonic()
+            self.slots = max(int(event.get("slots") or 1), 1)
+            # a second back: a run.json written as the batch starts, on a file server whose clock
+            # lags this one by a little, still counts as this batch's
+            self.since = time.time() - 1.0
             if not self.quiet and sys.stderr.isatty():
                 from rich.console import Console
                 from rich.live import Live
@@ -271,41 +278,86 @@ class _BatchDisplay:
                                  get_renderable=self._render, transient=False)
                 self.live.start()
         elif kind == "point_submitted":
-            self.submitted[event["label"]] = Path(event["folder"])
+            self.submitted[event["label"]] = event
         elif kind == "point":
-            self.finished[event["label"]] = event["status"]
+            self.finished[event["label"]] = event
             if self.live is None and not self.quiet:
                 state = ("already done, " if event.get("skipped") else "") + event["status"]
                 _say(f"{self._counts()}  {event['label']}: {state}"
-                     + (f", {event['seconds']:.1f} s" if event.get("seconds") is not None else ""))
+                     + (f", {event['seconds']:.1f} s" if event.get("seconds") is not None and not event.get("skipped")
+                        else ""))
             if len(self.finished) >= self.total:
                 self.close()
 
-    def _counts(self) -> str:
-        done = len(self.finished)
-        failed = sum(1 for st in self.finished.values() if st != "converged")
-        running = len(self._running())
-        elapsed = time.monotonic() - self.start
-        eta = f"{elapsed / done * (self.total - done):.0f} s" if done else "-"
-        return (f"[{done}/{self.total} done, {running} running, {failed} not converged] "
-                f"elapsed {elapsed:.0f} s, ETA {eta}")
+    def _counts(self, running: list | None = None) -> str:
+        from . import batch
 
-    def _running(self) -> list[tuple[str, int]]:
+        running = self._running() if running is None else running
+        done = [e for e in self.finished.values() if not e.get("skipped")]
+        skipped = len(self.finished) - len(done)
+        converged = sum(1 for e in done if e["status"] == "converged")
+        queued = self.total - len(self.finished) - len(running)
+        elapsed = time.monotonic() - self.start
+        eta = batch.eta_seconds(self._rate(), self._remaining(running), self.slots)
+        return (f"[{len(self.finished)}/{self.total} finished: {converged} converged, {len(done) - converged} not, "
+                f"{skipped} skipped; {len(running)} running, {max(queued, 0)} queued] "
+                f"elapsed {elapsed:.0f} s, ETA {'-' if eta is None else f'{eta:.0f} s'}")
+
+    def _rate(self) -> float | None:
+        """Seconds per unit of estimated work, over the points this batch ran to an end."""
+        seconds = work = 0.0
+        for label, e in self.finished.items():
+            w = self.submitted.get(label, {}).get("work")
+            if e.get("skipped") or e.get("seconds") is None or not w:
+                continue
+            seconds, work = seconds + e["seconds"], work + w
+        return seconds / work if work > 0 else None
+
+    def _remaining(self, running: list) -> list[float]:
+        rate, now = self._rate() or 0.0, time.monotonic()
+        busy = {label for label, _ in running}
         out = []
-        for label, folder in self.submitted.items():
-            if label in self.finished or not (folder / "logs").is_dir():
-                continue  # queued, not started
-            try:
-                iteration = max(0, files.read_bytes(folder / "history.csv", files.JSON_LIMIT).count(b"\n") - 1)
-            except OSError:
-                iteration = 0
-            out.append((label, iteration))
+        for label, w in self.submitted.items():
+            if label in self.finished:
+                continue
+            estimate = rate * (w.get("work") or 0.0)
+            out.append(max(estimate - (now - self.first_seen[label]), 0.0) if label in busy else estimate)
+        # points not handed out yet (the window is bounded): the mean work of the known ones
+        unknown = self.total - len(self.finished) - len(out)
+        if unknown > 0 and self.submitted:
+            mean = sum(w.get("work") or 0.0 for w in self.submitted.values()) / len(self.submitted)
+            out += [rate * mean] * unknown
         return out
+
+    def _running(self) -> list[tuple[str, dict]]:
+        from . import batch
+
+        out = []
+        for label, w in self.submitted.items():
+            if label in self.finished:
+                continue
+            state = batch.point_state(w, self.since)
+            if state is None:
+                continue  # queued, or finished before this batch and about to be skipped
+            self.first_seen.setdefault(label, time.monotonic())
+            out.append((label, state))
+        return out
+
+    @staticmethod
+    def _where(state: dict) -> str:
+        n = state["iterations"]
+        if state["phase"] == "meshing":
+            return "meshing"
+        if state["phase"] == "finishing":
+            return f"{n} iteration{'s' if n != 1 else ''} done, writing results"
+        newton = f" (Newton {state['newton_iterations']} at the last)" if state.get("newton_iterations") else ""
+        return f"iteration {n + 1} running{newton}"
 
     def _render(self):
         from rich.text import Text
 
-        lines = [self._counts()] + [printable(f"  {label}: iteration {it + 1} running") for label, it in self._running()]
+        running = self._running()
+        lines = [self._counts(running)] + [printable(f"  {label}: {self._where(st)}") for label, st in running]
         return Text("\n".join(lines))
 
     def close(self) -> None:
