@@ -229,19 +229,31 @@ def _progress_printer(quiet: bool):
             _say(
                 f"iter {f('iteration', '3d')}  {tested}"
                 f"  max|u| {f('max_displacement', '.5g')} m  ||v||_S {f('v_structure_l2', '.4e')}"
-                f"  {f('elapsed_seconds', '7.1f')} s" + (f"  ({event['note']})" if event.get("note") else ""),
+                f"{_newton_part(event)}  {f('elapsed_seconds', '7.1f')} s" + (f"  ({event['note']})" if event.get("note") else ""),
             )
         elif kind == "single":
             _say(f"single pass ({event['note'].removeprefix('single pass: ')})")
         elif kind == "resumed":
             _say(f"resuming after iteration {event['iteration']}")
         elif kind == "stopped":
-            _say(f"stopped at iteration {event['iteration']}: {event['status']}: {event['diagnosis']}")
+            # a diagnosis names its figures and what to try, clause by clause: a line each, none cut short
+            _say(f"stopped at iteration {event['iteration']}: {event['status']}: "
+                 + str(event["diagnosis"]).replace("; ", "\n  "), lines=True)
         elif kind in ("batch_start", "point_submitted", "point"):
             batch.update(event)
     batch = _BatchDisplay(quiet)
     _DISPLAYS.append(batch)
     return show
+
+
+def _newton_part(event: dict) -> str:
+    """The inner Newton iterations of an iteration's steps: how many, and the last residual."""
+    out = ""
+    for prefix, name in (("newton", "Newton"), ("structure_newton", "structure Newton")):
+        n = event.get(f"{prefix}_iterations")
+        if n:
+            out += f"  {name} {n} (residual {_fmt(event.get(f'{prefix}_residual'), '.1e')})"
+    return out
 
 
 _DISPLAYS: list = []  # live displays of this process, stopped by _guard whatever ends the command

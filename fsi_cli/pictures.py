@@ -103,8 +103,10 @@ def deformed_structure(path: Path, mesh: TriMesh, displacement: np.ndarray,
 
 
 def velocity_around_structure(path: Path, fluid_mesh: TriMesh, velocity: np.ndarray,
-                              structure_mesh: TriMesh | None, displacement: np.ndarray | None) -> dict:
-    """The fluid speed around the final position of the structure (all of D without one)."""
+                              structure_mesh: TriMesh | None, displacement: np.ndarray | None,
+                              note: str | None = None) -> dict:
+    """The fluid speed around the final position of the structure (all of D without one); `note`, a
+    second title line, says what the field is when it is not a solution (a failed Newton's last iterate)."""
     with _LOCK:
         speed = np.hypot(velocity[:, 0], velocity[:, 1])
         fb = fluid_mesh.points
@@ -134,8 +136,8 @@ def velocity_around_structure(path: Path, fluid_mesh: TriMesh, velocity: np.ndar
         bar = fig.colorbar(shaded, ax=ax, location="right", shrink=0.85)
         bar.mappable.set_clim(float(speed.min()), float(speed.max()))
         bar.set_label("speed |v| (m/s)")
-        ax.set_title("fluid speed" + ("" if structure_mesh is None else " around the final structure (white)"),
-                     fontsize=10)
+        ax.set_title("fluid speed" + ("" if structure_mesh is None else " around the final structure (white)")
+                     + ("" if note is None else f"\n{note}"), fontsize=10)
         save_figure(fig, path, close=False)
         layout.update(axes=_box(ax, fig), colorbar=_box(bar.ax, fig))
         if structure_mesh is not None:

@@ -110,5 +110,17 @@ SVK_ITERATIONS, SVK_CHANGE = "svk_iterations", "svk_change"  # Newton of a St. V
 # linear solution, + x or y (the validity check's estimate of what the linear law leaves out)
 SVK_STEP = "svk_step_"
 NEWTON_ITERATIONS, NEWTON_CHANGE = "newton_iterations", "newton_change"
+# + the step's number (1, 2, ...): each Newton step's residual |R(v)| / |R(v_0)| and update |dv| / |v|,
+# of the fluid (Navier-Stokes) and of a St. Venant-Kirchhoff structure
+NEWTON_RESIDUAL, NEWTON_UPDATE = "newton_residual_", "newton_update_"
+SVK_RESIDUAL, SVK_UPDATE = "svk_residual_", "svk_update_"
+
+
+def steps(scalars: dict, residual: str, update: str) -> list[tuple[float, float]]:
+    """(residual, update) of each Newton step a step's scalars list, in order."""
+    out = []
+    while f"{residual}{len(out) + 1}" in scalars and f"{update}{len(out) + 1}" in scalars:
+        out.append((scalars[f"{residual}{len(out) + 1}"], scalars[f"{update}{len(out) + 1}"]))
+    return out
 PICARD_ITERATIONS, PICARD_CHANGE = "picard_iterations", "picard_change"
 INFLOW_MEAN_SPEED = "inflow_mean_speed"

@@ -148,6 +148,7 @@ def context(case: Case, plugin_dir: str | None = None) -> dict:
                           # the linear law's step also measures what St. Venant-Kirchhoff would change
                           "large_displacement_forms": case.structure.law == "saint_venant_kirchhoff" or case.elastic,
                           "svk_step": protocol.SVK_STEP,
+                          "svk_residual": protocol.SVK_RESIDUAL, "svk_update": protocol.SVK_UPDATE,
                           "newton_tolerance": number(case.structure.newton_tolerance),
                           "newton_max_iterations": case.structure.newton_max_iterations},
             "epsilon": number(case.penalization.epsilon),

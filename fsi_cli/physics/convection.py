@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from .. import protocol as p
 from ..formula import number
 from . import Effect
 
@@ -9,7 +10,8 @@ from . import Effect
 def _context(case) -> dict:
     return {
         "convection": case.effects.convection,
-        "newton": {"tolerance": number(case.fluid.newton_tolerance), "max_iterations": case.fluid.newton_max_iterations},
+        "newton": {"tolerance": number(case.fluid.newton_tolerance), "max_iterations": case.fluid.newton_max_iterations,
+                   "residual_key": p.NEWTON_RESIDUAL, "update_key": p.NEWTON_UPDATE},
         "fluid_density": number(case.fluid.density),
     }
 

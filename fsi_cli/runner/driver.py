@@ -103,12 +103,19 @@ class Run:
 
     def _fluid(self, iteration: int) -> tuple[float, FluidResult]:
         seconds, fluid = self.steps.fluid(iteration, self.state.geometry, self.state.fluid)
-        # the fluid state belongs with the current iterate u^k: both are valid from here on
+        # the fluid state belongs with the current iterate u^k: both are valid from here on (after
+        # a failed Newton, its last iterate: what the summary, the VTK and the pictures show)
         self.state.fluid = fluid
         if self.case.has_structure:
             warning = self.steps.indicator_warning(fluid.scalars, iteration)
             if warning:
                 self.warnings.append(warning)
+        try:
+            self.steps.check_inner_solvers(fluid.scalars, iteration)
+        except Stop as stop:
+            self._stopped_row(iteration, stop, {"fluid_seconds": round(seconds, 4),
+                                                **records.fluid_columns(fluid.scalars, len(self.case.geometry.holes))})
+            raise
         return seconds, fluid
 
     def _propose(self, iteration: int, u: np.ndarray) -> tuple[np.ndarray, records.StepsRecord]:
@@ -116,7 +123,26 @@ class Run:
         self._clock = (time.perf_counter(), self.timer.snapshot())
         t_fluid, fluid = self._fluid(iteration)
         t_struct, proposed, sscal = self.steps.structure(iteration, self.state.geometry)
+        try:
+            self.steps.check_structure_newton(sscal, iteration)
+        except Stop as stop:
+            self._stopped_row(iteration, stop, {
+                "fluid_seconds": round(t_fluid, 4), **records.fluid_columns(fluid.scalars, len(self.case.geometry.holes)),
+                "structure_seconds": round(t_struct, 4), "structure_residual": sscal.get(p.RESIDUAL),
+                **records.structure_columns(sscal)})
+            raise
         return proposed, records.StepsRecord(t_fluid, fluid, t_struct, sscal)
+
+    def _stopped_row(self, iteration: int, stop: Stop, columns: dict) -> None:
+        """The history row of an iteration an inner solver stopped: what its steps reported (the
+        Newton iterations and residuals), no iterate; the progress line shows it."""
+        row = {c: None for c in records.HISTORY_COLUMNS}
+        row.update(iteration=iteration, note=f"stopped: {stop.status}", **columns)
+        records.time_row(row, self.timer, *self._clock)
+        self.history.append(row)
+        output.write_csv(self.folder / "history.csv", self.history, self.columns)
+        self.progress({"event": "iteration", **row, "tolerance": self.case.coupling.tolerance if self.case.coupling
+                       else None, "measure": self.case.coupling.measure if self.case.coupling else "absolute"})
 
     def _check(self, it: Iterate) -> None:
         self.steps.check_displacement(self.state.geometry, it.next, it.iteration,
@@ -162,6 +188,7 @@ class Run:
     def _single_pass(self, u: np.ndarray | None) -> str:
         """A scene that needs no coupling: at most one fluid solve and one structure solve."""
         t_start, before = time.perf_counter(), self.timer.snapshot()
+        self._clock = (t_start, before)
         st, g = self.state, self.state.geometry
         row = {c: None for c in records.HISTORY_COLUMNS}
         row.update(iteration=1, note="single pass: " + ", ".join(f"{k} {v}" for k, v in self.plan.as_dict()["steps"].items()))
@@ -171,6 +198,7 @@ class Run:
                        **records.fluid_columns(fluid.scalars, len(self.case.geometry.holes)))
         if self.plan.structure_solve:
             t_struct, proposed, sscal = self.steps.structure(1, g)
+            self.steps.check_structure_newton(sscal, 1)
             change = norms.dof_norm(proposed - u, g.mass)
             row.update(displacement_change=change, convergence_measure=0.0, max_displacement=records.max_norm(proposed),
                        structure_residual=sscal.get(p.RESIDUAL), structure_seconds=round(t_struct, 4))
@@ -192,7 +220,10 @@ class Run:
 
     # -------------------------------------------------------------- the end
     def write_final(self) -> None:
-        self.writers.final(self.state, self.history)
+        note = None
+        if self.stop is not None and self.stop.status == "newton_not_converged":
+            note = f"Newton's last iterate at iteration {self.stop.iteration}, not a solution (newton_not_converged)"
+        self.writers.final(self.state, self.history, fluid_note=note)
 
     def summary(self, status: str, error: str | None = None) -> dict:
         return summary.build(

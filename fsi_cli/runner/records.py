@@ -10,13 +10,15 @@ import numpy as np
 from .. import fields, geometry_checks, protocol as p
 from ..case import Case, probe_columns
 from ..timing import Timer
+from . import newton
 from .loop import Iterate
 from .state import FluidResult, RunState
 
 HISTORY_COLUMNS = [
     "iteration", "displacement_change", "convergence_measure", "max_displacement", "v_structure_l2",
     "drag", "lift", "chi_area", "relaxation", "iqn_columns", "fluid_residual", "structure_residual", "fluid_reused",
-    "newton_iterations", "picard_iterations",
+    "newton_iterations", "newton_residual", "newton_update", "structure_newton_iterations", "structure_newton_residual",
+    "structure_newton_update", "picard_iterations",
     "fluid_seconds", "structure_seconds", "fluid_assembly_seconds", "fluid_solve_seconds",
     "read_seconds", "write_seconds", "iteration_seconds", "elapsed_seconds", "note",
 ]
@@ -70,9 +72,15 @@ def fluid_columns(fscal: dict, holes: int) -> dict:
         "fluid_assembly_seconds": fscal.get(p.SECONDS + "assembly"),
         "fluid_solve_seconds": fscal.get(p.SECONDS + "solve"),
         "fluid_reused": bool(fscal.get(p.REUSED, 0)),
+        **newton.columns(newton.fluid_steps(fscal), "newton"),
         "newton_iterations": _int_or_none(fscal.get(p.NEWTON_ITERATIONS)),
         "picard_iterations": _int_or_none(fscal.get(p.PICARD_ITERATIONS)),
     }
+
+
+def structure_columns(sscal: dict) -> dict:
+    """The history columns of a structure step's Newton iterations (St. Venant-Kirchhoff)."""
+    return newton.columns(newton.structure_steps(sscal), "structure_newton")
 
 
 def iteration_row(it: Iterate, holes: int) -> dict:
@@ -87,6 +95,7 @@ def iteration_row(it: Iterate, holes: int) -> dict:
         "relaxation": it.info.get("relaxation"),
         "iqn_columns": it.info.get("iqn_columns"),
         "structure_residual": r.structure_scalars.get(p.RESIDUAL),
+        **structure_columns(r.structure_scalars),
         "fluid_seconds": round(r.fluid_seconds, 4),
         "structure_seconds": round(r.structure_seconds, 4),
         "read_seconds": None,

@@ -16,6 +16,7 @@ from .. import fields, freefem, geometry_checks, mesh_cache, protocol as p
 from ..case import Case
 from ..errors import CaseError, FreeFemError, IOFailure, NonFiniteFieldError
 from ..timing import Timer
+from . import newton
 from .loop import Stop
 from .prelude import start_step, step_files
 from .state import FluidResult, Geometry, RunState
@@ -144,8 +145,9 @@ class Steps:
             flow = self.read(fields.read_binary_array, p.flow(k), iteration, "the fluid step",
                              expected=int(fscal[p.UNKNOWNS]) if p.UNKNOWNS in fscal else None)
         vertices = self.vertex_fields(g, flow, k, iteration)
-        self.check_inner_solvers(fscal, iteration)
         self._inside("fluid", fscal)
+        # its inner solvers are judged by the caller (check_inner_solvers), once it holds the result:
+        # a Newton that failed still leaves its last iterate for the summary, the VTK and the pictures
         return seconds, FluidResult(flow, vertices, fscal)
 
     def structure(self, iteration: int, g: Geometry) -> tuple[float, np.ndarray, dict]:
@@ -155,13 +157,13 @@ class Steps:
                              expected=g.n_u)
         sscal = self.read(fields.read_scalars, p.structure_scalars(iteration), iteration, "the structure step")
         self._inside("structure", sscal)
+        return seconds, proposed, sscal
+
+    def check_structure_newton(self, sscal: dict, iteration: int) -> None:
+        """A St. Venant-Kirchhoff structure's Newton must have converged inside the structure step."""
         st = self.case.structure
         if st.law == "saint_venant_kirchhoff" and sscal.get(p.SVK_CHANGE, 0.0) > st.newton_tolerance:
-            raise Stop("structure_newton_not_converged", iteration,
-                       f"Newton's method for the St. Venant-Kirchhoff structure stopped after "
-                       f"{int(sscal.get(p.SVK_ITERATIONS, 0))} iterations with a relative change "
-                       f"{sscal[p.SVK_CHANGE]:.2e} above structure.newton_tolerance {st.newton_tolerance:.0e}")
-        return seconds, proposed, sscal
+            raise Stop("structure_newton_not_converged", iteration, newton.structure_diagnosis(self.case, sscal))
 
     def vertex_fields(self, g: Geometry, flow: np.ndarray, k: int, iteration: int = 0) -> dict:
         """The fluid's vertex fields and the indicator of fluid step k, from its solution vector."""
@@ -191,12 +193,11 @@ class Steps:
                            f"{scalars[p.PICARD_CHANGE]:.2e} above penalization.picard_tolerance {pen.picard_tolerance:.0e}")
         if not case.effects.convection or scalars.get(p.REUSED):
             return
-        change = scalars.get(p.NEWTON_CHANGE, 0.0)
-        if change > case.fluid.newton_tolerance:
+        if scalars.get(p.NEWTON_CHANGE, 0.0) > case.fluid.newton_tolerance:
+            from .summary import reynolds
+
             raise Stop("newton_not_converged", iteration,
-                       f"Newton's method for the Navier-Stokes step stopped after {int(scalars.get(p.NEWTON_ITERATIONS, 0))} "
-                       f"iterations with a relative update {change:.2e} above fluid.newton_tolerance "
-                       f"{case.fluid.newton_tolerance:.0e}")
+                       newton.fluid_diagnosis(case, scalars, reynolds(case, scalars)))
 
     def indicator_warning(self, scalars: dict, iteration: int) -> str | None:
         """A warning when chi's area is off the structure's: the fluid mesh under-resolves it."""

@@ -22,6 +22,7 @@ class Writers:
         self.vtk_series: dict[str, list[tuple[float, str]]] = {"fluid": [], "structure": []}
         self._pool: ThreadPoolExecutor | None = None
         self._pending: Future | None = None
+        self.fluid_note: str | None = None
 
     def _meta(self, iteration: int | None) -> dict:
         meta = {"case": self.case.name}
@@ -63,8 +64,11 @@ class Writers:
             self._pool.shutdown(wait=True)
             self._pool = None
 
-    def final(self, st: RunState, history: list[dict] | None = None) -> None:
-        """The final state's VTK files and pictures: those of the last good iterate, if any."""
+    def final(self, st: RunState, history: list[dict] | None = None, fluid_note: str | None = None) -> None:
+        """The final state's VTK files and pictures: those of the last good iterate, if any.
+        `fluid_note` says what the fluid field is when it is not a solution (a failed Newton's last
+        iterate): in the fluid VTK's field data ("state") and in the velocity picture's title."""
+        self.fluid_note = fluid_note
         with self.timer.measure("write_vtk"):
             self.close()
         g = st.geometry
@@ -74,8 +78,10 @@ class Writers:
             return  # nothing valid was computed
         with self.timer.measure("write_vtk"):
             if has_fluid:
-                self._final_file("fluid", st.iterations,
-                                 lambda path: output.fluid_vtu(path, g.fluid_mesh, st.fluid.vertices, meta=self._meta(st.iterations)))
+                # a failed Newton's iterate is in no per-iteration file: written, not linked
+                self._final_file("fluid", None if fluid_note else st.iterations,
+                                 lambda path: output.fluid_vtu(path, g.fluid_mesh, st.fluid.vertices, meta={
+                                     **self._meta(st.iterations), **({"state": fluid_note} if fluid_note else {})}))
             if disp is not None:
                 self._final_file("structure", st.iterations,
                                  lambda path: output.structure_vtu(path, g.structure_mesh, disp, meta=self._meta(st.iterations)))
@@ -108,7 +114,7 @@ class Writers:
         if has_fluid:
             velocity = np.column_stack([st.fluid.vertices["velocity_x"], st.fluid.vertices["velocity_y"]])
             pictures.velocity_around_structure(self.figures / "velocity.png", g.fluid_mesh, velocity,
-                                               g.structure_mesh, disp)
+                                               g.structure_mesh, disp, note=self.fluid_note)
         if history and self.case.coupling is not None and any(r.get("convergence_measure") is not None for r in history):
             pictures.convergence(self.figures / "convergence.png", history, self.case.coupling.tolerance,
                                  self.case.coupling.measure)

@@ -1,0 +1,74 @@
+"""What the Newton iterations inside a step report: the fluid's (Navier-Stokes) and a St.
+Venant-Kirchhoff structure's. Their history columns, and the diagnosis when one stops short of
+its tolerance: the figures that explain it and what to try."""
+
+from __future__ import annotations
+
+from .. import protocol as p
+from ..case import Case
+
+# a residual that still falls by this factor a step is converging, only slowly: more steps may do
+STILL_FALLING = 0.5
+SHOWN = 4  # the last steps a diagnosis lists
+
+
+def fluid_steps(scalars: dict) -> list[tuple[float, float]]:
+    return p.steps(scalars, p.NEWTON_RESIDUAL, p.NEWTON_UPDATE)
+
+
+def structure_steps(scalars: dict) -> list[tuple[float, float]]:
+    return p.steps(scalars, p.SVK_RESIDUAL, p.SVK_UPDATE)
+
+
+def columns(steps: list[tuple[float, float]], prefix: str) -> dict:
+    """The history columns of one step's Newton iterations: how many, the last residual and update."""
+    last = steps[-1] if steps else (None, None)
+    return {f"{prefix}_iterations": len(steps) or None, f"{prefix}_residual": last[0], f"{prefix}_update": last[1]}
+
+
+def _listing(steps: list[tuple[float, float]]) -> str:
+    shown = steps[-SHOWN:]
+    first = len(steps) - len(shown) + 1
+    return "; ".join(f"{first + i}: residual {r:.1e}, update {u:.1e}" for i, (r, u) in enumerate(shown))
+
+
+def _still_falling(steps: list[tuple[float, float]]) -> bool:
+    tail = [r for r, _ in steps[-3:]]
+    return len(tail) >= 2 and all(b < STILL_FALLING * a for a, b in zip(tail, tail[1:]))
+
+
+def fluid_diagnosis(case: Case, scalars: dict, reynolds: dict | None) -> str:
+    """Why the Navier-Stokes Newton stopped, with its figures and what to try."""
+    steps = fluid_steps(scalars)
+    fluid = case.fluid
+    change = scalars.get(p.NEWTON_CHANGE, 0.0)
+    text = (f"Newton's method for the Navier-Stokes step stopped after {len(steps)} iterations with a relative "
+            f"update {change:.2e} above fluid.newton_tolerance {fluid.newton_tolerance:.0e}")
+    if reynolds is not None:
+        re_value, speed = reynolds["value"], reynolds["speed"]
+        h = case.geometry.fluid.mesh_size
+        text += (f"; Reynolds number {re_value:.3g} (density {fluid.density:g} x mean inflow speed {speed:.3g} m/s x "
+                 f"{reynolds['length']:g} m, {reynolds['length_is']}, / viscosity {fluid.viscosity:g}), "
+                 f"{fluid.density * speed * h / fluid.viscosity:.3g} on a cell of the box's mesh size {h:g} m")
+    if steps:
+        text += f"; its last steps (residual |R(v)| / |R(v0)|, update |dv| / |v|): {_listing(steps)}"
+    if _still_falling(steps):
+        return text + f"; the residual was still falling: try a larger fluid.newton_max_iterations ({fluid.newton_max_iterations} now)"
+    return text + ("; Newton from the Stokes solution does not reach this flow: try a continuation (solve at a "
+                   "smaller inflow or a larger fluid.viscosity first, then step towards this one), a finer mesh "
+                   "(geometry.fluid.mesh_size, a smaller cell Reynolds number), or a smaller inflow")
+
+
+def structure_diagnosis(case: Case, scalars: dict) -> str:
+    """Why the St. Venant-Kirchhoff Newton stopped, with its figures and what to try."""
+    steps = structure_steps(scalars)
+    st = case.structure
+    change = scalars.get(p.SVK_CHANGE, 0.0)
+    text = (f"Newton's method for the St. Venant-Kirchhoff structure stopped after {len(steps)} iterations with a "
+            f"relative change {change:.2e} above structure.newton_tolerance {st.newton_tolerance:.0e}")
+    if steps:
+        text += f"; its last steps (residual |r| / |r0|, update |du| / |u|): {_listing(steps)}"
+    if _still_falling(steps):
+        return text + f"; the residual was still falling: try a larger structure.newton_max_iterations ({st.newton_max_iterations} now)"
+    return text + ("; the load is too large for Newton from the last iterate: try coupling.relaxation below 1 "
+                   "(smaller steps of the coupling), a finer structure mesh, or a smaller inflow")
