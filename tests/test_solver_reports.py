@@ -1,0 +1,92 @@
+"""Solvers that report (issue #23): the Navier-Stokes and St. Venant-Kirchhoff Newton iterations,
+their residuals in the step log, history.csv and the progress line; a failed Newton diagnosed
+with its figures and what to try, and its last iterate's VTK and pictures. Through the real
+FreeFem++, on the FSI1 flap at four times its mesh sizes."""
+
+import csv
+import json
+
+import pytest
+from click.testing import CliRunner
+
+from fsi_cli.cli import main
+from fsi_cli.resources import cases_dir
+
+FLAP = cases_dir() / "validation" / "fsi1.toml"
+COARSE = ["--set", "geometry.fluid.mesh_size=0.08", "--set", "geometry.holes.cylinder.mesh_size=0.0072",
+          "--set", "geometry.structure.mesh_size=0.0072"]
+
+
+def run(tmp_path, *extra):
+    return CliRunner().invoke(main, ["run", str(FLAP), "--out", str(tmp_path / "run"), *COARSE, *extra])
+
+
+def history(tmp_path) -> list[dict]:
+    with open(tmp_path / "run" / "history.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_a_failed_navier_stokes_newton_names_its_figures_what_to_try_and_leaves_its_last_iterate(tmp_path):
+    res = run(tmp_path, "--set", "fluid.viscosity=1e-3")
+    assert res.exit_code == 3, res.output
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["status"] == "newton_not_converged" and s["stopped_at_iteration"] == 1
+    # rho U L / mu with the mean inflow speed FreeFEM measured (0.192 m/s on this mesh) and L = 0.1 m
+    assert s["reynolds"]["value"] == pytest.approx(1000 * s["reynolds"]["speed"] * 0.1 / 1e-3)
+    assert 1.5e4 < s["reynolds"]["value"] < 2.5e4
+    assert s["newton_iterations"] == 20
+    for figure in ("Reynolds number 1.9", "its last steps", "20: residual", "continuation", "a finer mesh"):
+        assert figure in s["diagnosis"], figure
+    # every clause of the diagnosis on a line of its own, none cut short
+    assert "\n  Reynolds number 1.9" in res.stderr and "\n  Newton from the Stokes solution does not reach" in res.stderr
+    # the iteration Newton failed in has its row, with the Newton figures
+    rows = history(tmp_path)
+    assert len(rows) == 1 and rows[0]["note"] == "stopped: newton_not_converged"
+    assert rows[0]["newton_iterations"] == "20" and float(rows[0]["newton_residual"]) > 0
+    assert "Newton 20 (residual" in res.stderr  # the progress line
+    log = (tmp_path / "run" / "logs" / "fluid_0001.log").read_text()
+    assert "Newton 1: residual 1, update" in log and "Newton 20: residual" in log
+    # the last iterate, said to be one
+    assert (tmp_path / "run" / "figures" / "velocity.png").is_file()
+    import meshio
+
+    m = meshio.read(tmp_path / "run" / "vtk" / "fluid_final.vtu")
+    assert "not a solution" in bytes(m.field_data["state"]).decode()
+    assert (tmp_path / "run" / "vtk" / "structure_final.vtu").is_file()
+
+
+def test_newton_iterations_of_the_fluid_and_the_structure_reach_history_and_the_progress_line(tmp_path):
+    res = run(tmp_path, "--set", "coupling.tolerance=0.1", "--set", "output.pictures=false", "--accept-invalid")
+    assert res.exit_code == 0, res.output
+    rows = history(tmp_path)
+    assert len(rows) >= 2
+    for row in rows:
+        assert int(row["newton_iterations"]) >= 1 and float(row["newton_residual"]) >= 0
+        assert float(row["newton_update"]) < 1e-6  # below fluid.newton_tolerance: it converged
+        assert int(row["structure_newton_iterations"]) >= 1 and float(row["structure_newton_update"]) < 1e-6
+    assert "  Newton " in res.stderr and "  structure Newton " in res.stderr
+    assert "Newton 1: residual 1, update" in (tmp_path / "run" / "logs" / "structure_0001.log").read_text()
+
+
+def test_a_failed_structure_newton_is_diagnosed_with_its_steps(tmp_path):
+    res = run(tmp_path, "--set", "structure.newton_max_iterations=1", "--set", "output.pictures=false")
+    assert res.exit_code == 3, res.output
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["status"] == "structure_newton_not_converged"
+    assert "1: residual 1.0e+00, update" in s["diagnosis"] and "try" in s["diagnosis"]
+    row = history(tmp_path)[-1]
+    assert row["note"] == "stopped: structure_newton_not_converged" and row["structure_newton_iterations"] == "1"
+    assert int(row["newton_iterations"]) >= 1  # the fluid step of that iteration is recorded too
+
+
+def test_a_newton_whose_residual_still_falls_asks_for_more_steps_not_a_continuation():
+    from fsi_cli import protocol as p
+    from fsi_cli.case import load
+    from fsi_cli.runner import newton
+
+    case = load(FLAP)
+    falling = {p.NEWTON_CHANGE: 1e-3, **{f"{p.NEWTON_RESIDUAL}{i}": 10.0 ** -i for i in range(1, 6)},
+               **{f"{p.NEWTON_UPDATE}{i}": 10.0 ** -i for i in range(1, 6)}}
+    text = newton.fluid_diagnosis(case, falling, None)
+    assert "still falling" in text and "fluid.newton_max_iterations (20 now)" in text and "continuation" not in text
+    assert "2: residual 1.0e-02" in text and "1: residual" not in text  # the last four steps only
