@@ -231,6 +231,11 @@ def _progress_printer(quiet: bool):
                 f"  max|u| {f('max_displacement', '.5g')} m  ||v||_S {f('v_structure_l2', '.4e')}"
                 f"{_newton_part(event)}  {f('elapsed_seconds', '7.1f')} s" + (f"  ({event['note']})" if event.get("note") else ""),
             )
+        elif kind == "newton":
+            # a long Newton, step by step while it runs (a quick one shows only in its iteration's line)
+            which = "Newton" if event["step"] == "fluid" else "structure Newton"
+            _say(f"  iteration {event['iteration']}: {which} {event['newton']}: residual {event['residual']:.2e}, "
+                 f"update {event['update']:.2e}")
         elif kind == "single":
             _say(f"single pass ({event['note'].removeprefix('single pass: ')})")
         elif kind == "resumed":

@@ -90,3 +90,18 @@ def test_a_newton_whose_residual_still_falls_asks_for_more_steps_not_a_continuat
     text = newton.fluid_diagnosis(case, falling, None)
     assert "still falling" in text and "fluid.newton_max_iterations (20 now)" in text and "continuation" not in text
     assert "2: residual 1.0e-02" in text and "1: residual" not in text  # the last four steps only
+
+
+def test_a_running_steps_newton_lines_become_progress_events_whole_lines_only(tmp_path):
+    from fsi_cli.runner import newton
+
+    log = tmp_path / "fluid_0001.log"
+    log.write_bytes(b"$ FreeFem++ ...\ninit MUMPS_SEQ: MPI_Init\nNewton 1: residual 1, update 0.5\nNewton 2: resid")
+    events = []
+    watch = newton.LogWatch(log, "fluid", 3, events.append, quiet=0.0)
+    watch.poll()
+    assert events == [{"event": "newton", "step": "fluid", "iteration": 3, "newton": 1, "residual": 1.0, "update": 0.5}]
+    with open(log, "ab") as f:
+        f.write(b"ual 0.0123, update 4.5e-05\nNewton 3: residual nan, update x\n")
+    watch.poll()
+    assert [(e["newton"], e["residual"], e["update"]) for e in events[1:]] == [(2, 0.0123, 4.5e-05)]

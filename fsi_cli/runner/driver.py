@@ -40,6 +40,7 @@ class Run:
         self.updater = coupling.make(case.coupling.settings() if case.coupling else "none")
         self.plan = scene.plan(case)
         self.steps = Steps(case, ff, folder, self.timer, threads, mesh_cache_dir)
+        self.steps.progress = progress  # None in a batch point: nobody watches its steps live
         self.writers = Writers(case, folder, self.timer)
         self.columns = records.columns(case)
         self._clock: tuple[float, dict] = (0.0, {})  # when the current iteration began: (perf_counter, timer totals)

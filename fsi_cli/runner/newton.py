@@ -4,6 +4,12 @@ its tolerance: the figures that explain it and what to try."""
 
 from __future__ import annotations
 
+import re
+import threading
+import time
+from pathlib import Path
+from typing import Callable
+
 from .. import protocol as p
 from ..case import Case
 
@@ -72,3 +78,53 @@ def structure_diagnosis(case: Case, scalars: dict) -> str:
         return text + f"; the residual was still falling: try a larger structure.newton_max_iterations ({st.newton_max_iterations} now)"
     return text + ("; the load is too large for Newton from the last iterate: try coupling.relaxation below 1 "
                    "(smaller steps of the coupling), a finer structure mesh, or a smaller inflow")
+
+
+# ------------------------------------------------------------------ live: the lines a running step logs
+LOG_LINE = re.compile(rb"^Newton (\d{1,3}): residual (\S{1,40}), update (\S{1,40})$", re.M)
+QUIET_SECONDS = 2.0  # a step done sooner prints no Newton line as it comes: its history row says it all
+POLL_SECONDS = 0.5
+
+
+class LogWatch:
+    """While a step runs, each Newton line it writes to its log becomes a progress event
+    ({"event": "newton", "step", "iteration", "newton", "residual", "update"}), once the step has
+    run `quiet` seconds: a long Newton is seen step by step instead of in silence."""
+
+    def __init__(self, log: Path, step: str, iteration: int, progress: Callable[[dict], None],
+                 quiet: float = QUIET_SECONDS):
+        self.log, self.step, self.iteration, self.progress, self.quiet = log, step, iteration, progress, quiet
+        self._offset, self._stop = 0, threading.Event()
+        self._start = time.monotonic()
+        self._thread = threading.Thread(target=self._run, name="fsi-newton-log", daemon=True)
+
+    def __enter__(self) -> "LogWatch":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _run(self) -> None:
+        while not self._stop.wait(POLL_SECONDS):
+            if time.monotonic() - self._start >= self.quiet:
+                self.poll()
+
+    def poll(self) -> None:
+        """Report the Newton lines logged since the last poll (complete lines only)."""
+        try:
+            with open(self.log, "rb") as f:
+                f.seek(self._offset)
+                data = f.read(1 << 20)
+        except OSError:
+            return
+        end = data.rfind(b"\n") + 1
+        self._offset += end
+        for m in LOG_LINE.finditer(data[:end]):
+            try:
+                residual, update = float(m[2]), float(m[3])
+            except ValueError:
+                continue
+            self.progress({"event": "newton", "step": self.step, "iteration": self.iteration,
+                           "newton": int(m[1]), "residual": residual, "update": update})

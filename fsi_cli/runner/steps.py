@@ -35,13 +35,24 @@ class Steps:
         self.inside: dict[str, float] = {}  # seconds measured inside FreeFEM, by step and phase
         self.last_step: tuple[str, Path] = ("setup", self.logs / "mesh.log")  # what a broken output is blamed on
         self.resuming = False
+        self.progress = None  # a run's progress callback: Newton steps while a step runs (newton.LogWatch)
 
     # -------------------------------------------------------------- running
     def run(self, name: str, iteration: int | None = None) -> float:
         """Run one FreeFEM script (its own log); its seconds."""
         _, log, _, where = step_files(self.scripts.parent, name, iteration)
         self.last_step = (where, log)
-        return self.finish(name, start_step(self.case, self.ff, self.scripts.parent, name, iteration, self.threads))
+        started = start_step(self.case, self.ff, self.scripts.parent, name, iteration, self.threads)
+        if self.progress is None or not self._newton(name):
+            return self.finish(name, started)
+        with newton.LogWatch(log, name, iteration or 0, self.progress):
+            return self.finish(name, started)
+
+    def _newton(self, name: str) -> bool:
+        """Whether the step `name` iterates Newton's method (and logs a line per step)."""
+        if name == "fluid":
+            return bool(self.case.effects.convection)
+        return name == "structure" and self.case.has_structure and self.case.structure.law == "saint_venant_kirchhoff"
 
     def finish(self, name: str, started: freefem.Started) -> float:
         """Wait for a step start_step started; its seconds."""
