@@ -258,6 +258,8 @@ def _newton_part(event: dict) -> str:
         n = event.get(f"{prefix}_iterations")
         if n:
             out += f"  {name} {n} (residual {_fmt(event.get(f'{prefix}_residual'), '.1e')})"
+    if event.get("newton_continuation") is not None:
+        out += f", continuation to {event['newton_continuation']:.3g} of the inflow"
     return out
 
 

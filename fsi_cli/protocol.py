@@ -114,6 +114,9 @@ NEWTON_ITERATIONS, NEWTON_CHANGE = "newton_iterations", "newton_change"
 # of the fluid (Navier-Stokes) and of a St. Venant-Kirchhoff structure
 NEWTON_RESIDUAL, NEWTON_UPDATE = "newton_residual_", "newton_update_"
 SVK_RESIDUAL, SVK_UPDATE = "svk_residual_", "svk_update_"
+# written when Newton from the Stokes solution failed and a continuation in the inflow ran: the
+# fraction of the inflow it reached (1: all of it) and its stages
+NEWTON_RAMP, NEWTON_RAMP_STAGES = "newton_ramp", "newton_ramp_stages"
 
 
 def steps(scalars: dict, residual: str, update: str) -> list[tuple[float, float]]:

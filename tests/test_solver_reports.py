@@ -35,17 +35,21 @@ def test_a_failed_navier_stokes_newton_names_its_figures_what_to_try_and_leaves_
     assert s["reynolds"]["value"] == pytest.approx(1000 * s["reynolds"]["speed"] * 0.1 / 1e-3)
     assert 1.5e4 < s["reynolds"]["value"] < 2.5e4
     assert s["newton_iterations"] == 20
-    for figure in ("Reynolds number 1.9", "its last steps", "20: residual", "continuation", "a finer mesh"):
+    # Newton from Stokes failed, and so did a continuation in the inflow, down to 1/64 of it
+    for figure in ("Reynolds number 1.9", "the last steps of the continuation's last stage", "20: residual",
+                   "a continuation in the inflow (5 stages) reached 0 of it", "a finer mesh"):
         assert figure in s["diagnosis"], figure
     # every clause of the diagnosis on a line of its own, none cut short
-    assert "\n  Reynolds number 1.9" in res.stderr and "\n  Newton from the Stokes solution does not reach" in res.stderr
+    assert "\n  Reynolds number 1.9" in res.stderr and "\n  try a finer mesh" in res.stderr
     # the iteration Newton failed in has its row, with the Newton figures
     rows = history(tmp_path)
     assert len(rows) == 1 and rows[0]["note"] == "stopped: newton_not_converged"
     assert rows[0]["newton_iterations"] == "20" and float(rows[0]["newton_residual"]) > 0
-    assert "Newton 20 (residual" in res.stderr  # the progress line
+    assert rows[0]["newton_continuation"] == "0.0"
+    assert "Newton 20 (residual" in res.stderr and "continuation to 0 of the inflow" in res.stderr  # the progress line
     log = (tmp_path / "run" / "logs" / "fluid_0001.log").read_text()
     assert "Newton 1: residual 1, update" in log and "Newton 20: residual" in log
+    assert "continuation: Newton under 0.015625 of the inflow" in log
     # the last iterate, said to be one
     assert (tmp_path / "run" / "figures" / "velocity.png").is_file()
     import meshio

@@ -16,7 +16,7 @@ import numpy as np
 from .. import coupling, fields, freefem, norms, output, protocol as p, scene
 from ..case import Case
 from ..timing import Timer
-from . import checkpoint, prelude, records, summary
+from . import checkpoint, newton, prelude, records, summary
 from .loop import Iterate, Stop, fixed_point
 from .state import FluidResult, RunState
 from .steps import Steps
@@ -107,8 +107,8 @@ class Run:
         # the fluid state belongs with the current iterate u^k: both are valid from here on (after
         # a failed Newton, its last iterate: what the summary, the VTK and the pictures show)
         self.state.fluid = fluid
-        if self.case.has_structure:
-            warning = self.steps.indicator_warning(fluid.scalars, iteration)
+        for warning in (self.steps.indicator_warning(fluid.scalars, iteration) if self.case.has_structure else None,
+                        newton.continuation_warning(fluid.scalars, iteration)):
             if warning:
                 self.warnings.append(warning)
         try:

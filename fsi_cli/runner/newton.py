@@ -32,6 +32,23 @@ def columns(steps: list[tuple[float, float]], prefix: str) -> dict:
     return {f"{prefix}_iterations": len(steps) or None, f"{prefix}_residual": last[0], f"{prefix}_update": last[1]}
 
 
+def continuation(scalars: dict) -> tuple[float, int] | None:
+    """(the fraction of the inflow reached, stages) when Newton from Stokes failed and the fluid step
+    ramped the inflow; None when it needed no continuation."""
+    if p.NEWTON_RAMP not in scalars:
+        return None
+    return scalars[p.NEWTON_RAMP], int(scalars.get(p.NEWTON_RAMP_STAGES, 0))
+
+
+def continuation_warning(scalars: dict, iteration: int) -> str | None:
+    """A continuation that reached the whole inflow: the run goes on, and says how it got there."""
+    ramp = continuation(scalars)
+    if ramp is None or ramp[0] < 1.0:
+        return None
+    return (f"convection: at iteration {iteration} Newton from the Stokes solution did not converge; a "
+            f"continuation in the inflow reached the flow in {ramp[1]} stages")
+
+
 def _listing(steps: list[tuple[float, float]]) -> str:
     shown = steps[-SHOWN:]
     first = len(steps) - len(shown) + 1
@@ -56,8 +73,16 @@ def fluid_diagnosis(case: Case, scalars: dict, reynolds: dict | None) -> str:
         text += (f"; Reynolds number {re_value:.3g} (density {fluid.density:g} x mean inflow speed {speed:.3g} m/s x "
                  f"{reynolds['length']:g} m, {reynolds['length_is']}, / viscosity {fluid.viscosity:g}), "
                  f"{fluid.density * speed * h / fluid.viscosity:.3g} on a cell of the box's mesh size {h:g} m")
+    ramp = continuation(scalars)
     if steps:
-        text += f"; its last steps (residual |R(v)| / |R(v0)|, update |dv| / |v|): {_listing(steps)}"
+        last = "" if ramp is None else " of the continuation's last stage"
+        text += f"; the last steps{last} (residual |R(v)| / |R(v0)|, update |dv| / |v|): {_listing(steps)}"
+    if ramp is not None:
+        reached = "" if reynolds is None else f", Reynolds number {ramp[0] * reynolds['value']:.3g}"
+        text += (f"; a continuation in the inflow ({ramp[1]} stages) reached {ramp[0]:.3g} of it{reached}: the mesh "
+                 "carries no steady flow this Newton reaches beyond that")
+        return text + ("; try a finer mesh (geometry.fluid.mesh_size, a smaller cell Reynolds number), a larger "
+                       "fluid.viscosity or a smaller inflow")
     if _still_falling(steps):
         return text + f"; the residual was still falling: try a larger fluid.newton_max_iterations ({fluid.newton_max_iterations} now)"
     return text + ("; Newton from the Stokes solution does not reach this flow: try a continuation (solve at a "

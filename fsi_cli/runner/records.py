@@ -17,7 +17,7 @@ from .state import FluidResult, RunState
 HISTORY_COLUMNS = [
     "iteration", "displacement_change", "convergence_measure", "max_displacement", "v_structure_l2",
     "drag", "lift", "chi_area", "relaxation", "iqn_columns", "fluid_residual", "structure_residual", "fluid_reused",
-    "newton_iterations", "newton_residual", "newton_update", "structure_newton_iterations", "structure_newton_residual",
+    "newton_iterations", "newton_residual", "newton_update", "newton_continuation", "structure_newton_iterations", "structure_newton_residual",
     "structure_newton_update", "picard_iterations",
     "fluid_seconds", "structure_seconds", "fluid_assembly_seconds", "fluid_solve_seconds",
     "read_seconds", "write_seconds", "iteration_seconds", "elapsed_seconds", "note",
@@ -73,6 +73,7 @@ def fluid_columns(fscal: dict, holes: int) -> dict:
         "fluid_solve_seconds": fscal.get(p.SECONDS + "solve"),
         "fluid_reused": bool(fscal.get(p.REUSED, 0)),
         **newton.columns(newton.fluid_steps(fscal), "newton"),
+        "newton_continuation": (newton.continuation(fscal) or (None,))[0],
         "newton_iterations": _int_or_none(fscal.get(p.NEWTON_ITERATIONS)),
         "picard_iterations": _int_or_none(fscal.get(p.PICARD_ITERATIONS)),
     }
