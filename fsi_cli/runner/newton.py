@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from .. import protocol as p
+from .. import files, protocol as p
 from ..case import Case
 
 # a residual that still falls by this factor a step is converging, only slowly: more steps may do
@@ -109,6 +109,7 @@ def structure_diagnosis(case: Case, scalars: dict) -> str:
 LOG_LINE = re.compile(rb"^Newton (\d{1,3}): residual (\S{1,40}), update (\S{1,40})$", re.M)
 QUIET_SECONDS = 2.0  # a step done sooner prints no Newton line as it comes: its history row says it all
 POLL_SECONDS = 0.5
+LOG_LIMIT = 16 << 20  # a step's log: a few kB, a Newton line per step
 
 
 class LogWatch:
@@ -138,10 +139,8 @@ class LogWatch:
 
     def poll(self) -> None:
         """Report the Newton lines logged since the last poll (complete lines only)."""
-        try:
-            with open(self.log, "rb") as f:
-                f.seek(self._offset)
-                data = f.read(1 << 20)
+        try:  # bounded, never through a link or from a FIFO, like every file fsi reads back
+            data = files.read_bytes(self.log, LOG_LIMIT)[self._offset:]
         except OSError:
             return
         end = data.rfind(b"\n") + 1
