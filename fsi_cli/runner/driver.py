@@ -222,8 +222,9 @@ class Run:
     # -------------------------------------------------------------- the end
     def write_final(self) -> None:
         note = None
-        if self.stop is not None and self.stop.status == "newton_not_converged":
-            note = f"Newton's last iterate at iteration {self.stop.iteration}, not a solution (newton_not_converged)"
+        solver = {"newton_not_converged": "Newton", "picard_not_converged": "Picard"}.get(self.stop.status if self.stop else "")
+        if solver is not None:
+            note = f"{solver}'s last iterate at iteration {self.stop.iteration}, not a solution ({self.stop.status})"
         self.writers.final(self.state, self.history, fluid_note=note)
 
     def summary(self, status: str, error: str | None = None) -> dict:
