@@ -106,3 +106,31 @@ def test_a_fluid_step_started_twice_writes_the_same_bytes(tmp_path, references):
         outputs.append((work / "flow_0.bin").read_bytes())
         (work / "flow_0.bin").unlink()
     assert outputs[0] == outputs[1] == outputs[2]
+
+
+def test_a_flap_with_navier_stokes_warm_starts_and_svk_resumes_bit_for_bit(tmp_path):
+    """The state kept between steps as files: Newton's warm start from the last flow, the moving
+    conforming mesh, St. Venant-Kirchhoff's Newton from the last iterate."""
+    c = case_mod.with_overrides(case_mod.load(cases_dir() / "validation" / "fsi1.toml"), **{
+        "geometry.fluid.mesh_size": 0.08, "geometry.holes.cylinder.mesh_size": 0.0072,
+        "geometry.structure.mesh_size": 0.0072, "output.pictures": False, "coupling.tolerance": 1e-4})
+    assert c.fluid.warm_start is not False and c.structure.law == "saint_venant_kirchhoff"
+    ref_folder, stopped_folder = tmp_path / "ref", tmp_path / "stopped"
+    ref_folder.mkdir()
+    stopped_folder.mkdir()
+    reference = pipeline.run(c, ref_folder / "run")
+    n = reference.summary["iterations"]
+    path = stopped_folder / "flap.toml"
+    path.write_text(tomli_w.dumps(c.model_dump(mode="json", exclude_none=True) | {
+        "output": {**c.output.model_dump(mode="json", exclude_none=True), "folder": relative_folder(stopped_folder / "run")}}))
+    at = 3
+    assert n > at + 1
+    stopped = subprocess.run([sys.executable, "-c", STOPPING_RUN, str(at), str(path)], capture_output=True, text=True,
+                             timeout=ENDED, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert stopped.returncode == 130, stopped.stderr
+    run = stopped_folder / "run"
+    res = CliRunner().invoke(main, ["run", "--resume", str(run), "--accept-invalid"])
+    assert res.exit_code == 0, res.output
+    assert _rows(run) == _rows(reference.folder)
+    for name in (f"u_{n}.txt", f"flow_{n - 1}.bin"):
+        assert (run / "work" / name).read_bytes() == (reference.folder / "work" / name).read_bytes(), name
