@@ -142,9 +142,10 @@ def _window_note(window: tuple, box: tuple) -> str:
 
 def velocity_around_structure(path: Path, fluid_mesh: TriMesh, velocity: np.ndarray,
                               structure_mesh: TriMesh | None, displacement: np.ndarray | None,
-                              dpi: int = DEFAULT_DPI) -> dict:
+                              dpi: int = DEFAULT_DPI, note: str | None = None) -> dict:
     """The fluid speed around the final position of the structure (all of D without one); a
-    window smaller than D is said in the picture."""
+    window smaller than D is said in the picture; `note`, a second title line, says what the field is
+    when it is not a solution (a failed Newton's last iterate)."""
     with _LOCK:
         speed = np.hypot(velocity[:, 0], velocity[:, 1])
         fb = fluid_mesh.points
@@ -181,7 +182,8 @@ def velocity_around_structure(path: Path, fluid_mesh: TriMesh, velocity: np.ndar
         bar.set_label("speed |v| (m/s)")
         if side == "bottom":
             _few_ticks(bar)
-        title = "fluid speed" + ("" if structure_mesh is None else " around the final structure (white)")
+        title = ("fluid speed" + ("" if structure_mesh is None else " around the final structure (white)")
+                 + ("" if note is None else f"\n{note}"))
         ax.set_title(title, fontsize=10)
         if cropped:
             fig.suptitle(_window_note(window, box), fontsize=7, color="0.3")

@@ -41,6 +41,10 @@ class Fluid(Strict):
     element: Literal["P1b", "P2"] | None = None  # velocity element (pressure P1): the paper's P1b, or Taylor-Hood; left out: chosen
     newton_tolerance: Positive = 1e-10     # convection: stop Newton when |dv| / |v| is below this
     newton_max_iterations: Annotated[int, Field(strict=True, ge=1, le=100)] = 20
+    # convection: when Newton from the Stokes solution fails, ramp the inflow up from a quarter;
+    # off by default: on the coarse FSI1 flap it reached Re ~265 whatever the target and rescued
+    # no run, at several times a failing step's cost (docs/physics.md)
+    newton_continuation: Flag = False
     # convection: start Newton at iteration k > 0 from the flow of iteration k - 1 instead of the
     # Stokes solution (fewer Newton steps; digits change at the Newton tolerance). Default: on for
     # the conforming indicator only, so the other indicators keep their numbers.

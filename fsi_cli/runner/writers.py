@@ -23,6 +23,7 @@ class Writers:
         self._pool: ThreadPoolExecutor | None = None
         self._pending: Future | None = None
         self._sidecar_written = False
+        self.fluid_note: str | None = None
 
     def _sidecar(self) -> None:
         """vtk/fields.json, the text of the .vtu files (output.write_vtu), once per run."""
@@ -71,8 +72,11 @@ class Writers:
             self._pool.shutdown(wait=True)
             self._pool = None
 
-    def final(self, st: RunState, history: list[dict] | None = None) -> None:
-        """The final state's VTK files and pictures: those of the last good iterate, if any."""
+    def final(self, st: RunState, history: list[dict] | None = None, fluid_note: str | None = None) -> None:
+        """The final state's VTK files and pictures: those of the last good iterate, if any.
+        `fluid_note` says what the fluid field is when it is not a solution (a failed Newton's last
+        iterate): in vtk/fields.json ("fluid_final_state") and in the velocity picture's title."""
+        self.fluid_note = fluid_note
         with self.timer.measure("write_vtk"):
             self.close()
         g = st.geometry
@@ -82,9 +86,13 @@ class Writers:
             return  # nothing valid was computed
         with self.timer.measure("write_vtk"):
             self._sidecar()
+            if has_fluid and fluid_note:  # text: in the sidecar, as the units are (output.write_vtu)
+                output.write_fields_sidecar(self.vtk, self.case.name, {**self._meta(None), "fluid_final_state": fluid_note})
             if has_fluid:
-                self._final_file("fluid", st.iterations,
-                                 lambda path: output.fluid_vtu(path, g.fluid_mesh, st.fluid.vertices, meta=self._meta(st.iterations)))
+                # a failed Newton's iterate is in no per-iteration file: written, not linked
+                self._final_file("fluid", None if fluid_note else st.iterations,
+                                 lambda path: output.fluid_vtu(path, g.fluid_mesh, st.fluid.vertices,
+                                                               meta=self._meta(st.iterations)))
             if disp is not None:
                 self._final_file("structure", st.iterations,
                                  lambda path: output.structure_vtu(path, g.structure_mesh, disp, meta=self._meta(st.iterations)))
@@ -119,7 +127,7 @@ class Writers:
         if has_fluid:
             velocity = np.column_stack([st.fluid.vertices["velocity_x"], st.fluid.vertices["velocity_y"]])
             pictures.velocity_around_structure(output.picture_path(self.figures, "velocity", fmt), g.fluid_mesh, velocity,
-                                               g.structure_mesh, disp, dpi=dpi)
+                                               g.structure_mesh, disp, dpi=dpi, note=self.fluid_note)
         if history and self.case.coupling is not None and any(r.get("convergence_measure") is not None for r in history):
             pictures.convergence(output.picture_path(self.figures, "convergence", fmt), history,
                                  self.case.coupling.tolerance, self.case.coupling.measure, dpi=dpi)
