@@ -22,7 +22,7 @@ from typing import Any, Callable
 
 from .case import Case, check_size, validate, with_overrides
 from .case import load as _load_file
-from . import files
+from . import files, protocol
 from .results import SummaryView
 
 
@@ -44,7 +44,7 @@ class Result(SummaryView):
         """history.csv as numpy arrays by column (NaN where a row has no value)."""
         import numpy as np
 
-        rows = list(csv.DictReader(io.StringIO(files.read_text(self.folder / "history.csv"), newline="")))
+        rows = list(csv.DictReader(io.StringIO(files.read_text(self.folder / protocol.HISTORY), newline="")))
         out = {}
         for column in (rows[0] if rows else {}):
             cells = [r[column] for r in rows]

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from . import executors, pipeline, runlock
+from . import executors, pipeline, protocol, runlock
 from .case import Case
 from .errors import EXIT_FREEFEM, CaseError, FsiError, IOFailure
 from .results import INVALID, status_exit_code, worst_exit_code
@@ -101,8 +101,8 @@ def read_json_file(path: Path):
 
 def finished_summary(point: Point) -> dict | None:
     """The summary of a previous run of this very point (same case), if it ran to an end."""
-    summary = read_json_file(point.folder / "summary.json")
-    started = read_json_file(point.folder / "run.json")
+    summary = read_json_file(point.folder / protocol.SUMMARY)
+    started = read_json_file(point.folder / protocol.RUN_MARK)
     if not isinstance(summary, dict) or not isinstance(started, dict) or "case" not in started:
         return None
     started = started["case"]
@@ -166,7 +166,7 @@ def run_point(point: Point, skip_finished: bool, force: bool, threads: int | Non
 
 def _interrupted_summary(point: Point) -> dict:
     """What a point the interrupt caught mid-run wrote: its summary.json says so and keeps its iterations."""
-    written = read_json_file(point.folder / "summary.json")
+    written = read_json_file(point.folder / protocol.SUMMARY)
     if isinstance(written, dict) and written.get("status") == "interrupted":
         return written
     return {"status": "interrupted", "converged": False}

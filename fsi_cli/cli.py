@@ -19,7 +19,7 @@ from pathlib import Path
 
 import click
 
-from . import __version__, files
+from . import __version__, files, protocol
 from .errors import (EXIT_BAD_INPUT, EXIT_FREEFEM, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_IO,
                      EXIT_NOT_CONVERGED, EXIT_OK, CaseError, FsiError, one_line)
 from .escaping import printable
@@ -168,7 +168,7 @@ def _resumable(folder: Path):
         yield
     except KeyboardInterrupt:
         # only a run that left a checkpoint or a summary can go on; a refused folder cannot
-        if (folder / "run.json").is_file():
+        if (folder / protocol.RUN_MARK).is_file():
             raise _Interrupted(folder) from None
         raise
 
@@ -296,7 +296,7 @@ class _BatchDisplay:
             if label in self.finished or not (folder / "logs").is_dir():
                 continue  # queued, not started
             try:
-                iteration = max(0, files.read_bytes(folder / "history.csv", files.JSON_LIMIT).count(b"\n") - 1)
+                iteration = max(0, files.read_bytes(folder / protocol.HISTORY, files.JSON_LIMIT).count(b"\n") - 1)
             except OSError:
                 iteration = 0
             out.append((label, iteration))

@@ -23,9 +23,9 @@ import stat
 from pathlib import Path
 
 from .files import atomic_write_text, read_bytes, replacing
-from .protocol import MESH_STEP_FILES
+from . import protocol
 
-INPUT_MESHES = ("fluid_input.msh", "structure_input.msh")
+INPUT_MESHES = (protocol.FLUID_INPUT_MESH, protocol.STRUCTURE_INPUT_MESH)
 MANIFEST = "manifest.json"
 MAX_FILE_BYTES = 1 << 31
 
@@ -51,7 +51,7 @@ def _manifest(entry: Path) -> dict[str, dict] | None:
     except (OSError, ValueError, RecursionError):
         return None
     files = data.get("files") if isinstance(data, dict) else None
-    if not isinstance(files, dict) or not files or not set(files) <= set(MESH_STEP_FILES):
+    if not isinstance(files, dict) or not files or not set(files) <= set(protocol.mesh_step_files()):
         return None
     for meta in files.values():
         if not (isinstance(meta, dict) and type(meta.get("size")) is int and isinstance(meta.get("sha256"), str)):
@@ -99,7 +99,7 @@ def store(cache: Path, mesh_key: str, work: Path, log: Path) -> None:
         shutil.rmtree(staging, ignore_errors=True)
         (staging / "work").mkdir(parents=True)
         files = {}
-        for name in MESH_STEP_FILES:
+        for name in protocol.mesh_step_files():
             path = Path(work) / name
             if not path.is_file():
                 continue

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from typing import TYPE_CHECKING, Callable
 
-from . import freefem
+from . import freefem, protocol
 from .case import Case
 from .errors import CaseError, FsiError, IOFailure
 from .files import write_json
@@ -74,7 +74,7 @@ def resume(folder: Path, *, progress: Progress | None = None, ff: freefem.FreeFe
     checked like input: a damaged one is a CaseError under --resume naming it.
     """
     folder = Path(folder)
-    meta_file = folder / "run.json"
+    meta_file = folder / protocol.RUN_MARK
     if not meta_file.is_file():
         raise CaseError("--resume", f"{folder} is not an fsi run folder (no run.json)")
     if not is_marker(read_json(meta_file, "--resume")):
@@ -85,7 +85,7 @@ def resume(folder: Path, *, progress: Progress | None = None, ff: freefem.FreeFe
         if not is_marker(meta) or not isinstance(meta.get("case"), dict):
             raise CaseError("--resume", f"{meta_file} has no case written by fsi")
         refuse_links(folder, "--resume")
-        summary_file = folder / "summary.json"
+        summary_file = folder / protocol.SUMMARY
         if summary_file.exists():
             summary = read_json(summary_file, "--resume")
             status = summary.get("status") if isinstance(summary, dict) else None
@@ -162,13 +162,13 @@ def _execute_and_report(r: Run, resume: bool) -> RunResult:
         _best_effort_summary(r, "interrupted")
         raise
     summary = r.summary(status)
-    write_json(folder / "summary.json", summary)
+    write_json(folder / protocol.SUMMARY, summary)
     return RunResult(folder, summary, r.history)
 
 
 def _best_effort_summary(r: Run, status: str, error: str | None = None) -> None:
     # the failure being reported is the one that matters: a full disk refuses the summary too
     try:
-        write_json(r.folder / "summary.json", r.summary(status, error=error))
+        write_json(r.folder / protocol.SUMMARY, r.summary(status, error=error))
     except IOFailure:
         pass

@@ -1,13 +1,21 @@
-"""The names shared by Python and the FreeFEM scripts: files and scalar keys, spelled once.
+"""The names shared by Python and the FreeFEM scripts: files and scalar keys, spelled once;
+and the names of a run folder's files.
 
-The templates get these through their context, so a rename here renames both sides. No name
-the user chose is part of the protocol: holes and probes are numbered, and Python maps the
-numbers back to the names of the case.
+The templates get every one of these through their context (`names()`, as `p`), so a rename
+here renames both sides. No name the user chose is part of the protocol: holes and probes are
+numbered, and Python maps the numbers back to the names of the case.
 """
 
 from __future__ import annotations
 
 import re
+import sys
+from types import SimpleNamespace
+
+# ------------------------------------------------------------------ a run folder's own files
+SUMMARY = "summary.json"
+HISTORY = "history.csv"
+RUN_MARK = "run.json"
 
 
 def hole_force(index: int) -> tuple[str, str]:
@@ -16,8 +24,13 @@ def hole_force(index: int) -> tuple[str, str]:
 
 
 def probe(index: int) -> str:
-    """Scalar key of the fluid probe at `index` (in the case's order); velocity adds _x and _y."""
+    """Scalar key of the fluid probe at `index` (in the case's order)."""
     return f"probe{index}"
+
+
+def probe_velocity(index: int) -> tuple[str, str]:
+    """Scalar keys of a velocity probe's components."""
+    return f"{probe(index)}_x", f"{probe(index)}_y"
 
 
 # ------------------------------------------------------------------ files the mesh step writes
@@ -25,6 +38,7 @@ FLUID_MESH = "fluid.msh"
 STRUCTURE_MESH = "structure.msh"
 FLUID_VERTEX_DOFS = "fluid_vertex_dofs.txt"  # per fluid vertex, its dofs in the flow vector
 STRUCTURE_VERTICES = "structure_vertices.txt"  # the vertices to full precision (the .msh rounds them)
+FLUID_INPUT_MESH, STRUCTURE_INPUT_MESH = "fluid_input.msh", "structure_input.msh"  # a case's gmsh meshes, converted
 MASS = "mass.txt"  # the structure's mass matrix, for the L2(Omega_S) norm
 DOFS = "dofs.txt"  # the coordinates of the displacement nodes, interleaved
 VELOCITY_X, VELOCITY_Y, PRESSURE = "velocity_x", "velocity_y", "pressure"  # sections of FLUID_VERTEX_DOFS
@@ -32,58 +46,80 @@ PRESSURE_HYDROSTATIC = "pressure_hydrostatic"  # a value per vertex, not a dof i
 
 
 # ------------------------------------------------------------------ files of the iterations (k: the iterate)
+# the file of iterate k is prefix + k + suffix
+ITERATE_FILES = {
+    "displacement": ("u_", ".txt"),          # u^k (u_0 is the initial displacement, written by the mesh step)
+    "proposal": ("utilde_", ".txt"),         # the structure step's proposal u~^k, from u^(k-1)
+    "structure_scalars": ("structure_", ".scalars"),
+    "fluid_scalars": ("fluid_", ".scalars"),  # the fluid step on u^k
+    "flow": ("flow_", ".bin"),               # the fluid step's solution vector (binary)
+    "indicator": ("chi_", ".bin"),           # chi on the fluid triangles (binary)
+    "load": ("load_", ".txt"),               # the fluid's load on the structure, read only by the structure step
+    "rejected": ("rejected_u_", ".txt"),     # a proposal the run refused (Python writes it)
+}
+
+
+def _iterate(kind: str, k: int) -> str:
+    prefix, suffix = ITERATE_FILES[kind]
+    return f"{prefix}{k}{suffix}"
+
+
 def displacement(k: int) -> str:
-    """The iterate u^k (u_0 is the initial displacement, written by the mesh step)."""
-    return f"u_{k}.txt"
+    return _iterate("displacement", k)
 
 
 def proposal(k: int) -> str:
-    """The structure step's proposal u~^k, from u^(k-1)."""
-    return f"utilde_{k}.txt"
+    return _iterate("proposal", k)
 
 
 def structure_scalars(k: int) -> str:
-    return f"structure_{k}.scalars"
+    return _iterate("structure_scalars", k)
 
 
 def fluid_scalars(k: int) -> str:
-    """The fluid step on u^k."""
-    return f"fluid_{k}.scalars"
+    return _iterate("fluid_scalars", k)
 
 
 def flow(k: int) -> str:
-    """The fluid step's solution vector (binary)."""
-    return f"flow_{k}.bin"
+    return _iterate("flow", k)
 
 
 def indicator(k: int) -> str:
-    """chi on the fluid triangles (binary)."""
-    return f"chi_{k}.bin"
+    return _iterate("indicator", k)
 
 
 def load(k: int) -> str:
-    """The fluid's load on the structure, read only by the structure step."""
-    return f"load_{k}.txt"
+    return _iterate("load", k)
+
+
+def rejected(k: int) -> str:
+    return _iterate("rejected", k)
 
 
 # ------------------------------------------------------------------ what work/ may hold
 # FreeFem++ runs in work/ and looks there first for what it loads: `load "/x/MUMPS_seq"` opens
 # ./x/MUMPS_seq.so if it exists, and a freefem++.pref there rewrites its load path. So work/ holds
 # only the files above (and fsi's temporaries on their way to one of them): nothing else, no folder.
-MESH_STEP_FILES = (FLUID_MESH, STRUCTURE_MESH, FLUID_VERTEX_DOFS, STRUCTURE_VERTICES, MASS, DOFS, "u_0.txt")
-WORK_FILE = re.compile(
-    r"(fluid|structure)(_input)?\.msh|fluid_vertex_dofs\.txt|structure_vertices\.txt|mass\.txt|dofs\.txt"
-    r"|(u|utilde|load|rejected_u)_\d{1,9}\.txt|(fluid|structure)_\d{1,9}\.scalars|(flow|chi)_\d{1,9}\.bin"
-    r"|checkpoint\.(json|npz)"
-    r"|\.[A-Za-z0-9_]{1,64}\.tmp\d{1,10}(-[0-9a-f]{8})?\.(txt|msh|scalars|bin|json|npz)"  # files.replacing's
-)
+CHECKPOINT_FILES = ("checkpoint.json", "checkpoint.npz")
+
+
+def mesh_step_files() -> tuple[str, ...]:
+    return (FLUID_MESH, STRUCTURE_MESH, FLUID_VERTEX_DOFS, STRUCTURE_VERTICES, MASS, DOFS, displacement(0))
+
+
+def work_file(name: str) -> bool:
+    """Is `name` one of the files above, or fsi's temporary on its way to one?"""
+    fixed = mesh_step_files() + (FLUID_INPUT_MESH, STRUCTURE_INPUT_MESH) + CHECKPOINT_FILES
+    iterates = "|".join(f"{re.escape(a)}\\d{{1,9}}{re.escape(b)}" for a, b in ITERATE_FILES.values())
+    temporary = r"\.[A-Za-z0-9_]{1,64}\.tmp\d{1,10}(-[0-9a-f]{8})?\.(txt|msh|scalars|bin|json|npz)"  # files.replacing's
+    return re.fullmatch("|".join([*map(re.escape, fixed), iterates, temporary]), name) is not None
 
 
 def step_outputs(name: str, k: int | None) -> tuple[str, ...]:
     """The files FreeFEM writes in the step `name` run with -k k: removed before it runs, so that
     FreeFEM creates each anew and never writes through a hard link into a file outside the run."""
     if name == "mesh":
-        return MESH_STEP_FILES
+        return mesh_step_files()
     if name == "fluid":
         return (flow(k), indicator(k), load(k), fluid_scalars(k))
     if name == "structure":
@@ -108,7 +144,27 @@ LOAD_X, LOAD_Y, LOAD_HELD_X, LOAD_HELD_Y = "load_x", "load_y", "load_held_x", "l
 SVK_ITERATIONS, SVK_CHANGE = "svk_iterations", "svk_change"  # Newton of a St. Venant-Kirchhoff structure
 # under the linear law: the largest component of one St. Venant-Kirchhoff Newton step from the
 # linear solution, + x or y (the validity check's estimate of what the linear law leaves out)
-SVK_STEP = "svk_step_"
+SVK_STEP_X, SVK_STEP_Y = "svk_step_x", "svk_step_y"
 NEWTON_ITERATIONS, NEWTON_CHANGE = "newton_iterations", "newton_change"
 PICARD_ITERATIONS, PICARD_CHANGE = "picard_iterations", "picard_change"
 INFLOW_MEAN_SPEED = "inflow_mean_speed"
+
+
+def names() -> SimpleNamespace:
+    """Every name above, for the templates (`p` in their context): the constants by their
+    Python names (p.V_STRUCTURE_L2), and p.at(kind, k), the FreeFEM expression of an iterate's
+    file (p.at("flow", "k - 1") is "flow_" + (k - 1) + ".bin"), and p.file(kind, k) its name
+(for run.sh). Read when a case is rendered,
+    so that a rename here reaches the scripts."""
+    module = sys.modules[__name__]
+    constants = {k: v for k, v in vars(module).items() if k.isupper() and isinstance(v, (str, tuple))}
+
+    def at(kind: str, k: str = "k") -> str:
+        prefix, suffix = ITERATE_FILES[kind]
+        return f'"{prefix}" + ({k}) + "{suffix}"' if not k.isidentifier() else f'"{prefix}" + {k} + "{suffix}"'
+
+    def file(kind: str, k) -> str:  # the file name itself, k a number or shell text
+        prefix, suffix = ITERATE_FILES[kind]
+        return f"{prefix}{k}{suffix}"
+
+    return SimpleNamespace(**constants, at=at, file=file)

@@ -22,7 +22,7 @@ import re
 import stat
 from pathlib import Path
 
-from . import files, runlock
+from . import files, protocol, runlock
 from .errors import CaseError
 from .escaping import csv_cell, markdown_cell, printable
 from .results import RESULT_COLUMNS, SCHEMA_VERSION, result_row
@@ -96,7 +96,7 @@ def _run_row(folder: Path, kind: str = "run", point: str = "", params: dict | No
             raise _Skip(f"{folder}: the index says {key} = {value!r}, its run.json says {found!r}")
     if runlock.is_held(folder / LOCK_FILE):
         return {**lead, **result_row({"status": RUNNING})}
-    path = folder / "summary.json"
+    path = folder / protocol.SUMMARY
     try:
         summary = files.read_json(path)
     except FileNotFoundError:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from . import batch, files, output, pipeline, runlock
+from . import batch, files, output, pipeline, protocol, runlock
 from .case import Case, parse_values, paths, with_overrides
 from .results import RESULT_COLUMNS, SCHEMA_VERSION, result_row, worst_exit_code
 from .errors import CaseError
@@ -298,7 +298,7 @@ def _results(folder: Path) -> dict | None:
     """The summary of the run in `folder`, if fsi ran one there that got to write it."""
     if pipeline.read_marker(folder) is None:
         return None
-    summary = batch.read_json_file(folder / "summary.json")
+    summary = batch.read_json_file(folder / protocol.SUMMARY)
     return summary if isinstance(summary, dict) and isinstance(summary.get("status"), str) else None
 
 

@@ -96,6 +96,7 @@ def context(case: Case, plugin_dir: str | None = None) -> dict:
             velocity_bcs.append({"label": label, "x": "0", "y": "0", "kind": "no-slip"})
     ctx = {
         "version": __version__,
+        "p": protocol.names(),
         "plugins": plugins(plugin_dir),
         "holes": holes,
         "band": None,
@@ -117,7 +118,7 @@ def context(case: Case, plugin_dir: str | None = None) -> dict:
         "velocity_bcs": velocity_bcs,
         "outflow_labels": outflow,
         "fluid_probes": [
-            {"scalar": protocol.probe(i), "x": number(p.point[0]), "y": number(p.point[1]), "field": p.field}
+            {"scalar": protocol.probe(i), "scalars": protocol.probe_velocity(i), "x": number(p.point[0]), "y": number(p.point[1]), "field": p.field}
             for i, p in enumerate(case.probes.values()) if p.field != "displacement"
         ],
         **physics.context(case),
@@ -147,7 +148,6 @@ def context(case: Case, plugin_dir: str | None = None) -> dict:
             "structure": {"lame_lambda": number(lam), "lame_mu": number(mu), "law": case.structure.law,
                           # the linear law's step also measures what St. Venant-Kirchhoff would change
                           "large_displacement_forms": case.structure.law == "saint_venant_kirchhoff" or case.elastic,
-                          "svk_step": protocol.SVK_STEP,
                           "newton_tolerance": number(case.structure.newton_tolerance),
                           "newton_max_iterations": case.structure.newton_max_iterations},
             "epsilon": number(case.penalization.epsilon),
@@ -248,7 +248,7 @@ def render_by_hand(case: Case, freefem_executable: str, plugin_dir: str | None) 
 def write_input_meshes(case: Case, folder: Path) -> None:
     """The gmsh meshes of a case, converted to FreeFEM's format beside the scripts that read them."""
     folder.mkdir(parents=True, exist_ok=True)
-    for name, box in (("fluid_input.msh", case.geometry.fluid), ("structure_input.msh", case.geometry.structure)):
+    for name, box in ((protocol.FLUID_INPUT_MESH, case.geometry.fluid), (protocol.STRUCTURE_INPUT_MESH, case.geometry.structure)):
         if box is not None and box.mesh_file is not None:
             from . import meshfiles  # numpy: only for a case that has gmsh meshes
 

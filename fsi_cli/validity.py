@@ -133,9 +133,9 @@ def linear_law_error(step: tuple[float, float], disp: np.ndarray) -> tuple[float
 
 def small_strain(o: Outcome) -> Check | None:
     sc = o.structure_scalars or {}
-    if not _elastic_solved(o) or o.case.structure.law != "linear" or protocol.SVK_STEP + "x" not in sc:
+    if not _elastic_solved(o) or o.case.structure.law != "linear" or protocol.SVK_STEP_X not in sc:
         return None
-    figure, comp = linear_law_error((sc[protocol.SVK_STEP + "x"], sc[protocol.SVK_STEP + "y"]), o.vertex_displacement)
+    figure, comp = linear_law_error((sc[protocol.SVK_STEP_X], sc[protocol.SVK_STEP_Y]), o.vertex_displacement)
     _, rotation, strain = strain_measures(o.structure_points, o.structure_triangles, o.vertex_displacement)
     return judge("small_strain", figure, NONLINEAR_WARN, NONLINEAR_FAIL,
                  f"large displacements would change u{comp} by {100 * figure:.2g}% (rotation up to {rotation:.2g} rad, "

@@ -136,7 +136,7 @@ class Run:
         records.probe_row(row, records.probe_values(self.case, st))
         records.time_row(row, self.timer, *self._clock)
         with self.timer.measure("write_tables"):
-            output.write_csv(self.folder / "history.csv", self.history, self.columns)
+            output.write_csv(self.folder / p.HISTORY, self.history, self.columns)
         with self.timer.measure("write_checkpoint"):
             checkpoint.save(self.work, it.iteration, it.changes, self.updater, self.history,
                             self.writers.vtk_series, self.warnings)
@@ -156,8 +156,8 @@ class Run:
         row["note"] = f"rejected: {stop.status}"
         self.history.append(row)
         if np.all(np.isfinite(rejected)):
-            fields.write_array(self.work / f"rejected_u_{iteration}.txt", rejected)
-        output.write_csv(self.folder / "history.csv", self.history, self.columns)
+            fields.write_array(self.work / p.rejected(iteration), rejected)
+        output.write_csv(self.folder / p.HISTORY, self.history, self.columns)
 
     def _single_pass(self, u: np.ndarray | None) -> str:
         """A scene that needs no coupling: at most one fluid solve and one structure solve."""
@@ -186,7 +186,7 @@ class Run:
         records.probe_row(row, records.probe_values(self.case, st))
         self.history.append(row)
         records.time_row(row, self.timer, t_start, before)
-        output.write_csv(self.folder / "history.csv", self.history, self.columns)
+        output.write_csv(self.folder / p.HISTORY, self.history, self.columns)
         self.progress({"event": "single", **row})
         return "converged"
 

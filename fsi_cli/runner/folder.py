@@ -26,7 +26,7 @@ from ..files import write_json
 from ..case import Case
 from ..errors import CaseError, IOFailure
 
-RUN_ENTRIES = ("summary.json", "history.csv", "run.json", "scripts", "logs", "work", "vtk", "figures")
+RUN_ENTRIES = (protocol.SUMMARY, protocol.HISTORY, protocol.RUN_MARK, "scripts", "logs", "work", "vtk", "figures")
 RESULT_FOLDERS = ("scripts", "logs", "work", "vtk", "figures")
 LOCK_FILE = "run.lock"
 RUN_MARKER = 1  # run.json's "fsi_run": the version of this folder layout
@@ -34,11 +34,12 @@ RESUMABLE = ("interrupted", "freefem_failed", "io_failed")
 CHECKPOINT = "checkpoint.npz"  # in work/: the whole checkpoint, one file (runner/checkpoint.py)
 _OLD_CHECKPOINT = "checkpoint.json"  # beside it, from fsi before the checkpoint was one file
 # what fields.replacing leaves of summary.json, history.csv or run.json when killed mid-write
-_TEMP_LEFTOVER = re.compile(r"\.(summary|history|run)\.tmp\d+(-[0-9a-f]{8})?\.(json|csv)")
+_TEMP_LEFTOVER = re.compile("|".join(rf"\.{re.escape(Path(n).stem)}\.tmp\d+(-[0-9a-f]{{8}})?{re.escape(Path(n).suffix)}"
+                                     for n in (protocol.SUMMARY, protocol.HISTORY, protocol.RUN_MARK)))
 
 
 def holds_run(folder: Path) -> bool:
-    return folder.is_dir() and any((folder / name).exists() for name in ("summary.json", "work", "scripts"))
+    return folder.is_dir() and any((folder / name).exists() for name in (protocol.SUMMARY, "work", "scripts"))
 
 
 def read_json(path: Path, key: str):
@@ -63,16 +64,16 @@ def is_marker(data) -> bool:
 
 def read_marker(folder: Path) -> dict | None:
     """The run.json of an fsi run folder, or None when the folder has none fsi wrote."""
-    path = Path(folder) / "run.json"
+    path = Path(folder) / protocol.RUN_MARK
     try:
-        data = read_json(path, "run.json")
+        data = read_json(path, protocol.RUN_MARK)
     except CaseError:
         return None
     return data if is_marker(data) else None
 
 
 def write_marker(folder: Path, case: Case) -> None:
-    write_json(Path(folder) / "run.json",
+    write_json(Path(folder) / protocol.RUN_MARK,
                       {"fsi_run": RUN_MARKER, "fsi_version": __version__, "case": case.model_dump(mode="json")})
 
 
@@ -154,12 +155,12 @@ def refuse_links(folder: Path, key: str) -> None:
 
 
 def strangers(work: Path) -> list[Path]:
-    """Entries of a run's work/ that are not files fsi or its scripts write (protocol.WORK_FILE):
+    """Entries of a run's work/ that are not files fsi or its scripts write (protocol.work_file):
     a folder, a link, a plugin, a freefem++.pref."""
     try:
         with os.scandir(work) as entries:
             return sorted(Path(e.path) for e in entries
-                          if not (e.is_file(follow_symlinks=False) and protocol.WORK_FILE.fullmatch(e.name)))
+                          if not (e.is_file(follow_symlinks=False) and protocol.work_file(e.name)))
     except FileNotFoundError:
         return []
     except NotADirectoryError:
@@ -181,7 +182,7 @@ def refuse_strangers(work: Path, key: str) -> None:
 def clear(folder: Path) -> None:
     # the checkpoint first: a run killed while clearing must not leave one for --resume to pair with the next case
     targets = [folder / "work" / name for name in (CHECKPOINT, _OLD_CHECKPOINT)]
-    targets += [folder / name for name in RUN_ENTRIES if name != "run.json"]  # run.json: replaced by the next mark
+    targets += [folder / name for name in RUN_ENTRIES if name != protocol.RUN_MARK]  # run.json: replaced by the next mark
     targets += [folder / name for name in sorted(os.listdir(folder)) if _TEMP_LEFTOVER.fullmatch(name)]
     for target in targets:
         try:

@@ -113,7 +113,7 @@ def probe_values(case: Case, state: RunState) -> dict:
         if probe.field == "pressure":
             value = scalars.get(key)
         elif probe.field == "velocity":
-            value = [scalars.get(f"{key}_x"), scalars.get(f"{key}_y")]
+            value = [scalars.get(name) for name in p.probe_velocity(i)]
             value = None if value[0] is None else value
         else:
             u, g = state.u, state.geometry

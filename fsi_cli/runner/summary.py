@@ -15,7 +15,7 @@ from .records import max_norm, most, probe_values
 from .state import RunState
 
 FILES = {
-    "history": "history.csv",
+    "history": p.HISTORY,
     "fluid_vtk": "vtk/fluid_final.vtu",
     "structure_vtk": "vtk/structure_final.vtu",
     "fluid_series": "vtk/fluid.pvd",
