@@ -164,7 +164,7 @@ def force_balance(o: Outcome) -> Check | None:
         return None
     fx, fy = b["fluid_on_structure"]
     mismatch = b["relative_mismatch"] * max(abs(fx), abs(fy))
-    area = o.fluid_scalars.get("structure_area", 0.0)
+    area = o.fluid_scalars.get(protocol.STRUCTURE_AREA, 0.0)
     weight = c.structure.density * math.hypot(*c.gravity) * area if c.effects.gravity else 0.0
     total = max(abs(fx), abs(fy)) + weight
     figure = mismatch / total if total > 0 else 0.0

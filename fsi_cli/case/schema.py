@@ -288,12 +288,33 @@ class Case(Strict):
 
 
 Hole.model_rebuild()
+_OWN_TABLES = frozenset(Case.model_fields)
+_effect_tables: set[str] = set()
+
+
+def _set_effect_tables() -> None:
+    """An effect's own table of parameters, [<effect name>], as its pydantic model has it."""
+    for name in _effect_tables - set(physics.tables()):
+        Case.model_fields.pop(name, None)
+    _effect_tables.clear()
+    for name, model in physics.tables().items():
+        if name in _OWN_TABLES:
+            raise ValueError(f"effect {name!r}: its parameter table would be the case's own [{name}] table")
+        Case.model_fields[name] = FieldInfo(annotation=model, default_factory=model,
+                                            description=f"the parameters of effects.{name}")
+        _effect_tables.add(name)
+
+
+_set_effect_tables()
+if _effect_tables:
+    Case.model_rebuild(force=True)
 
 
 def rebuild_effects() -> None:
-    """Make the [effects] table again after an effect was registered at run time (a plug-in or
-    a test): the schema is built from the registry at import."""
+    """Make the [effects] table (and the effects' own tables) again after an effect was registered
+    at run time (a plug-in or a test): the schema is built from the registry at import."""
     global Effects
     Effects = _effects_model()
     Case.model_fields["effects"] = FieldInfo(annotation=Effects, default_factory=Effects)
+    _set_effect_tables()
     Case.model_rebuild(force=True)

@@ -1,10 +1,15 @@
 """The effects a scene may call for: one module each, registered in one line (as meshio
 registers a file format).
 
-An effect owns its key in the case's [effects] table (type, default), its checks, what it
-adds to the scripts' template context, and its template fragment
-(templates/effects/<name>.edp.j2): Jinja macros named after the hooks the scripts call,
-each emitting nothing when the effect is off. The hooks, by script:
+An effect is the whole unit: its key in the case's [effects] table (type, default), its own
+table of parameters ([<name>], a pydantic model, optional), its checks of the case, what it
+adds to the scripts' template context (the protocol names it writes among them), its template
+fragment (templates/effects/<name>.edp.j2), its checks after each FreeFEM step (a stop or a
+warning), its columns of history.csv, its fields of summary.json and its validity checks of a
+finished run. The runner and the case package ask this registry, never an effect's key.
+
+The fragment holds Jinja macros named after the hooks the scripts call, each emitting nothing
+when the effect is off. The hooks, by script:
 
     mesh_declarations        after the meshes and chi are read (fluid and structure steps)
     fluid_declarations       FreeFEM declarations of the fluid step (macros such as pen, totalPressure)
@@ -17,6 +22,7 @@ each emitting nothing when the effect is off. The hooks, by script:
     fluid_scalars            lines written to the fluid step's scalars file
     structure_declarations   FreeFEM declarations of the structure step
     structure_load           varf terms of the structure step
+    structure_scalars        lines written to the structure step's scalars file
 
 Adding an effect: a module here with an EFFECT, its fragment, and its name in MODULES.
 This package imports nothing of the case package: effects read a validated case by duck
@@ -40,6 +46,26 @@ def _no_context(case) -> dict:
     return {}
 
 
+def _no_findings(case, step: str, scalars: dict, iteration: int) -> list:
+    return []
+
+
+def _no_columns(fluid: dict, structure: dict) -> dict:
+    return {}
+
+
+def _no_fields(case, history: list[dict]) -> dict:
+    return {}
+
+
+@dataclass(frozen=True)
+class Finding:
+    """What an effect's check after a step found: a warning, or (stop: a run status) the reason
+    the run stops at that step."""
+    message: str
+    stop: str | None = None
+
+
 @dataclass(frozen=True)
 class Effect:
     name: str                                  # its key in [effects]
@@ -54,6 +80,13 @@ class Effect:
     fragment: "str | Path | None" = None       # templates/effects/<name>.edp.j2 (a Path: a file anywhere)
     # its checks of a finished run (fsi_cli/validity.py): a list of validity.Check, empty when they do not apply
     validity: Callable[[Any], list] = field(default=lambda outcome: [])
+    parameters: Any = None                     # a pydantic model: the case's [<name>] table, all keys defaulted
+    # after each step ("fluid", "structure") that solved (not reused): Findings from its scalars
+    after_step: Callable[[Any, str, dict, int], list] = _no_findings
+    columns: tuple[str, ...] = ()              # its columns of history.csv
+    history: Callable[[dict, dict], dict] = _no_columns  # their values, from an iteration's fluid and structure scalars
+    summary_fields: tuple[str, ...] = ()       # its fields of summary.json
+    summary: Callable[[Any, list], dict] = _no_fields  # their values, from the case and the history rows
 
 
 REGISTRY: dict[str, Effect] = {}
@@ -62,6 +95,8 @@ REGISTRY: dict[str, Effect] = {}
 def register(effect: Effect) -> Effect:
     if not effect.name.isidentifier():
         raise ValueError(f"effect name {effect.name!r} is not an identifier")
+    if effect.parameters is not None and effect.parameters.model_config.get("extra") != "forbid":
+        raise ValueError(f"effect {effect.name!r}: its parameters model must forbid unknown keys (extra='forbid')")
     REGISTRY[effect.name] = effect
     return effect
 
@@ -96,6 +131,47 @@ def warnings(case) -> list[str]:
 
 def validity(outcome) -> list:
     return [c for e in effects() for c in e.validity(outcome)]
+
+
+def after_step(case, step: str, scalars: dict, iteration: int) -> list[Finding]:
+    return [f for e in effects() for f in e.after_step(case, step, scalars, iteration)]
+
+
+def history_columns() -> list[str]:
+    return [c for e in effects() for c in e.columns]
+
+
+def history(fluid: dict, structure: dict) -> dict:
+    out: dict = {}
+    for e in effects():
+        out.update(e.history(fluid, structure))
+    return out
+
+
+def summary_fields() -> list[str]:
+    return [f for e in effects() for f in e.summary_fields]
+
+
+def summary(case, rows: list[dict]) -> dict:
+    out: dict = {}
+    for e in effects():
+        out.update(e.summary(case, rows))
+    return out
+
+
+def tables() -> dict[str, Any]:
+    """The parameter tables of the effects that have one: table name -> pydantic model."""
+    return {e.name: e.parameters for e in effects() if e.parameters is not None}
+
+
+def most(rows: list[dict], key: str) -> int | None:
+    """The largest count of inner iterations over the history rows (None when no step had any)."""
+    values = [r.get(key) for r in rows if r.get(key)]
+    return max(values) if values else None
+
+
+def count(value) -> int | None:
+    return None if value is None else int(value)
 
 
 def forcing(case) -> bool:

@@ -1,9 +1,11 @@
-"""Convection: steady Navier-Stokes, by Newton's method from the Stokes solution."""
+"""Convection: steady Navier-Stokes, by Newton's method from the Stokes solution; Newton must
+have converged inside each fluid step, and history.csv and summary.json count its iterations."""
 
 from __future__ import annotations
 
+from .. import protocol as p
 from ..formula import number
-from . import Effect
+from . import Effect, Finding, count, most
 
 
 def _context(case) -> dict:
@@ -14,9 +16,22 @@ def _context(case) -> dict:
     }
 
 
+def _after_step(case, step: str, scalars: dict, iteration: int) -> list[Finding]:
+    if step != "fluid" or not case.effects.convection:
+        return []
+    change = scalars.get(p.NEWTON_CHANGE, 0.0)
+    if change <= case.fluid.newton_tolerance:
+        return []
+    return [Finding(f"Newton's method for the Navier-Stokes step stopped after {int(scalars.get(p.NEWTON_ITERATIONS, 0))} "
+                    f"iterations with a relative update {change:.2e} above fluid.newton_tolerance "
+                    f"{case.fluid.newton_tolerance:.0e}", stop="newton_not_converged")]
+
+
 EFFECT = Effect(
     name="convection", annotation=bool, default=False,
     doc="steady Navier-Stokes (Newton from the Stokes solution)",
     label=lambda on: "convection (Navier-Stokes)" if on else None,
-    context=_context, fragment="effects/convection.edp.j2",
+    context=_context, fragment="effects/convection.edp.j2", after_step=_after_step,
+    columns=("newton_iterations",), history=lambda fluid, structure: {"newton_iterations": count(fluid.get(p.NEWTON_ITERATIONS))},
+    summary_fields=("newton_iterations",), summary=lambda case, rows: {"newton_iterations": most(rows, "newton_iterations")},
 )

@@ -8,8 +8,9 @@ from __future__ import annotations
 import math
 from typing import Literal
 
+from .. import protocol as p
 from ..formula import number
-from . import Effect, conforming, require
+from . import Effect, Finding, conforming, require
 
 SIDE_LABELS = {"bottom": 1, "right": 2, "top": 3, "left": 4}  # the fluid box's, as mesh.edp draws it
 
@@ -156,10 +157,25 @@ def _validity(outcome) -> list:
                   'effects.indicator = "conforming" (or leaving it out) makes the fluid mesh follow it', below=True)]
 
 
+CHI_AREA_WARNING = 0.05  # warn when the area of chi is off the deformed structure's area by more than this fraction
+
+
+def _after_step(case, step: str, scalars: dict, iteration: int) -> list[Finding]:
+    """A warning when chi's area is off the structure's: the fluid mesh under-resolves it."""
+    # the regularized indicator ramps up over mu inside the boundary: its area is smaller by design
+    if step != "fluid" or iteration != 1 or not case.has_structure or case.effects.indicator == "regularized":
+        return []
+    ratio = scalars[p.CHI_AREA] / scalars[p.DEFORMED_AREA]
+    if abs(ratio - 1.0) <= CHI_AREA_WARNING:
+        return []
+    return [Finding(f"indicator: the area of chi is {100 * ratio:.0f}% of the structure's area: "
+                    "the fluid mesh under-resolves the structure (refine geometry.fluid.mesh_size)")]
+
+
 EFFECT = Effect(
     name="indicator", annotation=Literal["p0", "quadrature", "regularized", "conforming"] | None, default=None,
     doc="the indicator of the deformed structure: p0, quadrature, regularized or conforming (a moving fluid "
         "mesh); left out, fsi chooses conforming where it can follow the structure, else p0",
     label=lambda value: None if value == "p0" else f"{value} indicator",
-    check=_check, context=_context, fragment="effects/indicator.edp.j2", validity=_validity,
+    check=_check, context=_context, fragment="effects/indicator.edp.j2", validity=_validity, after_step=_after_step,
 )

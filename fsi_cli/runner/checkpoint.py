@@ -21,7 +21,7 @@ import numpy as np
 from .. import coupling, fields, files, protocol as p
 from ..errors import CaseError
 from .folder import CHECKPOINT
-from .records import HISTORY_COLUMNS
+from .records import row_columns
 from .state import FluidResult, Geometry
 from .steps import Steps
 
@@ -122,9 +122,10 @@ def _checkpoint_meta(entry, path: Path) -> dict:
         raise bad(f"'changes' is not a list of {n} numbers")
     if not isinstance(history, list) or len(history) != n or not all(isinstance(r, dict) for r in history):
         raise bad(f"'history' is not a list of {n} rows")
+    numeric_columns = set(row_columns())
     for row in history:
         for key, value in row.items():
-            numeric = key in HISTORY_COLUMNS and key != "note"
+            numeric = key in numeric_columns and key != "note"
             if not (value is None or isinstance(value, bool) or _number(value) or (isinstance(value, str) and not numeric)):
                 raise bad(f"history value {key} = {value!r} is not a number")
     if not all(_number(history[-1].get(k)) for k in ("displacement_change", "convergence_measure")):

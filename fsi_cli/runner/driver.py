@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from .. import coupling, fields, freefem, norms, output, protocol as p, scene
+from .. import coupling, fields, freefem, norms, output, physics, protocol as p, scene
 from ..case import Case
 from ..timing import Timer
 from . import checkpoint, prelude, records, summary
@@ -105,10 +105,7 @@ class Run:
         seconds, fluid = self.steps.fluid(iteration, self.state.geometry, self.state.fluid)
         # the fluid state belongs with the current iterate u^k: both are valid from here on
         self.state.fluid = fluid
-        if self.case.has_structure:
-            warning = self.steps.indicator_warning(fluid.scalars, iteration)
-            if warning:
-                self.warnings.append(warning)
+        self.warnings += self.steps.take_warnings()
         return seconds, fluid
 
     def _propose(self, iteration: int, u: np.ndarray) -> tuple[np.ndarray, records.StepsRecord]:
@@ -163,17 +160,19 @@ class Run:
         """A scene that needs no coupling: at most one fluid solve and one structure solve."""
         t_start, before = time.perf_counter(), self.timer.snapshot()
         st, g = self.state, self.state.geometry
-        row = {c: None for c in records.HISTORY_COLUMNS}
+        row = {c: None for c in records.row_columns()}
         row.update(iteration=1, note="single pass: " + ", ".join(f"{k} {v}" for k, v in self.plan.as_dict()["steps"].items()))
         if self.plan.fluid_solve:
             t_fluid, fluid = self._fluid(1)
             row.update(fluid_seconds=round(t_fluid, 4),
-                       **records.fluid_columns(fluid.scalars, len(self.case.geometry.holes)))
+                       **records.fluid_columns(fluid.scalars, len(self.case.geometry.holes)),
+                       **physics.history(fluid.scalars, {}))
         if self.plan.structure_solve:
             t_struct, proposed, sscal = self.steps.structure(1, g)
             change = norms.dof_norm(proposed - u, g.mass)
             row.update(displacement_change=change, convergence_measure=0.0, max_displacement=records.max_norm(proposed),
-                       structure_residual=sscal.get(p.RESIDUAL), structure_seconds=round(t_struct, 4))
+                       structure_residual=sscal.get(p.RESIDUAL), structure_seconds=round(t_struct, 4),
+                       **physics.history(st.scalars, sscal))
             st.change = change
             try:
                 self.steps.check_displacement(g, proposed, 1, "the displacement")

@@ -7,16 +7,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import fields, geometry_checks, protocol as p
+from .. import fields, geometry_checks, physics, protocol as p
 from ..case import Case, probe_columns
 from ..timing import Timer
 from .loop import Iterate
 from .state import FluidResult, RunState
 
+# the effects' columns (fsi_cli/physics) go between these two parts
 HISTORY_COLUMNS = [
     "iteration", "displacement_change", "convergence_measure", "max_displacement", "v_structure_l2",
     "drag", "lift", "chi_area", "relaxation", "iqn_columns", "fluid_residual", "structure_residual", "fluid_reused",
-    "newton_iterations", "picard_iterations",
+]
+TIMING_COLUMNS = [
     "fluid_seconds", "structure_seconds", "fluid_assembly_seconds", "fluid_solve_seconds",
     "read_seconds", "write_seconds", "iteration_seconds", "elapsed_seconds", "note",
 ]
@@ -32,22 +34,23 @@ class StepsRecord:
     structure_scalars: dict
 
 
+def row_columns() -> list[str]:
+    """The columns of every history row: the fixed ones, the effects', the timings, the note last."""
+    return HISTORY_COLUMNS + physics.history_columns() + TIMING_COLUMNS
+
+
 def columns(case: Case) -> list[str]:
-    """history.csv's columns: the fixed ones, the probes, the note last."""
+    """history.csv's columns: a row's, the probes before the note."""
     probes = []
     for name, probe in case.probes.items():
         probes += probe_columns(name, probe.field)
-    return HISTORY_COLUMNS[:-1] + probes + ["note"]
+    return row_columns()[:-1] + probes + ["note"]
 
 
 def max_norm(u: np.ndarray) -> float:
     """The largest nodal displacement magnitude."""
     pairs = fields.split_vector(u)
     return float(np.max(np.hypot(pairs[:, 0], pairs[:, 1])))
-
-
-def _int_or_none(value) -> int | None:
-    return None if value is None else int(value)
 
 
 def total_force(fscal: dict, holes: int) -> tuple[float | None, float | None]:
@@ -70,8 +73,6 @@ def fluid_columns(fscal: dict, holes: int) -> dict:
         "fluid_assembly_seconds": fscal.get(p.SECONDS + "assembly"),
         "fluid_solve_seconds": fscal.get(p.SECONDS + "solve"),
         "fluid_reused": bool(fscal.get(p.REUSED, 0)),
-        "newton_iterations": _int_or_none(fscal.get(p.NEWTON_ITERATIONS)),
-        "picard_iterations": _int_or_none(fscal.get(p.PICARD_ITERATIONS)),
     }
 
 
@@ -87,6 +88,7 @@ def iteration_row(it: Iterate, holes: int) -> dict:
         "relaxation": it.info.get("relaxation"),
         "iqn_columns": it.info.get("iqn_columns"),
         "structure_residual": r.structure_scalars.get(p.RESIDUAL),
+        **physics.history(r.fluid.scalars, r.structure_scalars),
         "fluid_seconds": round(r.fluid_seconds, 4),
         "structure_seconds": round(r.structure_seconds, 4),
         "read_seconds": None,
@@ -95,12 +97,6 @@ def iteration_row(it: Iterate, holes: int) -> dict:
         "elapsed_seconds": None,
         "note": "",
     }
-
-
-def most(rows: list[dict], key: str) -> int | None:
-    """The largest count of inner iterations over the run (None when no step had any)."""
-    values = [r.get(key) for r in rows if r.get(key)]
-    return max(values) if values else None
 
 
 def probe_values(case: Case, state: RunState) -> dict:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import fields, freefem, geometry_checks, mesh_cache, protocol as p
+from .. import fields, freefem, geometry_checks, mesh_cache, physics, protocol as p
 from ..case import Case
 from ..errors import CaseError, FreeFemError, IOFailure, NonFiniteFieldError
 from ..timing import Timer
@@ -22,7 +22,6 @@ from .state import FluidResult, Geometry, RunState
 
 # fluid-step scalars that describe the step itself, not its solution: never carried over to a reusing step
 STEP_OWN = (p.REUSED, p.UNKNOWNS, p.SECONDS, p.STRUCTURE_AREA, p.DEFORMED_AREA, p.RESIDUAL, "newton_", "picard_")
-CHI_AREA_WARNING = 0.05  # warn when the area of chi is off the deformed structure's area by more than this fraction
 
 
 class Steps:
@@ -34,6 +33,7 @@ class Steps:
         self.inside: dict[str, float] = {}  # seconds measured inside FreeFEM, by step and phase
         self.last_step: tuple[str, Path] = ("setup", self.logs / "mesh.log")  # what a broken output is blamed on
         self.resuming = False
+        self.found: list[str] = []  # the effects' warnings after the steps, not yet taken
 
     # -------------------------------------------------------------- running
     def run(self, name: str, iteration: int | None = None) -> float:
@@ -144,7 +144,7 @@ class Steps:
             flow = self.read(fields.read_binary_array, p.flow(k), iteration, "the fluid step",
                              expected=int(fscal[p.UNKNOWNS]) if p.UNKNOWNS in fscal else None)
         vertices = self.vertex_fields(g, flow, k, iteration)
-        self.check_inner_solvers(fscal, iteration)
+        self.after_step("fluid", fscal, iteration)
         self._inside("fluid", fscal)
         return seconds, FluidResult(flow, vertices, fscal)
 
@@ -155,6 +155,7 @@ class Steps:
                              expected=g.n_u)
         sscal = self.read(fields.read_scalars, p.structure_scalars(iteration), iteration, "the structure step")
         self._inside("structure", sscal)
+        self.after_step("structure", sscal, iteration)
         st = self.case.structure
         if st.law == "saint_venant_kirchhoff" and sscal.get(p.SVK_CHANGE, 0.0) > st.newton_tolerance:
             raise Stop("structure_newton_not_converged", iteration,
@@ -180,34 +181,19 @@ class Steps:
                 "pressure": pressure + g.hydrostatic_vertices, "pressure_dynamic": pressure, "chi": chi}
 
     # -------------------------------------------------------------- checks
-    def check_inner_solvers(self, scalars: dict, iteration: int) -> None:
-        """Picard (power law) and Newton (convection) must have converged inside the fluid step."""
-        case, pen = self.case, self.case.penalization
-        if case.effects.penalty_law == "power" and not scalars.get(p.REUSED):
-            if scalars.get(p.PICARD_CHANGE, 0.0) > pen.picard_tolerance:
-                raise Stop("picard_not_converged", iteration,
-                           f"the Picard iterations of the power-law penalization stopped after "
-                           f"{int(scalars.get(p.PICARD_ITERATIONS, 0))} with a relative change "
-                           f"{scalars[p.PICARD_CHANGE]:.2e} above penalization.picard_tolerance {pen.picard_tolerance:.0e}")
-        if not case.effects.convection or scalars.get(p.REUSED):
+    def after_step(self, step: str, scalars: dict, iteration: int) -> None:
+        """The effects' checks of a step that solved: a stop ends the run there, a warning is kept
+        (taken by the driver with take_warnings)."""
+        if scalars.get(p.REUSED):
             return
-        change = scalars.get(p.NEWTON_CHANGE, 0.0)
-        if change > case.fluid.newton_tolerance:
-            raise Stop("newton_not_converged", iteration,
-                       f"Newton's method for the Navier-Stokes step stopped after {int(scalars.get(p.NEWTON_ITERATIONS, 0))} "
-                       f"iterations with a relative update {change:.2e} above fluid.newton_tolerance "
-                       f"{case.fluid.newton_tolerance:.0e}")
+        for finding in physics.after_step(self.case, step, scalars, iteration):
+            if finding.stop:
+                raise Stop(finding.stop, iteration, finding.message)
+            self.found.append(finding.message)
 
-    def indicator_warning(self, scalars: dict, iteration: int) -> str | None:
-        """A warning when chi's area is off the structure's: the fluid mesh under-resolves it."""
-        # the regularized indicator ramps up over mu inside the boundary: its area is smaller by design
-        if iteration != 1 or self.case.effects.indicator == "regularized":
-            return None
-        ratio = scalars[p.CHI_AREA] / scalars[p.DEFORMED_AREA]
-        if abs(ratio - 1.0) > CHI_AREA_WARNING:
-            return (f"indicator: the area of chi is {100 * ratio:.0f}% of the structure's area: "
-                    "the fluid mesh under-resolves the structure (refine geometry.fluid.mesh_size)")
-        return None
+    def take_warnings(self) -> list[str]:
+        found, self.found = self.found, []
+        return found
 
     def check_displacement(self, g: Geometry, u: np.ndarray, iteration: int, what: str) -> None:
         """The deformed structure must stay a mesh (no inverted triangle) inside D."""

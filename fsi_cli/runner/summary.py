@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 
 from ..results import INVALID, SCHEMA_VERSION
-from .. import __version__, fields, freefem, norms, protocol as p, scene, validity
+from .. import __version__, fields, freefem, norms, physics, protocol as p, scene, validity
 from ..case import Case
 from .loop import DIVERGED, Stop
-from .records import max_norm, most, probe_values
+from .records import max_norm, probe_values
 from .state import RunState
 
 FILES = {
@@ -44,8 +44,7 @@ class Summary:
     forces: dict
     force_balance: dict | None
     reynolds: dict | None
-    newton_iterations: int | None
-    picard_iterations: int | None
+    effect_fields: dict  # the effects' fields (fsi_cli/physics), written here among the others
     probes: dict
     max_displacement: float | None
     v_structure_l2: float | None
@@ -69,7 +68,10 @@ class Summary:
 
     def to_dict(self) -> dict:
         # the layout's version first: a script reading summary.json checks it (docs/runs.md)
-        return {"schema_version": SCHEMA_VERSION, **{f.name: getattr(self, f.name) for f in dataclass_fields(self)}}
+        out = {"schema_version": SCHEMA_VERSION}
+        for f in dataclass_fields(self):
+            out.update(self.effect_fields if f.name == "effect_fields" else {f.name: getattr(self, f.name)})
+        return out
 
 
 def build(case: Case, plan: scene.Plan, st: RunState, history: list[dict], *, status: str, error: str | None,
@@ -101,8 +103,7 @@ def build(case: Case, plan: scene.Plan, st: RunState, history: list[dict], *, st
         forces=forces(case, scalars),
         force_balance=balance,
         reynolds=reynolds(case, scalars),
-        newton_iterations=most(history, "newton_iterations"),
-        picard_iterations=most(history, "picard_iterations"),
+        effect_fields=physics.summary(case, history),
         probes=probe_values(case, st),
         max_displacement=None if u is None else max_norm(u),
         v_structure_l2=scalars.get(p.V_STRUCTURE_L2),
