@@ -106,8 +106,6 @@ def context(case: Case, plugin_dir: str | None = None) -> dict:
         "fluid_mesh_file": fb.mesh_file is not None,
         "solver": case.run.solver,
         "reuse_fluid": case.run.reuse_fluid,
-        "warm_start": case.effects.convection and (
-            case.effects.indicator == "conforming" if case.fluid.warm_start is None else case.fluid.warm_start),
         "has_structure": case.has_structure,
         "fluid_flow": scene.plan(case).fluid_solve,
         "fluid_box": {

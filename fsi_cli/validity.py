@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable
 
-from . import protocol
+from . import physics, protocol
 
 if TYPE_CHECKING:  # numpy loads only where a run's fields are measured: `fsi check` judges without it
     import numpy as np
@@ -170,7 +170,7 @@ def force_balance(o: Outcome) -> Check | None:
     figure = mismatch / total if total > 0 else 0.0
     return judge("force_balance", figure, BALANCE_WARN, BALANCE_FAIL,
                  f"the load the structure feels differs from the fluid's force on it by {100 * figure:.2g}% of the "
-                 f"structure's whole load" + ("" if c.effects.indicator == "conforming" else
+                 f"structure's whole load" + ("" if physics.follows_structure(c) else
                                                ': effects.indicator = "conforming" makes them agree'))
 
 

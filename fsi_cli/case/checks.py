@@ -77,7 +77,7 @@ def _clamped_inside(case: Case, hole) -> bool:
     clamped side with both ends inside the hole. Under the other indicators the structure mesh
     is the whole rectangle: the part inside the hole would be elastic inside a rigid body."""
     sb = case.geometry.structure
-    if case.effects.indicator != "conforming" or sb.shape != "rectangle" or sb.mesh_file is not None:
+    if not physics.follows_structure(case) or sb.shape != "rectangle" or sb.mesh_file is not None:
         return False
     if hole.shape == "circle":
         r = hole.radius * (1 + 1e-9)
@@ -118,11 +118,11 @@ def _check_holes(case: Case) -> None:
                      else boxes_meet(hole.bounds, sb))
             # a flap fixed to a rigid cylinder: the structure may reach into the hole with its clamped side
             if meets and not _clamped_inside(case, hole):
-                if case.effects.indicator == "conforming":
+                if physics.follows_structure(case):
                     raise CaseError(key, f"hole {hole.name!r} overlaps the structure (only a clamped side may lie "
                                          "inside a hole: the conforming mesh cuts that part away)")
-                raise CaseError(key, f"hole {hole.name!r} overlaps geometry.structure: under the "
-                                     f"{case.effects.indicator} indicator the part inside the hole would be elastic "
+                raise CaseError(key, f"hole {hole.name!r} overlaps geometry.structure: where the fluid mesh does not "
+                                     "follow the structure, the part inside the hole would be elastic "
                                      "inside a rigid body; leave effects.indicator out (or \"conforming\"), which "
                                      "cuts it away, or move the structure out of the hole")
         for name, probe in case.probes.items():

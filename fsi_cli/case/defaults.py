@@ -37,18 +37,6 @@ def _slenderness(case) -> tuple[float, float] | None:
     return max(sb.size), min(sb.size)
 
 
-def indicator(case) -> Choice:
-    from ..physics.indicator import obstacle
-
-    why = obstacle(case)
-    if why is None:
-        thickness = min(case.geometry.structure.size)
-        return Choice("effects.indicator", "conforming",
-                      f"the fluid mesh follows the structure, so chi is exact (the structure is {thickness:g} m "
-                      f"thick: {thickness / case.geometry.fluid.mesh_size:.2g} times the box's mesh size)")
-    return Choice("effects.indicator", "p0", f"the paper's P0 indicator: the conforming mesh cannot be used ({why[1]})")
-
-
 def element(case) -> Choice:
     shape = _slenderness(case)
     detail = f" (length / thickness {shape[0] / shape[1]:.3g})" if shape else ""
@@ -71,13 +59,15 @@ def coupling() -> Choice:
 def choose(case) -> list[Choice]:
     """Choose every numerics key the case left out (None after validation) and set it on the case.
     Called by the Case's validation before anything reads these keys."""
+    from .. import physics
+
     out: list[Choice] = []
-    if case.effects.indicator is None:
-        if case.has_structure:
-            out.append(indicator(case))
-            case.effects.indicator = out[-1].value
-        else:
-            case.effects.indicator = "p0"  # no structure: no indicator is ever evaluated
+    for effect in physics.effects():
+        if effect.choose is not None and getattr(case.effects, effect.name) is None:
+            value, reason = effect.choose(case)
+            setattr(case.effects, effect.name, value)
+            if reason is not None:
+                out.append(Choice(f"effects.{effect.name}", value, reason))
     st = case.structure
     if st is not None:
         elastic = not st.rigid

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import os
 
+from .. import physics
 from ..errors import CaseError
 from . import grading
 from .schema import Case
@@ -89,7 +90,7 @@ def _fluid_triangles(case: Case) -> float:
                     else grading.polygon([(x0 - m, y0 - m), (x1 + m, y0 - m), (x1 + m, y1 + m), (x0 - m, y1 + m)],
                                          band.mesh_size))
             total += grading.extra_triangles(loop, hc, bounds)
-    if case.has_structure and case.effects.indicator == "conforming":
+    if physics.follows_structure(case):
         # the structure is meshed inside D at its own size, and the fluid grades away from its sides
         loop, merged = _structure_loop(case)
         inside = _area(loop) - (_area(loops.pop(merged)) if merged is not None else 0.0)

@@ -244,7 +244,7 @@ class Case(Strict):
         sb = g.structure
         if sb is None:
             return g.fluid.mesh_size
-        if self.effects.indicator == "conforming":
+        if physics.follows_structure(self):
             return sb.mesh_size if g.fluid.refinement is None else min(sb.mesh_size, g.fluid.refinement.mesh_size)
         if g.fluid.refinement is not None:
             return g.fluid.refinement.mesh_size

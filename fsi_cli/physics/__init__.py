@@ -87,6 +87,11 @@ class Effect:
     history: Callable[[dict, dict], dict] = _no_columns  # their values, from an iteration's fluid and structure scalars
     summary_fields: tuple[str, ...] = ()       # its fields of summary.json
     summary: Callable[[Any, list], dict] = _no_fields  # their values, from the case and the history rows
+    # its value when the case leaves it out (None): (value, the reason the case records, or None
+    # for a value that needs no reason)
+    choose: Callable[[Any], tuple] | None = None
+    # does the fluid mesh follow the structure (its structure triangles are the structure mesh)?
+    follows_structure: Callable[[Any], bool] = field(default=lambda case: False)
 
 
 REGISTRY: dict[str, Effect] = {}
@@ -172,6 +177,12 @@ def most(rows: list[dict], key: str) -> int | None:
 
 def count(value) -> int | None:
     return None if value is None else int(value)
+
+
+def follows_structure(case) -> bool:
+    """Does the fluid mesh follow the structure? Then chi is exact and the structure's fluid mesh
+    size is the structure's own."""
+    return any(e.follows_structure(case) for e in effects())
 
 
 def forcing(case) -> bool:

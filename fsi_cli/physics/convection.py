@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from .. import protocol as p
 from ..formula import number
-from . import Effect, Finding, count, most
+from . import Effect, Finding, count, follows_structure, most
 
 
 def _context(case) -> dict:
@@ -13,6 +13,9 @@ def _context(case) -> dict:
         "convection": case.effects.convection,
         "newton": {"tolerance": number(case.fluid.newton_tolerance), "max_iterations": case.fluid.newton_max_iterations},
         "fluid_density": number(case.fluid.density),
+        # Newton from the previous iteration's flow where the unknowns keep their numbering
+        "warm_start": case.effects.convection and (
+            follows_structure(case) if case.fluid.warm_start is None else case.fluid.warm_start),
     }
 
 

@@ -172,10 +172,22 @@ def _after_step(case, step: str, scalars: dict, iteration: int) -> list[Finding]
                     "the fluid mesh under-resolves the structure (refine geometry.fluid.mesh_size)")]
 
 
+def _choose(case) -> tuple:
+    if not case.has_structure:
+        return "p0", None  # no structure: no indicator is ever evaluated
+    why = obstacle(case)
+    if why is None:
+        thickness = min(case.geometry.structure.size)
+        return "conforming", (f"the fluid mesh follows the structure, so chi is exact (the structure is {thickness:g} m "
+                              f"thick: {thickness / case.geometry.fluid.mesh_size:.2g} times the box's mesh size)")
+    return "p0", f"the paper's P0 indicator: the conforming mesh cannot be used ({why[1]})"
+
+
 EFFECT = Effect(
     name="indicator", annotation=Literal["p0", "quadrature", "regularized", "conforming"] | None, default=None,
     doc="the indicator of the deformed structure: p0, quadrature, regularized or conforming (a moving fluid "
         "mesh); left out, fsi chooses conforming where it can follow the structure, else p0",
     label=lambda value: None if value == "p0" else f"{value} indicator",
     check=_check, context=_context, fragment="effects/indicator.edp.j2", validity=_validity, after_step=_after_step,
+    choose=_choose, follows_structure=lambda case: case.has_structure and case.effects.indicator == "conforming",
 )
