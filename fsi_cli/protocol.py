@@ -133,6 +133,7 @@ SECONDS = "seconds_"  # + a phase: the time FreeFEM spent in it
 PHASES = ("mesh", "assembly", "solve", "export")
 REUSED = "reused"  # 1: chi did not change, the previous solution stands
 UNKNOWNS = "unknowns"  # the length of the flow vector
+EPSILON = "epsilon"  # the penalization parameter the fluid step used
 STRUCTURE_AREA = "structure_area"
 DEFORMED_AREA = "deformed_area"
 CHI_AREA = "chi_area"

@@ -111,7 +111,7 @@ def _eps_result(case: Case, eps_values: list[float], outcomes: list[batch.Outcom
         row = {
             EPS_KEY: eps,
             **result_row({**s, "status": o.status}),
-            "v_over_epsilon": None if s.get("v_structure_l2") is None else s["v_structure_l2"] / eps,
+            "v_over_epsilon": s.get("v_structure_l2_over_epsilon"),
             "folder": os.path.relpath(o.point.folder, out),
         }
         if s.get("error"):

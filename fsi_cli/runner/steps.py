@@ -21,7 +21,7 @@ from .prelude import start_step, step_files
 from .state import FluidResult, Geometry, RunState
 
 # fluid-step scalars that describe the step itself, not its solution: never carried over to a reusing step
-STEP_OWN = (p.REUSED, p.UNKNOWNS, p.SECONDS, p.STRUCTURE_AREA, p.DEFORMED_AREA, p.RESIDUAL, "newton_", "picard_")
+STEP_OWN = (p.REUSED, p.UNKNOWNS, p.SECONDS, p.EPSILON, p.STRUCTURE_AREA, p.DEFORMED_AREA, p.RESIDUAL, "newton_", "picard_")
 
 
 class Steps:

@@ -80,6 +80,8 @@ def build(case: Case, plan: scene.Plan, st: RunState, history: list[dict], *, st
     scalars = st.scalars
     u = st.u
     chi_area, deformed_area = scalars.get(p.CHI_AREA), scalars.get(p.DEFORMED_AREA)
+    # the epsilon the fluid step penalized with (none when no fluid step solved)
+    v, epsilon = scalars.get(p.V_STRUCTURE_L2), scalars.get(p.EPSILON)
     balance = force_balance(scalars)
     checks = validity.evaluate(outcome(case, plan, st, balance, folder)) if status == "converged" else []
     if validity.failed(checks):
@@ -95,7 +97,7 @@ def build(case: Case, plan: scene.Plan, st: RunState, history: list[dict], *, st
         iterations=st.iterations,
         diagnosis=None if stop is None else stop.diagnosis,
         stopped_at_iteration=None if stop is None else stop.iteration,
-        epsilon=case.penalization.epsilon if case.penalization else None,
+        epsilon=epsilon,
         tolerance=case.coupling.tolerance if plan.iterate else None,
         convergence_measure=case.coupling.measure if plan.iterate else None,
         coupling_method=case.coupling.method if plan.iterate else None,
@@ -106,10 +108,8 @@ def build(case: Case, plan: scene.Plan, st: RunState, history: list[dict], *, st
         effect_fields=physics.summary(case, history),
         probes=probe_values(case, st),
         max_displacement=None if u is None else max_norm(u),
-        v_structure_l2=scalars.get(p.V_STRUCTURE_L2),
-        v_structure_l2_over_epsilon=(
-            None if p.V_STRUCTURE_L2 not in scalars else scalars[p.V_STRUCTURE_L2] / case.penalization.epsilon
-        ),
+        v_structure_l2=v,
+        v_structure_l2_over_epsilon=None if v is None or not epsilon else v / epsilon,
         displacement_change=st.change,
         last_measure=st.measure,
         chi_area_ratio=None if not chi_area or not deformed_area else chi_area / deformed_area,
