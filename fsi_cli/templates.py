@@ -121,6 +121,8 @@ def context(case: Case, plugin_dir: str | None = None) -> dict:
         ],
         **physics.context(case),
     }
+    if fb.mesh_file is None:
+        ctx["fluid_borders"] = fluid_borders(case, holes, _band(case) if case.has_structure else None)
     if case.has_structure:
         snx, sny = sb.divisions()
         lam, mu = case.structure.lame()
@@ -157,6 +159,46 @@ def context(case: Case, plugin_dir: str | None = None) -> dict:
             ],
         })
     return ctx
+
+
+BOX_SIDES = (("bottom", 1, "fx0 + t * flx", "fy0"), ("right", 2, "fx0 + flx", "fy0 + t * fly"),
+             ("top", 3, "fx0 + flx * (1 - t)", "fy0 + fly"), ("left", 4, "fx0", "fy0 + fly * (1 - t)"))
+
+
+def border(name: str, x: str, y: str, label, n, t0="0", t1="1", comment: str = "") -> dict:
+    """A border of the fluid mesh: its FreeFEM curve (x, y of t from t0 to t1), label, and
+    segments n (negative: traversed clockwise, a hole)."""
+    return {"name": name, "x": x, "y": y, "label": label, "n": n, "t0": t0, "t1": t1, "comment": comment}
+
+
+def fluid_borders(case: Case, holes: list[dict], band: dict | None) -> list[dict]:
+    """The borders of the fluid mesh in the order buildmesh takes them (the order numbers the
+    mesh): the box's sides, the holes, the refinement band; then the effects' changes."""
+    fb = case.geometry.fluid
+    nx, ny = fb.segments()
+    out = [border(f"f{side}", x, y, label, nx if side in ("bottom", "top") else ny)
+           for side, label, x, y in BOX_SIDES]
+    for hole in holes:
+        note = f"hole {hole['index']}: a rigid body cut out of the fluid mesh, label {hole['label']}"
+        if hole["shape"] == "circle":
+            out.append(border(f"hole{hole['label']}", f"{hole['cx']} + {hole['r']} * cos(t)",
+                              f"{hole['cy']} + {hole['r']} * sin(t)", hole["label"], -hole["n"], t1="2 * pi", comment=note))
+        else:
+            out += [border(f"hole{hole['label']}e{i}", f"{e['x0']} + t * {e['dx']}", f"{e['y0']} + t * {e['dy']}",
+                           hole["label"], -e["n"], comment=note if i == 1 else "")
+                    for i, e in enumerate(hole["edges"], start=1)]
+    if band and band["shape"] == "circle":
+        out.append(border("band", f"{band['cx']} + {band['r']} * cos(t)", f"{band['cy']} + {band['r']} * sin(t)", 99,
+                          band["n"], t1="2 * pi",
+                          comment="refinement band around the structure: an inner border whose segments set the mesh size inside"))
+    elif band:
+        x0, y0, lx, ly = band["x0"], band["y0"], band["lx"], band["ly"]
+        out += [border("band1", f"{x0} + t * {lx}", y0, 99, band["nx"],
+                       comment="refinement band around the structure: an inner border whose segments set the mesh size inside"),
+                border("band2", f"{x0} + {lx}", f"{y0} + t * {ly}", 99, band["ny"]),
+                border("band3", f"{x0} + {lx} * (1 - t)", f"{y0} + {ly}", 99, band["nx"]),
+                border("band4", x0, f"{y0} + {ly} * (1 - t)", 99, band["ny"])]
+    return physics.fluid_borders(case, out)
 
 
 def _hooks(env: jinja2.Environment, ctx: dict):

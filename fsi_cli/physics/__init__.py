@@ -92,6 +92,8 @@ class Effect:
     choose: Callable[[Any], tuple] | None = None
     # does the fluid mesh follow the structure (its structure triangles are the structure mesh)?
     follows_structure: Callable[[Any], bool] = field(default=lambda case: False)
+    # the fluid mesh's borders (templates.border dicts, in buildmesh's order), changed: more, or split
+    fluid_borders: Callable[[Any, list], list] = field(default=lambda case, borders: borders)
 
 
 REGISTRY: dict[str, Effect] = {}
@@ -177,6 +179,12 @@ def most(rows: list[dict], key: str) -> int | None:
 
 def count(value) -> int | None:
     return None if value is None else int(value)
+
+
+def fluid_borders(case, borders: list) -> list:
+    for e in effects():
+        borders = e.fluid_borders(case, borders)
+    return borders
 
 
 def follows_structure(case) -> bool:

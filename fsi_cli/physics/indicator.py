@@ -112,11 +112,55 @@ def _conforming(case) -> dict:
             "px": number(px), "py": number(py), "box": box}
 
 
+def _fluid_borders(case, borders: list) -> list:
+    """On a conforming mesh: the box's sides in pieces (the structure's corners on them are mesh
+    vertices), the hole the structure is clamped on in arcs (the arc it is clamped on is also the
+    structure's boundary), and the structure's boundary as internal borders, whose labels are never
+    in a Dirichlet list: the fluid crosses them, held only by the penalization."""
+    if not EFFECT.follows_structure(case):
+        return borders
+    c = _conforming(case)
+    out = []
+    for b in borders:
+        side = b["name"][1:] if b["name"] in ("fbottom", "fright", "ftop", "fleft") else None
+        hole = next((h for h in c["hole_arcs"] if b["name"] == f"hole{5 + h}"), None)
+        if side is not None and c["box"]:
+            out += [{**b, "name": f"f{side}{i}", "t0": piece["t0"], "t1": piece["t1"], "n": piece["n"],
+                     "comment": "the box's sides in pieces: the structure's corners on them are vertices of the mesh"
+                                if side == "bottom" and i == 1 else ""}
+                    for i, piece in enumerate(c["box"][side], start=1)]
+        elif hole is not None:
+            out += [{**b, "name": f"{b['name']}a{i}", "t0": arc["t0"], "t1": arc["t1"], "n": -arc["n"],
+                     "comment": b["comment"] + "; in two arcs: the one the structure is clamped on is also the "
+                                "structure's boundary" if i == 1 else ""}
+                    for i, arc in enumerate(c["hole_arcs"][hole], start=1)]
+        else:
+            out.append(b)
+    note = ("the structure's boundary as internal borders: the fluid mesh conforms to Omega_S^0, chi is a union of "
+            "its triangles and the structure mesh is those triangles")
+    out += [{"name": f"sborder{i}", "x": f"{e['x0']} + t * {e['dx']}", "y": f"{e['y0']} + t * {e['dy']}",
+             "label": e["label"], "n": e["n"], "t0": "0", "t1": "1", "comment": note if i == 1 else ""}
+            for i, e in enumerate(c["borders"], start=1)]
+    if c["circle"]:
+        k = c["circle"]
+        out.append({"name": "sborder0", "x": f"{k['cx']} + {k['r']} * cos(t)", "y": f"{k['cy']} + {k['r']} * sin(t)",
+                    "label": k["label"], "n": k["n"], "t0": "0", "t1": "2 * pi", "comment": note})
+    return out
+
+
 def _context(case) -> dict:
-    """The expression in the fluid integrals (`ind`, with the quadrature `qf`), where the
-    penalization is integrated (`penalized`: the region chi covers where chi is 0 elsewhere), and
-    the weight of the penalization load in the structure step (`sind`)."""
+    """What the fragment and the fluid step read: the expression in the fluid integrals (`ind`,
+    with the quadrature `qf`), where the penalization is integrated (`penalized`: the region chi
+    covers where chi is 0 elsewhere), the weight of the penalization load in the structure step
+    (`sind`), the space of that load (`load_space`), whether chi is P0 (`chi_p0`: the structure's
+    integrals over the triangles it covers) and whether an unchanged chi lets the fluid step reuse
+    the previous solution (`chi_reusable`)."""
     kind = case.effects.indicator
+    return {**_variant(case, kind), "load_space": "WsD" if EFFECT.follows_structure(case) else "Ws",
+            "chi_p0": kind in ("p0", "conforming"), "chi_reusable": kind == "p0"}
+
+
+def _variant(case, kind) -> dict:
     if kind == "conforming" and case.has_structure:
         # chi is exact and the load is integrated over the deformed structure: no weight
         return {"indicator": kind, "ind": "chiS", "qf": "", "penalized": "Th, regionS", "sind": "1.",
@@ -190,4 +234,5 @@ EFFECT = Effect(
     label=lambda value: None if value == "p0" else f"{value} indicator",
     check=_check, context=_context, fragment="effects/indicator.edp.j2", validity=_validity, after_step=_after_step,
     choose=_choose, follows_structure=lambda case: case.has_structure and case.effects.indicator == "conforming",
+    fluid_borders=_fluid_borders,
 )
