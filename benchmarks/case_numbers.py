@@ -38,6 +38,8 @@ VARIANTS = {
     "tall_umfpack_no_reuse": COARSE + ["run.solver=\"umfpack\"", "run.reuse_fluid=false"],
     "tall_body_weight": COARSE + ["effects.fluid_weight=\"body\""],
     "tall_convection": COARSE + ["effects.convection=true"],
+    "tall_conforming": COARSE + ["effects.indicator=\"conforming\""],
+    "tall_svk": COARSE + ["structure.law=\"saint_venant_kirchhoff\""],
 }
 RESULT_KEYS = ("status", "iterations", "max_displacement", "v_structure_l2", "forces", "probes", "reynolds",
                "displacement_change", "chi_area_ratio")
