@@ -114,7 +114,7 @@ def whole_effect(tmp_path):
         columns=("toy_power", "toy_weight"),
         history=lambda fluid, structure: {"toy_power": fluid.get(names["power"]), "toy_weight": structure.get(names["weight"])},
         summary_fields=("toy_largest_power",),
-        summary=lambda case, rows: {"toy_largest_power": max((r["toy_power"] for r in rows if r.get("toy_power") is not None),
+        summary=lambda case, scalars, rows: {"toy_largest_power": max((r["toy_power"] for r in rows if r.get("toy_power") is not None),
                                                              default=None)},
     ))
     schema.rebuild_effects()

@@ -54,7 +54,7 @@ def _no_columns(fluid: dict, structure: dict) -> dict:
     return {}
 
 
-def _no_fields(case, history: list[dict]) -> dict:
+def _no_fields(case, scalars: dict, history: list[dict]) -> dict:
     return {}
 
 
@@ -86,7 +86,7 @@ class Effect:
     columns: tuple[str, ...] = ()              # its columns of history.csv
     history: Callable[[dict, dict], dict] = _no_columns  # their values, from an iteration's fluid and structure scalars
     summary_fields: tuple[str, ...] = ()       # its fields of summary.json
-    summary: Callable[[Any, list], dict] = _no_fields  # their values, from the case and the history rows
+    summary: Callable[[Any, dict, list], dict] = _no_fields  # their values: from the case, the last fluid scalars, the history
     # its value when the case leaves it out (None): (value, the reason the case records, or None
     # for a value that needs no reason)
     choose: Callable[[Any], tuple] | None = None
@@ -149,9 +149,11 @@ def history_columns() -> list[str]:
 
 
 def history(fluid: dict, structure: dict) -> dict:
+    """The effects' columns of an iteration's row: every declared column, None where not given."""
     out: dict = {}
     for e in effects():
-        out.update(e.history(fluid, structure))
+        values = e.history(fluid, structure)
+        out.update({c: values.get(c) for c in e.columns})
     return out
 
 
@@ -159,10 +161,12 @@ def summary_fields() -> list[str]:
     return [f for e in effects() for f in e.summary_fields]
 
 
-def summary(case, rows: list[dict]) -> dict:
+def summary(case, scalars: dict, rows: list[dict]) -> dict:
+    """The effects' fields of summary.json: every declared field, None where not given."""
     out: dict = {}
     for e in effects():
-        out.update(e.summary(case, rows))
+        values = e.summary(case, scalars, rows)
+        out.update({f: values.get(f) for f in e.summary_fields})
     return out
 
 

@@ -30,11 +30,33 @@ def _after_step(case, step: str, scalars: dict, iteration: int) -> list[Finding]
                     f"{case.fluid.newton_tolerance:.0e}", stop="newton_not_converged")]
 
 
+def reynolds(case, scalars: dict) -> dict | None:
+    """The Reynolds number rho U L / mu, U the mean inflow speed the fluid step measured."""
+    if p.INFLOW_MEAN_SPEED not in scalars:
+        return None
+    if case.fluid.reference_length:
+        length, what = case.fluid.reference_length, "fluid.reference_length"
+    elif case.geometry.holes:
+        hole = case.geometry.holes[0]
+        x0, x1, y0, y1 = hole.bounds
+        length = 2 * hole.radius if hole.shape == "circle" else y1 - y0
+        what = f"{'diameter' if hole.shape == 'circle' else 'height'} of hole {hole.name!r}"
+    elif case.has_structure:
+        length, what = min(case.geometry.structure.size), "the structure's smaller side (or diameter)"
+    else:
+        length, what = case.geometry.fluid.size[1], "the height of the fluid box"
+    speed = scalars[p.INFLOW_MEAN_SPEED]
+    return {"value": case.fluid.density * speed * length / case.fluid.viscosity,
+            "speed": speed, "speed_is": "mean normal inflow speed", "length": length, "length_is": what}
+
+
+
 EFFECT = Effect(
     name="convection", annotation=bool, default=False,
     doc="steady Navier-Stokes (Newton from the Stokes solution)",
     label=lambda on: "convection (Navier-Stokes)" if on else None,
     context=_context, fragment="effects/convection.edp.j2", after_step=_after_step,
     columns=("newton_iterations",), history=lambda fluid, structure: {"newton_iterations": count(fluid.get(p.NEWTON_ITERATIONS))},
-    summary_fields=("newton_iterations",), summary=lambda case, rows: {"newton_iterations": most(rows, "newton_iterations")},
+    summary_fields=("reynolds", "newton_iterations"),
+    summary=lambda case, scalars, rows: {"reynolds": reynolds(case, scalars), "newton_iterations": most(rows, "newton_iterations")},
 )

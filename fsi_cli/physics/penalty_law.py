@@ -45,5 +45,5 @@ EFFECT = Effect(
     label=lambda value: "power-law penalization" if value == "power" else None,
     check=_check, context=_context, fragment="effects/penalty_law.edp.j2", after_step=_after_step,
     columns=("picard_iterations",), history=lambda fluid, structure: {"picard_iterations": count(fluid.get(p.PICARD_ITERATIONS))},
-    summary_fields=("picard_iterations",), summary=lambda case, rows: {"picard_iterations": most(rows, "picard_iterations")},
+    summary_fields=("picard_iterations",), summary=lambda case, scalars, rows: {"picard_iterations": most(rows, "picard_iterations")},
 )

@@ -43,7 +43,6 @@ class Summary:
     scene: dict
     forces: dict
     force_balance: dict | None
-    reynolds: dict | None
     effect_fields: dict  # the effects' fields (fsi_cli/physics), written here among the others
     probes: dict
     max_displacement: float | None
@@ -104,8 +103,7 @@ def build(case: Case, plan: scene.Plan, st: RunState, history: list[dict], *, st
         scene=plan.as_dict(),
         forces=forces(case, scalars),
         force_balance=balance,
-        reynolds=reynolds(case, scalars),
-        effect_fields=physics.summary(case, history),
+        effect_fields=physics.summary(case, scalars, history),
         probes=probe_values(case, st),
         max_displacement=None if u is None else max_norm(u),
         v_structure_l2=v,
@@ -183,26 +181,6 @@ def forces(case: Case, scalars: dict) -> dict:
             out[hole.name] = {"drag": scalars[key_x], "lift": scalars[key_y],
                               "method": "stress on the hole (volume form of the momentum residual)"}
     return out
-
-
-def reynolds(case: Case, scalars: dict) -> dict | None:
-    """Reported with convection, when it matters."""
-    if p.INFLOW_MEAN_SPEED not in scalars:
-        return None
-    if case.fluid.reference_length:
-        length, what = case.fluid.reference_length, "fluid.reference_length"
-    elif case.geometry.holes:
-        hole = case.geometry.holes[0]
-        x0, x1, y0, y1 = hole.bounds
-        length = 2 * hole.radius if hole.shape == "circle" else y1 - y0
-        what = f"{'diameter' if hole.shape == 'circle' else 'height'} of hole {hole.name!r}"
-    elif case.has_structure:
-        length, what = min(case.geometry.structure.size), "the structure's smaller side (or diameter)"
-    else:
-        length, what = case.geometry.fluid.size[1], "the height of the fluid box"
-    speed = scalars[p.INFLOW_MEAN_SPEED]
-    return {"value": case.fluid.density * speed * length / case.fluid.viscosity,
-            "speed": speed, "speed_is": "mean normal inflow speed", "length": length, "length_is": what}
 
 
 def outcome(case: Case, plan: scene.Plan, st: RunState, balance: dict | None, folder: Path) -> validity.Outcome:
