@@ -11,12 +11,15 @@ finished run. The runner and the case package ask this registry, never an effect
 The fragment holds Jinja macros named after the hooks the scripts call, each emitting nothing
 when the effect is off. The hooks, by script:
 
-    mesh_declarations        after the meshes and chi are read (fluid and structure steps)
+    structure_mesh           the mesh step's structure mesh, where an effect makes it (conforming)
+    fluid_meshes             the fluid step's Th, Xh, Td and chi, after Ts and u^k are read (the indicator)
+    mesh_declarations        after the meshes and chi (the fluid step)
     fluid_declarations       FreeFEM declarations of the fluid step (macros such as pen, totalPressure)
     fluid_load               terms (in wx, wy) added to the fluid momentum's right-hand side
     fluid_solve              after the Stokes solve of the fluid step (Picard, Newton iterations)
     fluid_load_declarations  before the fluid step assembles the structure's load
-    fluid_stress_on_structure the fluid stress terms of that load
+    structure_load_terms     the whole load on the structure, where an effect integrates it itself
+    fluid_stress_on_structure otherwise, the fluid stress terms of that load
     load_weight              the factor of its penalization term (J under full transport)
     hole_force_terms(a1, a2) extra terms of the force on a hole
     fluid_scalars            lines written to the fluid step's scalars file
