@@ -166,7 +166,7 @@ def test_render_writes_scripts_a_freefem_user_can_run(tmp_path):
     assert res.exit_code == 0, res.output
     fluid = (tmp_path / "scripts" / "fluid.edp").read_text()
     assert "pow((y / 180.0), 0.19)" in fluid and "100*(y/180)^0.19" not in fluid
-    assert "(1. / epsilon) * chiS" in fluid
+    assert "macro penalize(ind) (1. / epsilon) * ind" in fluid and "penalize(IND)" in fluid
     # run them by hand, as the README says
     from fsi_cli import freefem
 
