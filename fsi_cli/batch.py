@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from . import executors, files, pipeline, runlock
+from . import executors, files, pipeline, protocol, runlock
 from .runner import folder as run_folder
 from .case import Case
 from .errors import EXIT_FREEFEM, CaseError, FsiError, IOFailure
@@ -104,8 +104,8 @@ def read_json_file(path: Path):
 
 def finished_summary(point: Point) -> dict | None:
     """The summary of a previous run of this very point (same case), if it ran to an end."""
-    summary = read_json_file(point.folder / "summary.json")
-    started = read_json_file(point.folder / "run.json")
+    summary = read_json_file(point.folder / protocol.SUMMARY)
+    started = read_json_file(point.folder / protocol.RUN_MARK)
     if not isinstance(summary, dict) or not isinstance(started, dict) or "case" not in started:
         return None
     started = started["case"]
@@ -169,7 +169,7 @@ def run_point(point: Point, skip_finished: bool, force: bool, threads: int | Non
 
 def _interrupted_summary(point: Point) -> dict:
     """What a point the interrupt caught mid-run wrote: its summary.json says so and keeps its iterations."""
-    written = read_json_file(point.folder / "summary.json")
+    written = read_json_file(point.folder / protocol.SUMMARY)
     if isinstance(written, dict) and written.get("status") == "interrupted":
         return written
     return {"status": "interrupted", "converged": False}
@@ -233,16 +233,16 @@ def point_state(w: dict, since: float) -> dict | None:
     "iterating" (iteration `iterations` + 1 runs), or "finishing" (its history meets the stopping
     test, or a stop, or the cap: the results are being written)."""
     folder = Path(w["folder"])
-    started = _mtime(folder / "run.json")
+    started = _mtime(folder / protocol.RUN_MARK)
     if started is None or started < since:
         return None
     try:
-        lines = files.read_bytes(folder / "history.csv", files.JSON_LIMIT).decode("utf-8", "replace").splitlines()
+        lines = files.read_bytes(folder / protocol.HISTORY, files.JSON_LIMIT).decode("utf-8", "replace").splitlines()
     except OSError:
         lines = []
     rows = list(csv.DictReader(lines))
     n = len(rows)
-    ended = _mtime(folder / "summary.json")
+    ended = _mtime(folder / protocol.SUMMARY)
     if ended is not None and ended >= started:
         return {"iterations": n, "phase": "finishing"}
     if n == 0:

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import click
 
-from . import files
+from . import files, protocol
 from .version import __version__
 from .errors import (EXIT_BAD_INPUT, EXIT_FREEFEM, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_IO,
                      EXIT_NOT_CONVERGED, EXIT_OK, CaseError, FsiError, exit_codes, one_line)
@@ -175,7 +175,7 @@ def _resumable(folder: Path):
         yield
     except KeyboardInterrupt:
         # only a run that left a checkpoint or a summary can go on; a refused folder cannot
-        if (folder / "run.json").is_file():
+        if (folder / protocol.RUN_MARK).is_file():
             raise _Interrupted(folder) from None
         raise
 

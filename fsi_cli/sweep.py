@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from . import batch, files, output, runlock
+from . import batch, files, output, protocol, runlock
 from .runner import folder as run_folder
 from .case import Case, parse_values, paths, with_overrides
 from .results import RESULT_COLUMNS, SCHEMA_VERSION, result_row, worst_exit_code
@@ -112,7 +112,7 @@ def _eps_result(case: Case, eps_values: list[float], outcomes: list[batch.Outcom
         row = {
             EPS_KEY: eps,
             **result_row({**s, "status": o.status}),
-            "v_over_epsilon": None if s.get("v_structure_l2") is None else s["v_structure_l2"] / eps,
+            "v_over_epsilon": s.get("v_structure_l2_over_epsilon"),
             "folder": os.path.relpath(o.point.folder, out),
         }
         if s.get("error"):
@@ -299,7 +299,7 @@ def _results(folder: Path) -> dict | None:
     """The summary of the run in `folder`, if fsi ran one there that got to write it."""
     if run_folder.read_marker(folder) is None:
         return None
-    summary = batch.read_json_file(folder / "summary.json")
+    summary = batch.read_json_file(folder / protocol.SUMMARY)
     return summary if isinstance(summary, dict) and isinstance(summary.get("status"), str) else None
 
 

@@ -97,6 +97,7 @@ def context(case: Case, plugin_dir: str | None = None) -> dict:
             velocity_bcs.append({"label": label, "x": "0", "y": "0", "kind": "no-slip"})
     ctx = {
         "version": __version__,
+        "p": protocol.names(),
         "plugins": plugins(plugin_dir),
         "holes": holes,
         "band": None,
@@ -106,8 +107,6 @@ def context(case: Case, plugin_dir: str | None = None) -> dict:
         "fluid_mesh_file": fb.mesh_file is not None,
         "solver": case.run.solver,
         "reuse_fluid": case.run.reuse_fluid,
-        "warm_start": case.effects.convection and (
-            case.effects.indicator == "conforming" if case.fluid.warm_start is None else case.fluid.warm_start),
         "has_structure": case.has_structure,
         "fluid_flow": scene.plan(case).fluid_solve,
         "fluid_box": {
@@ -118,11 +117,13 @@ def context(case: Case, plugin_dir: str | None = None) -> dict:
         "velocity_bcs": velocity_bcs,
         "outflow_labels": outflow,
         "fluid_probes": [
-            {"scalar": protocol.probe(i), "x": number(p.point[0]), "y": number(p.point[1]), "field": p.field}
+            {"scalar": protocol.probe(i), "scalars": protocol.probe_velocity(i), "x": number(p.point[0]), "y": number(p.point[1]), "field": p.field}
             for i, p in enumerate(case.probes.values()) if p.field != "displacement"
         ],
         **physics.context(case),
     }
+    if fb.mesh_file is None:
+        ctx["fluid_borders"] = fluid_borders(case, holes, _band(case) if case.has_structure else None)
     if case.has_structure:
         snx, sny = sb.divisions()
         lam, mu = case.structure.lame()
@@ -148,8 +149,6 @@ def context(case: Case, plugin_dir: str | None = None) -> dict:
             "structure": {"lame_lambda": number(lam), "lame_mu": number(mu), "law": case.structure.law,
                           # the linear law's step also measures what St. Venant-Kirchhoff would change
                           "large_displacement_forms": case.structure.law == "saint_venant_kirchhoff" or case.elastic,
-                          "svk_step": protocol.SVK_STEP,
-                          "svk_residual": protocol.SVK_RESIDUAL, "svk_update": protocol.SVK_UPDATE,
                           "newton_tolerance": number(case.structure.newton_tolerance),
                           "newton_max_iterations": case.structure.newton_max_iterations},
             "epsilon": number(case.penalization.epsilon),
@@ -161,6 +160,46 @@ def context(case: Case, plugin_dir: str | None = None) -> dict:
             ],
         })
     return ctx
+
+
+BOX_SIDES = (("bottom", 1, "fx0 + t * flx", "fy0"), ("right", 2, "fx0 + flx", "fy0 + t * fly"),
+             ("top", 3, "fx0 + flx * (1 - t)", "fy0 + fly"), ("left", 4, "fx0", "fy0 + fly * (1 - t)"))
+
+
+def border(name: str, x: str, y: str, label, n, t0="0", t1="1", comment: str = "") -> dict:
+    """A border of the fluid mesh: its FreeFEM curve (x, y of t from t0 to t1), label, and
+    segments n (negative: traversed clockwise, a hole)."""
+    return {"name": name, "x": x, "y": y, "label": label, "n": n, "t0": t0, "t1": t1, "comment": comment}
+
+
+def fluid_borders(case: Case, holes: list[dict], band: dict | None) -> list[dict]:
+    """The borders of the fluid mesh in the order buildmesh takes them (the order numbers the
+    mesh): the box's sides, the holes, the refinement band; then the effects' changes."""
+    fb = case.geometry.fluid
+    nx, ny = fb.segments()
+    out = [border(f"f{side}", x, y, label, nx if side in ("bottom", "top") else ny)
+           for side, label, x, y in BOX_SIDES]
+    for hole in holes:
+        note = f"hole {hole['index']}: a rigid body cut out of the fluid mesh, label {hole['label']}"
+        if hole["shape"] == "circle":
+            out.append(border(f"hole{hole['label']}", f"{hole['cx']} + {hole['r']} * cos(t)",
+                              f"{hole['cy']} + {hole['r']} * sin(t)", hole["label"], -hole["n"], t1="2 * pi", comment=note))
+        else:
+            out += [border(f"hole{hole['label']}e{i}", f"{e['x0']} + t * {e['dx']}", f"{e['y0']} + t * {e['dy']}",
+                           hole["label"], -e["n"], comment=note if i == 1 else "")
+                    for i, e in enumerate(hole["edges"], start=1)]
+    if band and band["shape"] == "circle":
+        out.append(border("band", f"{band['cx']} + {band['r']} * cos(t)", f"{band['cy']} + {band['r']} * sin(t)", 99,
+                          band["n"], t1="2 * pi",
+                          comment="refinement band around the structure: an inner border whose segments set the mesh size inside"))
+    elif band:
+        x0, y0, lx, ly = band["x0"], band["y0"], band["lx"], band["ly"]
+        out += [border("band1", f"{x0} + t * {lx}", y0, 99, band["nx"],
+                       comment="refinement band around the structure: an inner border whose segments set the mesh size inside"),
+                border("band2", f"{x0} + {lx}", f"{y0} + t * {ly}", 99, band["ny"]),
+                border("band3", f"{x0} + {lx} * (1 - t)", f"{y0} + {ly}", 99, band["nx"]),
+                border("band4", x0, f"{y0} + {ly} * (1 - t)", 99, band["ny"])]
+    return physics.fluid_borders(case, out)
 
 
 def _hooks(env: jinja2.Environment, ctx: dict):
@@ -250,7 +289,7 @@ def render_by_hand(case: Case, freefem_executable: str, plugin_dir: str | None) 
 def write_input_meshes(case: Case, folder: Path) -> None:
     """The gmsh meshes of a case, converted to FreeFEM's format beside the scripts that read them."""
     folder.mkdir(parents=True, exist_ok=True)
-    for name, box in (("fluid_input.msh", case.geometry.fluid), ("structure_input.msh", case.geometry.structure)):
+    for name, box in ((protocol.FLUID_INPUT_MESH, case.geometry.fluid), (protocol.STRUCTURE_INPUT_MESH, case.geometry.structure)):
         if box is not None and box.mesh_file is not None:
             from . import meshfiles  # numpy: only for a case that has gmsh meshes
 

@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable
 
-from . import protocol
+from . import physics, protocol
 from .verdicts import FAIL, Check, judge
 
 if TYPE_CHECKING:  # numpy loads only where a run's fields are measured: `fsi check` judges without it
@@ -106,9 +106,9 @@ def linear_law_error(step: tuple[float, float], disp: np.ndarray) -> tuple[float
 
 def small_strain(o: Outcome) -> Check | None:
     sc = o.structure_scalars or {}
-    if not _elastic_solved(o) or o.case.structure.law != "linear" or protocol.SVK_STEP + "x" not in sc:
+    if not _elastic_solved(o) or o.case.structure.law != "linear" or protocol.SVK_STEP_X not in sc:
         return None
-    figure, comp = linear_law_error((sc[protocol.SVK_STEP + "x"], sc[protocol.SVK_STEP + "y"]), o.vertex_displacement)
+    figure, comp = linear_law_error((sc[protocol.SVK_STEP_X], sc[protocol.SVK_STEP_Y]), o.vertex_displacement)
     _, rotation, strain = strain_measures(o.structure_points, o.structure_triangles, o.vertex_displacement)
     return judge("small_strain", figure, NONLINEAR_WARN, NONLINEAR_FAIL,
                  f"large displacements would change u{comp} by {100 * figure:.2g}% (rotation up to {rotation:.2g} rad, "
@@ -137,13 +137,13 @@ def force_balance(o: Outcome) -> Check | None:
         return None
     fx, fy = b["fluid_on_structure"]
     mismatch = b["relative_mismatch"] * max(abs(fx), abs(fy))
-    area = o.fluid_scalars.get("structure_area", 0.0)
+    area = o.fluid_scalars.get(protocol.STRUCTURE_AREA, 0.0)
     weight = c.structure.density * math.hypot(*c.gravity) * area if c.effects.gravity else 0.0
     total = max(abs(fx), abs(fy)) + weight
     figure = mismatch / total if total > 0 else 0.0
     return judge("force_balance", figure, BALANCE_WARN, BALANCE_FAIL,
                  f"the load the structure feels differs from the fluid's force on it by {100 * figure:.2g}% of the "
-                 f"structure's whole load" + ("" if c.effects.indicator == "conforming" else
+                 f"structure's whole load" + ("" if physics.follows_structure(c) else
                                                ': effects.indicator = "conforming" makes them agree'))
 
 

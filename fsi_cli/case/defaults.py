@@ -38,18 +38,6 @@ def _slenderness(case) -> tuple[float, float] | None:
     return max(sb.size), min(sb.size)
 
 
-def indicator(case) -> Choice:
-    from ..physics.indicator import obstacle
-
-    why = obstacle(case)
-    if why is None:
-        thickness = min(case.geometry.structure.size)
-        return Choice("effects.indicator", "conforming",
-                      f"the fluid mesh follows the structure, so chi is exact (the structure is {thickness:g} m "
-                      f"thick: {thickness / case.geometry.fluid.mesh_size:.2g} times the box's mesh size)")
-    return Choice("effects.indicator", "p0", f"the paper's P0 indicator: the conforming mesh cannot be used ({why[1]})")
-
-
 def fluid_element() -> Choice:
     return Choice("fluid.element", "P2",
                   "Taylor-Hood P2/P1: second-order velocity, so the pressure and the forces on a body converge "
@@ -88,12 +76,12 @@ def choose(case) -> list[Choice]:
         else:  # the fluid is at rest: no velocity is ever solved for
             out.append(Choice("fluid.element", "P1b", "the fluid is at rest", shown=False))
             case.fluid.element = out[-1].value
-    if case.effects.indicator is None:
-        if case.has_structure:
-            out.append(indicator(case))
-            case.effects.indicator = out[-1].value
-        else:
-            case.effects.indicator = "p0"  # no structure: no indicator is ever evaluated
+    for effect in physics.effects():
+        if effect.choose is not None and getattr(case.effects, effect.name) is None:
+            value, reason = effect.choose(case)
+            setattr(case.effects, effect.name, value)
+            if reason is not None:
+                out.append(Choice(f"effects.{effect.name}", value, reason))
     st = case.structure
     if st is not None:
         elastic = not st.rigid

@@ -8,8 +8,9 @@ from __future__ import annotations
 import math
 from typing import Literal
 
+from .. import protocol as p
 from ..formula import number
-from . import Effect, conforming, require
+from . import Effect, Finding, conforming, require
 
 SIDE_LABELS = {"bottom": 1, "right": 2, "top": 3, "left": 4}  # the fluid box's, as mesh.edp draws it
 
@@ -111,11 +112,55 @@ def _conforming(case) -> dict:
             "px": number(px), "py": number(py), "box": box}
 
 
+def _fluid_borders(case, borders: list) -> list:
+    """On a conforming mesh: the box's sides in pieces (the structure's corners on them are mesh
+    vertices), the hole the structure is clamped on in arcs (the arc it is clamped on is also the
+    structure's boundary), and the structure's boundary as internal borders, whose labels are never
+    in a Dirichlet list: the fluid crosses them, held only by the penalization."""
+    if not EFFECT.follows_structure(case):
+        return borders
+    c = _conforming(case)
+    out = []
+    for b in borders:
+        side = b["name"][1:] if b["name"] in ("fbottom", "fright", "ftop", "fleft") else None
+        hole = next((h for h in c["hole_arcs"] if b["name"] == f"hole{5 + h}"), None)
+        if side is not None and c["box"]:
+            out += [{**b, "name": f"f{side}{i}", "t0": piece["t0"], "t1": piece["t1"], "n": piece["n"],
+                     "comment": "the box's sides in pieces: the structure's corners on them are vertices of the mesh"
+                                if side == "bottom" and i == 1 else ""}
+                    for i, piece in enumerate(c["box"][side], start=1)]
+        elif hole is not None:
+            out += [{**b, "name": f"{b['name']}a{i}", "t0": arc["t0"], "t1": arc["t1"], "n": -arc["n"],
+                     "comment": b["comment"] + "; in two arcs: the one the structure is clamped on is also the "
+                                "structure's boundary" if i == 1 else ""}
+                    for i, arc in enumerate(c["hole_arcs"][hole], start=1)]
+        else:
+            out.append(b)
+    note = ("the structure's boundary as internal borders: the fluid mesh conforms to Omega_S^0, chi is a union of "
+            "its triangles and the structure mesh is those triangles")
+    out += [{"name": f"sborder{i}", "x": f"{e['x0']} + t * {e['dx']}", "y": f"{e['y0']} + t * {e['dy']}",
+             "label": e["label"], "n": e["n"], "t0": "0", "t1": "1", "comment": note if i == 1 else ""}
+            for i, e in enumerate(c["borders"], start=1)]
+    if c["circle"]:
+        k = c["circle"]
+        out.append({"name": "sborder0", "x": f"{k['cx']} + {k['r']} * cos(t)", "y": f"{k['cy']} + {k['r']} * sin(t)",
+                    "label": k["label"], "n": k["n"], "t0": "0", "t1": "2 * pi", "comment": note})
+    return out
+
+
 def _context(case) -> dict:
-    """The expression in the fluid integrals (`ind`, with the quadrature `qf`), where the
-    penalization is integrated (`penalized`: the region chi covers where chi is 0 elsewhere), and
-    the weight of the penalization load in the structure step (`sind`)."""
+    """What the fragment and the fluid step read: the expression in the fluid integrals (`ind`,
+    with the quadrature `qf`), where the penalization is integrated (`penalized`: the region chi
+    covers where chi is 0 elsewhere), the weight of the penalization load in the structure step
+    (`sind`), the space of that load (`load_space`), whether chi is P0 (`chi_p0`: the structure's
+    integrals over the triangles it covers) and whether an unchanged chi lets the fluid step reuse
+    the previous solution (`chi_reusable`)."""
     kind = case.effects.indicator
+    return {**_variant(case, kind), "load_space": "WsD" if EFFECT.follows_structure(case) else "Ws",
+            "chi_p0": kind in ("p0", "conforming"), "chi_reusable": kind == "p0"}
+
+
+def _variant(case, kind) -> dict:
     if kind == "conforming" and case.has_structure:
         # chi is exact and the load is integrated over the deformed structure: no weight
         return {"indicator": kind, "ind": "chiS", "qf": "", "penalized": "Th, regionS", "sind": "1.",
@@ -156,10 +201,38 @@ def _validity(outcome) -> list:
                   'effects.indicator = "conforming" (or leaving it out) makes the fluid mesh follow it', below=True)]
 
 
+CHI_AREA_WARNING = 0.05  # warn when the area of chi is off the deformed structure's area by more than this fraction
+
+
+def _after_step(case, step: str, scalars: dict, iteration: int) -> list[Finding]:
+    """A warning when chi's area is off the structure's: the fluid mesh under-resolves it."""
+    # the regularized indicator ramps up over mu inside the boundary: its area is smaller by design
+    if step != "fluid" or iteration != 1 or not case.has_structure or case.effects.indicator == "regularized":
+        return []
+    ratio = scalars[p.CHI_AREA] / scalars[p.DEFORMED_AREA]
+    if abs(ratio - 1.0) <= CHI_AREA_WARNING:
+        return []
+    return [Finding(f"indicator: the area of chi is {100 * ratio:.0f}% of the structure's area: "
+                    "the fluid mesh under-resolves the structure (refine geometry.fluid.mesh_size)")]
+
+
+def _choose(case) -> tuple:
+    if not case.has_structure:
+        return "p0", None  # no structure: no indicator is ever evaluated
+    why = obstacle(case)
+    if why is None:
+        thickness = min(case.geometry.structure.size)
+        return "conforming", (f"the fluid mesh follows the structure, so chi is exact (the structure is {thickness:g} m "
+                              f"thick: {thickness / case.geometry.fluid.mesh_size:.2g} times the box's mesh size)")
+    return "p0", f"the paper's P0 indicator: the conforming mesh cannot be used ({why[1]})"
+
+
 EFFECT = Effect(
     name="indicator", annotation=Literal["p0", "quadrature", "regularized", "conforming"] | None, default=None,
     doc="the indicator of the deformed structure: p0, quadrature, regularized or conforming (a moving fluid "
         "mesh); left out, fsi chooses conforming where it can follow the structure, else p0",
     label=lambda value: None if value == "p0" else f"{value} indicator",
-    check=_check, context=_context, fragment="effects/indicator.edp.j2", validity=_validity,
+    check=_check, context=_context, fragment="effects/indicator.edp.j2", validity=_validity, after_step=_after_step,
+    choose=_choose, follows_structure=lambda case: case.has_structure and case.effects.indicator == "conforming",
+    fluid_borders=_fluid_borders,
 )

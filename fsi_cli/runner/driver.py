@@ -13,10 +13,10 @@ from typing import Callable
 
 import numpy as np
 
-from .. import coupling, fields, freefem, norms, output, protocol as p, scene
+from .. import coupling, fields, freefem, norms, output, physics, protocol as p, scene
 from ..case import Case
 from ..timing import Timer
-from . import checkpoint, newton, prelude, records, summary
+from . import checkpoint, prelude, records, summary
 from .loop import Iterate, Stop, fixed_point
 from .state import FluidResult, RunState
 from .steps import Steps
@@ -107,16 +107,14 @@ class Run:
         # the fluid state belongs with the current iterate u^k: both are valid from here on (after
         # a failed Newton, its last iterate: what the summary, the VTK and the pictures show)
         self.state.fluid = fluid
-        for warning in (self.steps.indicator_warning(fluid.scalars, iteration) if self.case.has_structure else None,
-                        newton.continuation_warning(fluid.scalars, iteration)):
-            if warning:
-                self.warnings.append(warning)
         try:
-            self.steps.check_inner_solvers(fluid.scalars, iteration)
+            self.steps.after_step("fluid", fluid.scalars, iteration)
         except Stop as stop:
             self._stopped_row(iteration, stop, {"fluid_seconds": round(seconds, 4),
-                                                **records.fluid_columns(fluid.scalars, len(self.case.geometry.holes))})
+                                                **records.fluid_columns(fluid.scalars, len(self.case.geometry.holes)),
+                                                **physics.history(fluid.scalars, {})})
             raise
+        self.warnings += self.steps.take_warnings()
         return seconds, fluid
 
     def _propose(self, iteration: int, u: np.ndarray) -> tuple[np.ndarray, records.StepsRecord]:
@@ -125,13 +123,14 @@ class Run:
         t_fluid, fluid = self._fluid(iteration)
         t_struct, proposed, sscal = self.steps.structure(iteration, self.state.geometry)
         try:
-            self.steps.check_structure_newton(sscal, iteration)
+            self.steps.check_structure(sscal, iteration)
         except Stop as stop:
             self._stopped_row(iteration, stop, {
                 "fluid_seconds": round(t_fluid, 4), **records.fluid_columns(fluid.scalars, len(self.case.geometry.holes)),
                 "structure_seconds": round(t_struct, 4), "structure_residual": sscal.get(p.RESIDUAL),
-                **records.structure_columns(sscal)})
+                **records.structure_columns(sscal), **physics.history(fluid.scalars, sscal)})
             raise
+        self.warnings += self.steps.take_warnings()
         return proposed, records.StepsRecord(t_fluid, fluid, t_struct, sscal)
 
     def _stopped_row(self, iteration: int, stop: Stop, columns: dict) -> None:
@@ -163,7 +162,7 @@ class Run:
         records.probe_row(row, records.probe_values(self.case, st))
         records.time_row(row, self.timer, *self._clock)
         with self.timer.measure("write_tables"):
-            output.write_csv(self.folder / "history.csv", self.history, self.columns)
+            output.write_csv(self.folder / p.HISTORY, self.history, self.columns)
         with self.timer.measure("write_checkpoint"):
             checkpoint.save(self.work, it.iteration, it.changes, self.updater, self.history,
                             self.writers.vtk_series, self.warnings)
@@ -183,26 +182,29 @@ class Run:
         row["note"] = f"rejected: {stop.status}"
         self.history.append(row)
         if np.all(np.isfinite(rejected)):
-            fields.write_array(self.work / f"rejected_u_{iteration}.txt", rejected)
-        output.write_csv(self.folder / "history.csv", self.history, self.columns)
+            fields.write_array(self.work / p.rejected(iteration), rejected)
+        output.write_csv(self.folder / p.HISTORY, self.history, self.columns)
 
     def _single_pass(self, u: np.ndarray | None) -> str:
         """A scene that needs no coupling: at most one fluid solve and one structure solve."""
         t_start, before = time.perf_counter(), self.timer.snapshot()
         self._clock = (t_start, before)
         st, g = self.state, self.state.geometry
-        row = {c: None for c in records.HISTORY_COLUMNS}
+        row = {c: None for c in records.row_columns()}
         row.update(iteration=1, note="single pass: " + ", ".join(f"{k} {v}" for k, v in self.plan.as_dict()["steps"].items()))
         if self.plan.fluid_solve:
             t_fluid, fluid = self._fluid(1)
             row.update(fluid_seconds=round(t_fluid, 4),
-                       **records.fluid_columns(fluid.scalars, len(self.case.geometry.holes)))
+                       **records.fluid_columns(fluid.scalars, len(self.case.geometry.holes)),
+                       **physics.history(fluid.scalars, {}))
         if self.plan.structure_solve:
             t_struct, proposed, sscal = self.steps.structure(1, g)
-            self.steps.check_structure_newton(sscal, 1)
+            self.steps.check_structure(sscal, 1)
+            self.warnings += self.steps.take_warnings()
             change = norms.dof_norm(proposed - u, g.mass)
             row.update(displacement_change=change, convergence_measure=0.0, max_displacement=records.max_norm(proposed),
-                       structure_residual=sscal.get(p.RESIDUAL), structure_seconds=round(t_struct, 4))
+                       structure_residual=sscal.get(p.RESIDUAL), structure_seconds=round(t_struct, 4),
+                       **records.structure_columns(sscal), **physics.history(st.scalars, sscal))
             st.change = change
             try:
                 self.steps.check_displacement(g, proposed, 1, "the displacement")
@@ -215,7 +217,7 @@ class Run:
         records.probe_row(row, records.probe_values(self.case, st))
         self.history.append(row)
         records.time_row(row, self.timer, t_start, before)
-        output.write_csv(self.folder / "history.csv", self.history, self.columns)
+        output.write_csv(self.folder / p.HISTORY, self.history, self.columns)
         self.progress({"event": "single", **row})
         return "converged"
 

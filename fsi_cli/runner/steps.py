@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import fields, files, freefem, geometry_checks, mesh_cache, protocol as p
+from .. import fields, files, freefem, geometry_checks, mesh_cache, physics, protocol as p
 from ..case import Case
 from ..errors import CaseError, FreeFemError, IOFailure, NonFiniteFieldError
 from ..timing import Timer
@@ -22,8 +22,7 @@ from .prelude import start_step, step_files
 from .state import FluidResult, Geometry, RunState
 
 # fluid-step scalars that describe the step itself, not its solution: never carried over to a reusing step
-STEP_OWN = (p.REUSED, p.UNKNOWNS, p.SECONDS, p.STRUCTURE_AREA, p.DEFORMED_AREA, p.RESIDUAL, "newton_", "picard_")
-CHI_AREA_WARNING = 0.05  # warn when the area of chi is off the deformed structure's area by more than this fraction
+STEP_OWN = (p.REUSED, p.UNKNOWNS, p.SECONDS, p.EPSILON, p.STRUCTURE_AREA, p.DEFORMED_AREA, p.RESIDUAL, "newton_", "picard_")
 
 
 class Steps:
@@ -36,6 +35,7 @@ class Steps:
         self.last_step: tuple[str, Path] = ("setup", self.logs / "mesh.log")  # what a broken output is blamed on
         self.resuming = False
         self.progress = None  # a run's progress callback: Newton steps while a step runs (newton.LogWatch)
+        self.found: list[str] = []  # the effects' warnings after the steps, not yet taken
 
     # -------------------------------------------------------------- running
     def run(self, name: str, iteration: int | None = None) -> float:
@@ -157,7 +157,7 @@ class Steps:
                              expected=int(fscal[p.UNKNOWNS]) if p.UNKNOWNS in fscal else None)
         vertices = self.vertex_fields(g, flow, k, iteration)
         self._inside("fluid", fscal)
-        # its inner solvers are judged by the caller (check_inner_solvers), once it holds the result:
+        # the effects' checks of it are made by the caller (after_step), once it holds the result:
         # a Newton that failed still leaves its last iterate for the summary, the VTK and the pictures
         return seconds, FluidResult(flow, vertices, fscal)
 
@@ -170,8 +170,10 @@ class Steps:
         self._inside("structure", sscal)
         return seconds, proposed, sscal
 
-    def check_structure_newton(self, sscal: dict, iteration: int) -> None:
-        """A St. Venant-Kirchhoff structure's Newton must have converged inside the structure step."""
+    def check_structure(self, sscal: dict, iteration: int) -> None:
+        """The effects' checks of the structure step, and a St. Venant-Kirchhoff structure's Newton,
+        which must have converged inside it."""
+        self.after_step("structure", sscal, iteration)
         st = self.case.structure
         if st.law == "saint_venant_kirchhoff" and sscal.get(p.SVK_CHANGE, 0.0) > st.newton_tolerance:
             raise Stop("structure_newton_not_converged", iteration, newton.structure_diagnosis(self.case, sscal))
@@ -193,33 +195,19 @@ class Steps:
                 "pressure": pressure + g.hydrostatic_vertices, "pressure_dynamic": pressure, "chi": chi}
 
     # -------------------------------------------------------------- checks
-    def check_inner_solvers(self, scalars: dict, iteration: int) -> None:
-        """Picard (power law) and Newton (convection) must have converged inside the fluid step."""
-        case, pen = self.case, self.case.penalization
-        if case.effects.penalty_law == "power" and not scalars.get(p.REUSED):
-            if scalars.get(p.PICARD_CHANGE, 0.0) > pen.picard_tolerance:
-                raise Stop("picard_not_converged", iteration,
-                           f"the Picard iterations of the power-law penalization stopped after "
-                           f"{int(scalars.get(p.PICARD_ITERATIONS, 0))} with a relative change "
-                           f"{scalars[p.PICARD_CHANGE]:.2e} above penalization.picard_tolerance {pen.picard_tolerance:.0e}")
-        if not case.effects.convection or scalars.get(p.REUSED):
+    def after_step(self, step: str, scalars: dict, iteration: int) -> None:
+        """The effects' checks of a step that solved: a stop ends the run there, a warning is kept
+        (taken by the driver with take_warnings)."""
+        if scalars.get(p.REUSED):
             return
-        if scalars.get(p.NEWTON_CHANGE, 0.0) > case.fluid.newton_tolerance:
-            from .summary import reynolds
+        for finding in physics.after_step(self.case, step, scalars, iteration):
+            if finding.stop:
+                raise Stop(finding.stop, iteration, finding.message)
+            self.found.append(finding.message)
 
-            raise Stop("newton_not_converged", iteration,
-                       newton.fluid_diagnosis(case, scalars, reynolds(case, scalars)))
-
-    def indicator_warning(self, scalars: dict, iteration: int) -> str | None:
-        """A warning when chi's area is off the structure's: the fluid mesh under-resolves it."""
-        # the regularized indicator ramps up over mu inside the boundary: its area is smaller by design
-        if iteration != 1 or self.case.effects.indicator == "regularized":
-            return None
-        ratio = scalars[p.CHI_AREA] / scalars[p.DEFORMED_AREA]
-        if abs(ratio - 1.0) > CHI_AREA_WARNING:
-            return (f"indicator: the area of chi is {100 * ratio:.0f}% of the structure's area: "
-                    "the fluid mesh under-resolves the structure (refine geometry.fluid.mesh_size)")
-        return None
+    def take_warnings(self) -> list[str]:
+        found, self.found = self.found, []
+        return found
 
     def check_displacement(self, g: Geometry, u: np.ndarray, iteration: int, what: str) -> None:
         """The deformed structure must stay a mesh (no inverted triangle) inside D."""

@@ -8,15 +8,15 @@ from pathlib import Path
 import numpy as np
 
 from ..results import INVALID, SCHEMA_VERSION
-from .. import fields, freefem, norms, protocol as p, scene, validity, verdicts
+from .. import fields, freefem, norms, physics, protocol as p, scene, validity, verdicts
 from ..version import __version__
 from ..case import Case
 from .loop import DIVERGED, Stop
-from .records import max_norm, most, probe_values
+from .records import max_norm, probe_values
 from .state import RunState
 
 FILES = {
-    "history": "history.csv",
+    "history": p.HISTORY,
     "fluid_vtk": "vtk/fluid_final.vtu",
     "structure_vtk": "vtk/structure_final.vtu",
     "fluid_series": "vtk/fluid.pvd",
@@ -49,9 +49,7 @@ class Summary:
     scene: dict
     forces: dict
     force_balance: dict | None
-    reynolds: dict | None
-    newton_iterations: int | None
-    picard_iterations: int | None
+    effect_fields: dict  # the effects' fields (fsi_cli/physics), written here among the others
     probes: dict
     max_displacement: float | None
     v_structure_l2: float | None
@@ -75,7 +73,10 @@ class Summary:
 
     def to_dict(self) -> dict:
         # the layout's version first: a script reading summary.json checks it (docs/runs.md)
-        return {"schema_version": SCHEMA_VERSION, **{f.name: getattr(self, f.name) for f in dataclass_fields(self)}}
+        out = {"schema_version": SCHEMA_VERSION}
+        for f in dataclass_fields(self):
+            out.update(self.effect_fields if f.name == "effect_fields" else {f.name: getattr(self, f.name)})
+        return out
 
 
 def build(case: Case, plan: scene.Plan, st: RunState, history: list[dict], *, status: str, error: str | None,
@@ -84,6 +85,8 @@ def build(case: Case, plan: scene.Plan, st: RunState, history: list[dict], *, st
     scalars = st.scalars
     u = st.u
     chi_area, deformed_area = scalars.get(p.CHI_AREA), scalars.get(p.DEFORMED_AREA)
+    # the epsilon the fluid step penalized with (none when no fluid step solved)
+    v, epsilon = scalars.get(p.V_STRUCTURE_L2), scalars.get(p.EPSILON)
     balance = force_balance(scalars)
     checks = validity.evaluate(outcome(case, plan, st, balance, folder)) if status == "converged" else []
     if validity.failed(checks):
@@ -99,22 +102,18 @@ def build(case: Case, plan: scene.Plan, st: RunState, history: list[dict], *, st
         iterations=st.iterations,
         diagnosis=None if stop is None else stop.diagnosis,
         stopped_at_iteration=None if stop is None else stop.iteration,
-        epsilon=case.penalization.epsilon if case.penalization else None,
+        epsilon=epsilon,
         tolerance=case.coupling.tolerance if plan.iterate else None,
         convergence_measure=case.coupling.measure if plan.iterate else None,
         coupling_method=case.coupling.method if plan.iterate else None,
         scene=plan.as_dict(),
         forces=forces(case, scalars),
         force_balance=balance,
-        reynolds=reynolds(case, scalars),
-        newton_iterations=most(history, "newton_iterations"),
-        picard_iterations=most(history, "picard_iterations"),
+        effect_fields=physics.summary(case, scalars, history),
         probes=probe_values(case, st),
         max_displacement=None if u is None else max_norm(u),
-        v_structure_l2=scalars.get(p.V_STRUCTURE_L2),
-        v_structure_l2_over_epsilon=(
-            None if p.V_STRUCTURE_L2 not in scalars else scalars[p.V_STRUCTURE_L2] / case.penalization.epsilon
-        ),
+        v_structure_l2=v,
+        v_structure_l2_over_epsilon=None if v is None or not epsilon else v / epsilon,
         displacement_change=st.change,
         last_measure=st.measure,
         chi_area_ratio=None if not chi_area or not deformed_area else chi_area / deformed_area,
@@ -188,26 +187,6 @@ def forces(case: Case, scalars: dict) -> dict:
             out[hole.name] = {"drag": scalars[key_x], "lift": scalars[key_y],
                               "method": "stress on the hole (volume form of the momentum residual)"}
     return out
-
-
-def reynolds(case: Case, scalars: dict) -> dict | None:
-    """Reported with convection, when it matters."""
-    if p.INFLOW_MEAN_SPEED not in scalars:
-        return None
-    if case.fluid.reference_length:
-        length, what = case.fluid.reference_length, "fluid.reference_length"
-    elif case.geometry.holes:
-        hole = case.geometry.holes[0]
-        x0, x1, y0, y1 = hole.bounds
-        length = 2 * hole.radius if hole.shape == "circle" else y1 - y0
-        what = f"{'diameter' if hole.shape == 'circle' else 'height'} of hole {hole.name!r}"
-    elif case.has_structure:
-        length, what = min(case.geometry.structure.size), "the structure's smaller side (or diameter)"
-    else:
-        length, what = case.geometry.fluid.size[1], "the height of the fluid box"
-    speed = scalars[p.INFLOW_MEAN_SPEED]
-    return {"value": case.fluid.density * speed * length / case.fluid.viscosity,
-            "speed": speed, "speed_is": "mean normal inflow speed", "length": length, "length_is": what}
 
 
 def outcome(case: Case, plan: scene.Plan, st: RunState, balance: dict | None, folder: Path) -> validity.Outcome:
