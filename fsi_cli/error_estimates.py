@@ -7,8 +7,14 @@ index: the Richardson error of the finest level times a safety factor of 1.25, a
 levels their distance to the extrapolated limit plus that. Outside it no limit is extrapolated:
 the estimate is three times the largest of the last two changes, and the row says the sequence
 is not asymptotic; a monotone but slow sequence (order below MIN_ORDER) gets the tail of a
-geometric series of its observed order instead. Two levels assume first order with a safety
-factor of 3.
+geometric series of its observed order instead.
+
+A knob may say the order its discretization has (`formal_order`: 2 for the mesh). An observed
+order above it is an accident of errors of opposite signs cancelling at the coarse levels, not
+faster convergence, so Richardson uses the formal order there (Roache; Eca & Hoekstra): a larger
+order would shrink the bar below the error the finest level still carries. Two levels have no
+observed order: they assume the formal order (first order without one) with a safety factor of 3,
+Roache's for two grids.
 """
 
 from __future__ import annotations
@@ -71,22 +77,27 @@ def observed_orders(errors: list[float | None], params: list[float]) -> list[flo
     return out
 
 
-def estimate(values: list[float], params: list[float]) -> list[Estimate]:
-    """One Estimate per level, for levels ordered from the coarsest (largest parameter) on."""
+def estimate(values: list[float], params: list[float], formal_order: float | None = None) -> list[Estimate]:
+    """One Estimate per level, for levels ordered from the coarsest (largest parameter) on;
+    `formal_order` caps the observed order Richardson extrapolates with."""
     n = len(values)
     if n == 1:
         return [Estimate(values[0], None, None, None, False, "one_level")]
     ratio = params[-2] / params[-1] if params[-1] > 0 else 0.0
     if n == 2:
         change = abs(values[1] - values[0])
-        fine = SAFETY_FEW_LEVELS * change / (ratio - 1) if ratio > 1 else SAFETY_FEW_LEVELS * change
+        assumed = formal_order or 1.0
+        fine = SAFETY_FEW_LEVELS * change / (ratio**assumed - 1) if ratio > 1 else SAFETY_FEW_LEVELS * change
         return [Estimate(values[0], change + fine, None, None, False, "two_levels"),
                 Estimate(values[1], fine, None, None, False, "two_levels")]
     common = constant_ratio(params)
     rich = richardson(values, common) if common else None
     if rich is not None and MIN_ORDER <= rich[1] <= MAX_ORDER:
-        limit, order = rich
-        fine = SAFETY_THREE_LEVELS * abs(values[-1] - values[-2]) / (common**order - 1)
+        order = rich[1]
+        used = min(order, formal_order) if formal_order else order
+        d2 = values[-1] - values[-2]
+        limit = values[-1] + d2 / (common**used - 1)
+        fine = SAFETY_THREE_LEVELS * abs(d2) / (common**used - 1)
         return [Estimate(v, abs(v - limit) + fine if i < n - 1 else fine, limit, order, True, "richardson")
                 for i, v in enumerate(values)]
     if rich is not None and rich[1] > 0:

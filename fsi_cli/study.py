@@ -52,13 +52,19 @@ class Knob:
     name: str                 # "mesh" or a dotted case key
     values: list              # what the case key takes at each level (mesh: scale factors)
     params: list[float]       # the accuracy parameter that shrinks (h, epsilon, tolerance)
+    order: float | None = None  # the order the discretization converges at in that parameter, if known
+
+
+# P1b/P1 (and P2/P1) flows and P1/P2 displacements: forces and point values converge at second
+# order in h where the solution is smooth (drag 2.1, lift 2.3 measured on FSI1, docs/validation.md)
+MESH_ORDER = 2.0
 
 
 def mesh_knob(levels: int, coarse: bool = False) -> Knob:
     """Mesh-size scale factors, halving per level: from the case's sizes down, or (coarse) up to
     them, so that the finest level is the case as written (a validation case at its goal mesh)."""
     scales = [0.5**i * (2.0 ** (levels - 1) if coarse else 1.0) for i in range(levels)]
-    return Knob("mesh", scales, scales)
+    return Knob("mesh", scales, scales, MESH_ORDER)
 
 
 def parse_vary(text: str) -> Knob:
@@ -84,8 +90,16 @@ def parse_vary(text: str) -> Knob:
 
 def level_case(case: Case, knob: Knob, value) -> Case:
     if knob.name == "mesh":
-        # every mesh size of the scene shrinks together: fluid box, structure, band and holes
+        # every mesh size of the scene shrinks together: fluid box, structure, band and holes (a
+        # band's margin and the shapes are lengths of the scene, not of the mesh: they stay).
+        # epsilon = "auto" is resolved again from the level's mesh size by with_overrides.
         g = case.geometry
+        for key, part in (("geometry.fluid.mesh_file", g.fluid), ("geometry.structure.mesh_file", g.structure)):
+            if part is not None and part.mesh_file is not None:
+                # a mesh read from a file has no size to halve: every level would be the same mesh,
+                # and the study would report a converged quantity with no error
+                raise CaseError(key, "--refine cannot refine a mesh read from a file; give the shape and its "
+                                     "mesh_size, or study other knobs with --vary")
         changes = {"geometry.fluid.mesh_size": g.fluid.mesh_size * value}
         if g.structure is not None:
             changes["geometry.structure.mesh_size"] = g.structure.mesh_size * value
@@ -140,7 +154,8 @@ def _study_rows(case: Case, knobs: list[Knob], points: list, outcomes: list[batc
             good = [r for r in krows if r["status"] in ("converged", INVALID) and isinstance(r.get(q), (int, float))]
             if not good:
                 continue
-            for r, e in zip(good, error_estimates.estimate([r[q] for r in good], [knob.params[r["level"]] for r in good])):
+            for r, e in zip(good, error_estimates.estimate([r[q] for r in good], [knob.params[r["level"]] for r in good],
+                                                           knob.order)):
                 r.update({f"{q}_estimated_error": e.error, f"{q}_estimated_relative_error": e.relative_error,
                           f"{q}_order": e.order, f"{q}_extrapolated": e.extrapolated, f"{q}_asymptotic": e.asymptotic,
                           f"{q}_estimate_method": e.method})
@@ -151,7 +166,7 @@ def _study_rows(case: Case, knobs: list[Knob], points: list, outcomes: list[batc
         rows += krows
     # a quantity no level has (a force without a body) is left out, not written as empty columns
     names = [q for q in names if any(isinstance(r.get(q), (int, float)) for r in rows)]
-    columns = (["knob", "level", "value", *RESULT_COLUMNS, "dofs"]
+    columns = (["knob", "level", "value", *RESULT_COLUMNS, "dofs", "epsilon"]
                + [f"{q}{x}" for q in names for x in ESTIMATE_COLUMNS if x not in ("_reference", "_error") or q in references]
                + ["folder"])
     for r in rows:
@@ -170,6 +185,7 @@ def _row(knob: Knob, level: int, o: batch.Outcome, out: Path) -> dict:
         "knob": knob.name, "level": level, "value": knob.values[level],
         **result_row({**s, "status": o.status}),
         "dofs": (mesh.get("fluid_unknowns") or 0) + (mesh.get("structure_unknowns") or 0) or None,
+        "epsilon": s.get("epsilon"),
         **(values := quantities(s)),
         "_quantities": list(values),
         "folder": os.path.relpath(o.point.folder, out),
@@ -200,7 +216,8 @@ def table(rows: list[dict]) -> str:
                 f"{(f'{100 * true:10.3f}%' if true is not None else '-'):>11} {f(r.get(f'{q}_order'), '6.2f'):>6}  "
                 + ("asymptotic" if r.get(f"{q}_asymptotic") else f"NOT asymptotic ({r[f'{q}_estimate_method']})"))
     lines += ["", "est. error: Richardson with a safety factor of 1.25 in the asymptotic range (three levels, constant "
-                  "ratio, monotone, order >= 0.5); otherwise three times the last changes, and no extrapolation"]
+                  "ratio, monotone, order >= 0.5; the mesh's order capped at 2); two levels: 3 times Richardson's at "
+                  "the knob's order; otherwise three times the last changes, and no extrapolation"]
     return "\n".join(lines)
 
 

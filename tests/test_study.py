@@ -59,6 +59,39 @@ def test_an_oscillating_or_slow_sequence_is_flagged_and_not_extrapolated():
     assert two[-1].method == "two_levels" and two[-1].error == pytest.approx(0.15)
 
 
+def test_an_observed_order_above_the_formal_one_is_capped():
+    # errors of two orders: at the coarse levels h^4 adds to h^2 and the observed order is 3.3,
+    # so Richardson at that order puts the limit too close and the bar below the finest error
+    from fsi_cli.error_estimates import estimate
+
+    h = [0.4, 0.2, 0.1]
+    q = [1 + x**2 + 20 * x**4 for x in h]
+    free = estimate(q, h)[-1]
+    assert free.order == pytest.approx(3.32, abs=0.01) and free.error < q[-1] - 1  # misses the error
+    capped = estimate(q, h, formal_order=2.0)[-1]
+    true = q[-1] - 1
+    assert capped.method == "richardson" and capped.order == pytest.approx(free.order)  # the row says what it saw
+    assert true <= capped.error <= 3 * true
+    assert capped.extrapolated == pytest.approx(q[-1] + (q[-1] - q[-2]) / 3)  # Richardson at the formal order
+    # an observed order below the formal one is kept: the slower order gives the wider bar
+    slow = [1 + x**1.5 for x in h]
+    e = estimate(slow, h, formal_order=2.0)[-1]
+    assert e.order == pytest.approx(1.5) and e.error >= slow[-1] - 1
+
+
+def test_two_levels_assume_the_knobs_order():
+    # second order, h halved: the finest error is a third of the change. Assuming first order put
+    # the bar at nine times the error; the formal order with Roache's safety factor 3 at three
+    from fsi_cli.error_estimates import estimate
+
+    q = [1 + x**2 for x in (0.2, 0.1)]
+    true = q[1] - 1
+    e = estimate(q, [0.2, 0.1], formal_order=2.0)
+    assert e[1].method == "two_levels" and true <= e[1].error <= 3 * true * (1 + 1e-9)
+    assert e[0].error >= q[0] - 1
+    assert estimate(q, [0.2, 0.1])[1].error == pytest.approx(9 * true)  # without an order: first order
+
+
 def test_orders_between_levels():
     assert study.constant_ratio([1e-3, 1e-4, 1e-5]) == pytest.approx(10.0)
     assert study.constant_ratio([1e-3, 5e-4, 1e-4]) is None
