@@ -39,7 +39,7 @@ def test_a_refine_level_halves_every_mesh_length_and_epsilon_follows(tmp_path):
     knob = study.mesh_knob(2, coarse=True)
     assert knob.values == [2.0, 1.0] and knob.order == study.MESH_ORDER
     levels = [study.level_case(base, knob, v) for v in knob.values]
-    counts = [border_counts(templates.render(c)["mesh.edp"]) for c in levels]
+    counts = [border_counts(templates.render(c)["mesh"]) for c in levels]
     assert counts[0].keys() == counts[1].keys() and len(counts[0]) >= 8  # box, cylinder arcs, flap sides
     for name in counts[0]:
         # ceil() and round() of a length over a halved size: twice the segments, give or take one
