@@ -56,7 +56,7 @@ class Knob:
 
 
 # P1b/P1 (and P2/P1) flows and P1/P2 displacements: forces and point values converge at second
-# order in h where the solution is smooth (drag 2.1, lift 2.3 measured on FSI1, docs/validation.md)
+# order in h where the solution is smooth (the orders FSI1's study observes: docs/validation.md)
 MESH_ORDER = 2.0
 
 
