@@ -2,6 +2,7 @@
 (the box's sides, the holes' arcs, the structure's sides, the closing arc of a clamped flap) and
 epsilon = "auto" follows the level's mesh size; a mesh read from a file cannot be refined."""
 
+import json
 import re
 
 import pytest
@@ -63,3 +64,23 @@ def test_refine_refuses_a_mesh_read_from_a_file(tmp_path):
     assert res.exit_code == 2, res.output
     assert "geometry.fluid.mesh_file" in res.stderr and "--refine" in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_a_study_records_each_levels_epsilon_and_mesh(tmp_path):
+    # FSI1 at twice and four times the "test" size: two levels in seconds
+    out = tmp_path / "study"
+    sizes = {"geometry.fluid.mesh_size": 0.08, "geometry.holes.cylinder.mesh_size": 0.008,
+             "geometry.structure.mesh_size": 0.008, "output.pictures": "false", "output.vtk_every_iteration": "false"}
+    res = CliRunner().invoke(main, ["study", str(FSI1), "--refine", "1", "--coarse", "--out", str(out), "--quiet",
+                                    "--accept-invalid", *(a for k, v in sizes.items() for a in ("--set", f"{k}={v}"))])
+    assert res.exit_code == 0, res.output
+    rows = json.loads((out / "study.json").read_text())["rows"]
+    assert [r["value"] for r in rows] == [2.0, 1.0]
+    assert rows[0]["epsilon"] == pytest.approx(AUTO_EPSILON * 0.016**2) and rows[1]["epsilon"] == pytest.approx(
+        AUTO_EPSILON * 0.008**2)  # mu_F = 1: a quarter per level, as "auto" defines it
+    assert 3.0 < rows[1]["fluid_triangles"] / rows[0]["fluid_triangles"] < 5.0
+    assert "epsilon" in (out / "study.csv").read_text().splitlines()[0].split(",")
+    # two levels of the mesh: Richardson at second order times 3, i.e. the last change itself
+    drag = [r["drag"] for r in rows]
+    assert rows[1]["drag_estimate_method"] == "two_levels"
+    assert rows[1]["drag_estimated_error"] == pytest.approx(abs(drag[1] - drag[0]))
