@@ -93,12 +93,12 @@ def test_a_failed_structure_newton_is_diagnosed_with_its_steps(tmp_path):
 def test_a_newton_whose_residual_still_falls_asks_for_more_steps_not_a_continuation():
     from fsi_cli import protocol as p
     from fsi_cli.case import load
-    from fsi_cli.runner import newton
+    from fsi_cli.physics import convection
 
     case = load(FLAP)
     falling = {p.NEWTON_CHANGE: 1e-3, **{f"{p.NEWTON_RESIDUAL}{i}": 10.0 ** -i for i in range(1, 6)},
                **{f"{p.NEWTON_UPDATE}{i}": 10.0 ** -i for i in range(1, 6)}}
-    text = newton.fluid_diagnosis(case, falling, None)
+    text = convection.diagnosis(case, falling)  # no inflow speed among the scalars: no Reynolds number
     assert "still falling" in text and "fluid.newton_max_iterations (20 now)" in text and "continuation" not in text
     assert "2: residual 1.0e-02" in text and "1: residual" not in text  # the last four steps only
 

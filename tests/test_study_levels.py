@@ -24,7 +24,7 @@ TEST_SIZE = {"geometry.fluid.mesh_size": 0.04, "geometry.holes.cylinder.mesh_siz
 
 def border_counts(script: str) -> dict[str, int]:
     """The number of segments of every border the mesh script's buildmesh call draws."""
-    call = re.search(r"mesh Th = buildmesh\((.*)\);", script).group(1)
+    call = re.search(r"mesh Th = buildmesh\((.*?)\);", script, re.S).group(1)
     return {name: abs(int(n)) for name, n in re.findall(r"(\w+)\((-?\d+)\)", call)}
 
 
