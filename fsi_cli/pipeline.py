@@ -149,6 +149,8 @@ def _execute_and_report(r: Run, resume: bool) -> RunResult:
             r.stop = stop
             status = stop.status
             r.progress({"event": "stopped", "status": stop.status, "iteration": stop.iteration, "diagnosis": stop.diagnosis})
+        finally:
+            r.close()  # the resident FreeFem++ process ends with the loop: the outputs do not need it
         r.write_final()
     except CaseError as exc:
         if exc.key != "--resume":  # a --resume folder refused while read back keeps what it holds, summary too

@@ -106,6 +106,7 @@ def context(case: Case, plugin_dir: str | None = None) -> dict:
         "fluid_mesh_file": fb.mesh_file is not None,
         "solver": case.run.solver,
         "reuse_fluid": case.run.reuse_fluid,
+        "resident": False,  # True while a step's body is rendered into resident.edp (its header is resident.edp's)
         "warm_start": case.effects.convection and (
             case.effects.indicator == "conforming" if case.fluid.warm_start is None else case.fluid.warm_start),
         "has_structure": case.has_structure,
@@ -213,7 +214,21 @@ def render(case: Case, plugin_dir: str | None = None) -> dict[str, str]:
     env = _environment()
     names = SCRIPTS if case.has_structure else ("mesh", "fluid")
     base = context(case, plugin_dir)
-    return {name: env.get_template(f"{name}.edp.j2").render(**script_context(base, name)) for name in names}
+    scripts = {name: env.get_template(f"{name}.edp.j2").render(**script_context(base, name)) for name in names}
+    if case.run.resident:
+        scripts["resident"] = render_resident(base, names)
+    return scripts
+
+
+def render_resident(base: dict, names: tuple[str, ...]) -> str:
+    """resident.edp: the fluid and structure steps' own templates, each rendered as its script
+    would be but without the header, as the branches of one loop over the steps fsi hands it."""
+    env = _environment()
+    inner = {**base, "resident": True}
+    body = {name: env.get_template(f"{name}.edp.j2").render(**script_context(inner, name)) if name in names else ""
+            for name in ("fluid", "structure")}
+    return env.get_template("resident.edp.j2").render(
+        **script_context(base, "resident"), fluid_body=body["fluid"], structure_body=body["structure"])
 
 
 def script_context(base: dict, name: str) -> dict:

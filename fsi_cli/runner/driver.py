@@ -191,6 +191,9 @@ class Run:
         return "converged"
 
     # -------------------------------------------------------------- the end
+    def close(self) -> None:
+        self.steps.close()
+
     def write_final(self) -> None:
         self.writers.final(self.state, self.history)
 

@@ -34,6 +34,16 @@ def step_files(folder: Path, name: str, iteration: int | None) -> tuple[Path, Pa
 def start_step(case: Case, ff: freefem.FreeFem, folder: Path, name: str, iteration: int | None = None,
                threads: int | None = None) -> freefem.Started:
     script, log, args, where = step_files(folder, name, iteration)
+    prepare_step(folder, name, iteration, log)
+    try:
+        return freefem.start_script(ff, script, folder / "work", log, args=args, timeout=case.run.step_timeout,
+                                    step=where, threads=threads)
+    except OSError as exc:  # FreeFEM's failures are FreeFemErrors; what is left is the log it writes
+        raise IOFailure.from_os(exc, exc.filename or log) from None
+
+
+def prepare_step(folder: Path, name: str, iteration: int | None, log: Path) -> None:
+    """What every step needs before FreeFEM runs it, in its own process or the resident one."""
     work = folder / "work"
     # checked before every step, not once: FreeFem++ looks in its working directory first
     refuse_strangers(work, "output.folder")
@@ -41,9 +51,7 @@ def start_step(case: Case, ff: freefem.FreeFem, folder: Path, name: str, iterati
         for output in protocol.step_outputs(name, None if iteration is None else iteration - 1):
             # FreeFEM opens its outputs in place: a new file each time, never one linked elsewhere
             (work / output).unlink(missing_ok=True)
-        return freefem.start_script(ff, script, folder / "work", log, args=args, timeout=case.run.step_timeout,
-                                    step=where, threads=threads)
-    except OSError as exc:  # FreeFEM's failures are FreeFemErrors; what is left is the log it writes
+    except OSError as exc:
         raise IOFailure.from_os(exc, exc.filename or log) from None
 
 

@@ -12,12 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import fields, files, freefem, geometry_checks, mesh_cache, protocol as p
+from .. import fields, files, freefem, geometry_checks, mesh_cache, protocol as p, resident
 from ..case import Case
 from ..errors import CaseError, FreeFemError, IOFailure, NonFiniteFieldError
 from ..timing import Timer
 from .loop import Stop
-from .prelude import start_step, step_files
+from .prelude import prepare_step, start_step, step_files
 from .state import FluidResult, Geometry, RunState
 
 # fluid-step scalars that describe the step itself, not its solution: never carried over to a reusing step
@@ -34,13 +34,29 @@ class Steps:
         self.inside: dict[str, float] = {}  # seconds measured inside FreeFEM, by step and phase
         self.last_step: tuple[str, Path] = ("setup", self.logs / "mesh.log")  # what a broken output is blamed on
         self.resuming = False
+        # run.resident: the fluid and structure steps in one FreeFem++ process, started at the first
+        self.resident = resident.Resident(ff, self.scripts / "resident.edp", self.work, case.run.step_timeout,
+                                          threads) if case.run.resident else None
 
     # -------------------------------------------------------------- running
     def run(self, name: str, iteration: int | None = None) -> float:
-        """Run one FreeFEM script (its own log); its seconds."""
+        """Run one FreeFEM step (its own log): in the resident process, or its own script; its seconds."""
         _, log, _, where = step_files(self.scripts.parent, name, iteration)
         self.last_step = (where, log)
+        if self.resident is not None and iteration is not None and name in resident.STEPS:
+            prepare_step(self.scripts.parent, name, iteration, log)
+            try:
+                seconds = self.resident.step(name, iteration - 1, log, where)
+            except OSError as exc:
+                raise IOFailure.from_os(exc, exc.filename or log) from None
+            self.timer.add(f"freefem_{name}", seconds)
+            return seconds
         return self.finish(name, start_step(self.case, self.ff, self.scripts.parent, name, iteration, self.threads))
+
+    def close(self) -> None:
+        """End the resident process, if the run has one."""
+        if self.resident is not None:
+            self.resident.close()
 
     def finish(self, name: str, started: freefem.Started) -> float:
         """Wait for a step start_step started; its seconds."""
