@@ -110,6 +110,58 @@ def make_fake_freefem(folder: Path, step: str, k: int | None, before: str = "pas
     return str(fake)
 
 
+FAKE_RESIDENT = '''#!{python}
+"""A FreeFem++ stand-in for the resident process: runs the real FreeFem++ between fsi and it,
+passing every line of fsi's on, and misbehaves once (marker file) when fsi hands it one step."""
+import os, pathlib, signal, subprocess, sys, threading, time
+real = {real!r}
+args = sys.argv[1:]
+if not any(a.endswith("resident.edp") for a in args):
+    os.execv(real, [real] + args)
+child = subprocess.Popen([real] + args, stdin=subprocess.PIPE)   # its output is fsi's
+
+def follow():
+    # the stand-in ends as the real process did: by the same signal, or with its exit code
+    code = child.wait()
+    if code < 0:
+        os.kill(os.getpid(), -code)
+    os._exit(code if code >= 0 else 128 - code)
+
+threading.Thread(target=follow, daemon=True).start()
+marker = pathlib.Path({marker!r})
+for line in sys.stdin:
+    if line.split() == [{step!r}, str({k!r})] and not marker.exists():
+        marker.write_text("hit")
+{action}
+    child.stdin.write(line.encode())
+    child.stdin.flush()
+child.stdin.close()
+time.sleep(3600)
+'''
+
+RESIDENT_FAULTS = {
+    # mid-step: handed on, then killed at once, before the step can have answered
+    "killed": "        child.stdin.write(line.encode()); child.stdin.flush(); child.kill()",
+    "hang": "        time.sleep(120)",
+    "garbage": "        sys.stdout.buffer.write(b'\\x00\\xff not an answer\\nfsi-done structure 99\\n'); sys.stdout.flush()",
+}
+
+
+def make_fake_resident(folder: Path, step: str, k: int, fault: str) -> str:
+    """A FreeFem++ stand-in that runs per-step scripts as the real one, and the resident process
+    through a proxy that, the first time fsi hands it step `step` with index k, does `fault`
+    (RESIDENT_FAULTS: killed mid-step, hangs, answers garbage)."""
+    import sys
+
+    from fsi_cli import freefem
+
+    fake = folder / "FreeFem++"
+    fake.write_text(FAKE_RESIDENT.format(python=sys.executable, real=freefem.find_executable(), step=step, k=k,
+                                         marker=str(folder / "fault.hit"), action=RESIDENT_FAULTS[fault]))
+    fake.chmod(0o755)
+    return str(fake)
+
+
 def processes_running(marker, *more) -> list[int]:
     """Pids whose command line mentions every marker (what pgrep -f does, without procps, which a
     minimal Debian lacks)."""
@@ -130,7 +182,7 @@ def processes_running(marker, *more) -> list[int]:
 # Modules whose tests run the real FreeFem++ (or its stand-in) are marked `freefem`, so that
 # `pytest -m "not freefem"` runs the pure tests (parsing, validation, templates, maths) in seconds.
 FREEFEM_MODULES = {
-    "test_run", "test_faults", "test_examples", "test_hard_cases", "test_signals", "test_executors", "test_fsi1",
+    "test_run", "test_faults", "test_resident", "test_examples", "test_hard_cases", "test_signals", "test_executors", "test_fsi1",
     "test_physics", "test_render", "test_freefem", "test_folders", "test_study", "test_meshfiles", "test_pictures",
     "test_report", "test_install", "test_mesh_estimates", "test_shared_folders", "test_state", "test_batch_limits",
 }

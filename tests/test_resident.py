@@ -1,0 +1,76 @@
+"""The resident FreeFem++ process (run.resident): the numbers of per-step runs, one process per
+run, and its faults (killed mid-step, hung past the step timeout, garbage answers), each exit 4
+naming the step, and --resume continuing from the checkpoint in a new process."""
+
+import json
+import pytest
+from click.testing import CliRunner
+
+from conftest import make_fake_resident, processes_running, same_result
+from fsi_cli import case as case_mod
+from fsi_cli import fields, pipeline, templates
+from fsi_cli.cli import main
+from fsi_cli.resources import default_case_path
+from test_faults import soft_case
+
+
+@pytest.fixture(scope="module")
+def per_step(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("per_step")
+    return pipeline.run(case_mod.load(soft_case(folder)), folder / "run")
+
+
+def test_resident_gives_the_per_step_numbers_in_one_process(tmp_path, per_step):
+    res = CliRunner().invoke(main, ["run", str(soft_case(tmp_path, **{"run.resident": True})), "--accept-invalid"])
+    assert res.exit_code == 0, res.output
+    run = tmp_path / "run"
+    same_result(run, per_step)
+    n = json.loads((run / "summary.json").read_text())["iterations"]
+    # every fluid and structure step ran in the resident process, which was started once, and ended with the run
+    for i in range(1, n + 1):
+        for step in ("fluid", "structure"):
+            log = (run / "logs" / f"{step}_{i:04d}.log").read_text()
+            assert f"> {step} {i - 1}\n" in log
+            assert ("resident.edp" in log) == (i == 1 and step == "fluid")
+    assert processes_running(run / "scripts" / "resident.edp") == []
+    for i in range(n):
+        a = fields.read_binary_array(run / "work" / f"flow_{i}.bin")
+        b = fields.read_binary_array(per_step.folder / "work" / f"flow_{i}.bin")
+        assert abs(a - b).max() <= 1e-10 * abs(b).max()
+
+
+def test_the_resident_script_is_the_step_scripts_without_their_headers():
+    c = case_mod.with_overrides(case_mod.load(default_case_path()), **{"run.resident": True})
+    scripts = templates.render(c)
+    resident = scripts["resident"]
+    for step in ("fluid", "structure"):
+        body = scripts[step].split("\n", 1)[1]
+        header_end = body.index("real t0 = clock();")
+        assert body[header_end:] in resident
+    assert resident.count("load \"") == scripts["fluid"].count("load \"")  # plugins loaded once
+    assert "resident" not in templates.render(case_mod.with_overrides(c, **{"run.resident": False}))
+
+
+@pytest.mark.parametrize("fault, step, k, expected", [
+    ("killed", "fluid", 2, "killed by signal 9"),
+    ("hang", "structure", 1, "timeout of 3 s"),
+    ("garbage", "fluid", 1, "answered 'fsi-done structure 99' instead of 'fsi-done fluid 1'"),
+])
+def test_a_resident_fault_is_exit_4_naming_the_step_and_resume_continues(tmp_path, monkeypatch, per_step,
+                                                                         fault, step, k, expected):
+    fake = make_fake_resident(tmp_path, step, k, fault)
+    monkeypatch.setenv("FREEFEM", fake)
+    path = soft_case(tmp_path, **{"run.resident": True, "run.step_timeout": 3.0})
+    res = CliRunner().invoke(main, ["run", str(path), "--accept-invalid"])
+    assert res.exit_code == 4, res.output
+    assert f"{step} step, iteration {k + 1}" in res.stderr and expected in res.stderr, res.stderr
+    assert f"{step}_{k + 1:04d}.log" in res.stderr
+    run = tmp_path / "run"
+    s = json.loads((run / "summary.json").read_text())
+    assert s["status"] == "freefem_failed" and s["iterations"] == k
+    assert processes_running(fake) == [] and processes_running(run / "scripts" / "resident.edp") == []
+    res = CliRunner().invoke(main, ["run", "--resume", str(run), "--accept-invalid"])
+    assert res.exit_code == 0, res.output
+    same_result(run, per_step)
+    # the resumed run started a new resident process at its first step, iteration k + 1's fluid step
+    assert "resident.edp" in (run / "logs" / f"fluid_{k + 1:04d}.log").read_text()
