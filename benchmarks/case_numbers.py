@@ -10,7 +10,8 @@ changes that must not change results (refactors, speed work).
 relative, linear residuals aside: MUMPS with OpenBLAS is not bitwise reproducible from one run
 to the next here, the same code differs at 1e-15 relative in the forces) or the largest
 difference, and exits 1 if any case differs by more than rounding. `record --umfpack` solves
-every system with UMFPACK, which is bitwise reproducible, for a check to the last digit. --variants also runs the tall building with each effect variant the
+every system with UMFPACK, which is bitwise reproducible, for a check to the last digit; `record
+--resident` runs each case with run.resident, against a per-step record. --variants also runs the tall building with each effect variant the
 templates have (indicators, transport, power law, P2 elements, UMFPACK), so that every branch
 of the templates is compared.
 """
@@ -70,7 +71,7 @@ def run_case(name: str, path: Path, sets: list[str], folder: Path) -> dict:
     return {"exit_code": proc.returncode, **{k: summary.get(k) for k in RESULT_KEYS}, "history": rows}
 
 
-def record(out: Path, only: list[str], variants: bool, umfpack: bool = False) -> None:
+def record(out: Path, only: list[str], variants: bool, umfpack: bool = False, resident: bool = False) -> None:
     jobs = [(p.stem, p, []) for p in CASES]
     if variants:
         jobs += [(name, TALL, sets) for name, sets in VARIANTS.items()]
@@ -79,7 +80,7 @@ def record(out: Path, only: list[str], variants: bool, umfpack: bool = False) ->
     results = {}
     with tempfile.TemporaryDirectory(prefix="fsi-numbers-") as tmp:
         for name, path, sets in jobs:
-            sets = sets + (['run.solver="umfpack"'] if umfpack else [])
+            sets = sets + (['run.solver="umfpack"'] if umfpack else []) + (["run.resident=true"] if resident else [])
             results[name] = run_case(name, path, sets, Path(tmp) / name)
     out.write_text(json.dumps(results, indent=1, sort_keys=True))
 
@@ -128,12 +129,13 @@ def main() -> int:
     rec.add_argument("--only", nargs="*", default=[])
     rec.add_argument("--variants", action="store_true")
     rec.add_argument("--umfpack", action="store_true", help="solve with UMFPACK: bitwise reproducible")
+    rec.add_argument("--resident", action="store_true", help="run.resident: every step in one FreeFem++ process")
     cmp = sub.add_parser("compare")
     cmp.add_argument("before", type=Path)
     cmp.add_argument("after", type=Path)
     args = parser.parse_args()
     if args.command == "record":
-        record(args.out, args.only, args.variants, args.umfpack)
+        record(args.out, args.only, args.variants, args.umfpack, args.resident)
         return 0
     return compare(args.before, args.after)
 

@@ -39,16 +39,16 @@ def test_resident_gives_the_per_step_numbers_in_one_process(tmp_path, per_step):
         assert abs(a - b).max() <= 1e-10 * abs(b).max()
 
 
-def test_the_resident_script_is_the_step_scripts_without_their_headers():
+def test_the_resident_script_leaves_the_per_step_scripts_as_they_are():
     c = case_mod.with_overrides(case_mod.load(default_case_path()), **{"run.resident": True})
     scripts = templates.render(c)
-    resident = scripts["resident"]
-    for step in ("fluid", "structure"):
-        body = scripts[step].split("\n", 1)[1]
-        header_end = body.index("real t0 = clock();")
-        assert body[header_end:] in resident
+    resident = scripts.pop("resident")
+    # the scripts fsi render writes, and per-step runs use, do not depend on run.resident
+    assert scripts == templates.render(case_mod.with_overrides(c, **{"run.resident": False}))
     assert resident.count("load \"") == scripts["fluid"].count("load \"")  # plugins loaded once
-    assert "resident" not in templates.render(case_mod.with_overrides(c, **{"run.resident": False}))
+    # what is set up once: the Stokes matrix (P0 indicator) and the linear law's factorized matrix
+    assert "if (stokesA.n == 0)" in resident and "if (structureA.n == 0)" in resident
+    assert "matrix A = fluidStep" not in resident
 
 
 @pytest.mark.parametrize("fault, step, k, expected", [
