@@ -4,7 +4,7 @@
 
 For each fluid mesh size it runs, side by side on the same meshes: the `fsi run`
 command (a fresh process, as a user types it) on the tall building, in several
-configurations, and benchmarks/algorithm1.edp (the whole Algorithm 1 in a single
+configurations (per-step FreeFem++ processes and the resident one, run.resident), and benchmarks/algorithm1.edp (the whole Algorithm 1 in a single
 FreeFem++ process). It prints the wall times (best of --repeat), their ratios and
 the growth of wall time with the number of fluid unknowns (fitted exponent).
 """
@@ -36,7 +36,10 @@ CONFIGS = {
     "fsi, no pictures, final VTK only": ["output.pictures=false", "output.vtk_every_iteration=false"],
     "fsi, as above, no reuse of an unchanged fluid": ["output.pictures=false", "output.vtk_every_iteration=false",
                                                       "run.reuse_fluid=false"],
-
+    # run.resident: the fluid and structure steps in one FreeFem++ process for the run
+    "fsi resident, defaults": ["run.resident=true"],
+    "fsi resident, no pictures, final VTK only": ["run.resident=true", "output.pictures=false",
+                                                  "output.vtk_every_iteration=false"],
 }
 LEAN = "fsi, no pictures, final VTK only"
 
