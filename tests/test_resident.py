@@ -74,3 +74,16 @@ def test_a_resident_fault_is_exit_4_naming_the_step_and_resume_continues(tmp_pat
     same_result(run, per_step)
     # the resumed run started a new resident process at its first step, iteration k + 1's fluid step
     assert "resident.edp" in (run / "logs" / f"fluid_{k + 1:04d}.log").read_text()
+
+
+def test_a_fluid_only_scene_runs_resident_with_the_per_step_numbers(tmp_path):
+    from fsi_cli.resources import cases_dir
+
+    c = case_mod.with_overrides(case_mod.load(cases_dir() / "validation" / "poiseuille.toml"),
+                                **{"output.pictures": False, "run.solver": "umfpack"})
+    per_step = pipeline.run(c, tmp_path / "per_step")
+    resident = pipeline.run(case_mod.with_overrides(c, **{"run.resident": True}), tmp_path / "resident")
+    assert resident.summary["status"] == per_step.summary["status"] == "converged"
+    assert "> fluid 0" in (tmp_path / "resident" / "logs" / "fluid_0001.log").read_text()
+    for name, probe in per_step.summary["probes"].items():
+        assert resident.summary["probes"][name]["value"] == pytest.approx(probe["value"], rel=1e-12, abs=1e-14)
