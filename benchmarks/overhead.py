@@ -40,6 +40,9 @@ CONFIGS = {
     "fsi resident, defaults": ["run.resident=true"],
     "fsi resident, no pictures, final VTK only": ["run.resident=true", "output.pictures=false",
                                                   "output.vtk_every_iteration=false"],
+    # two fluid solves on the paper's mesh, as at 16x where chi changes: the Stokes part assembled once
+    "fsi resident, as above, no reuse of an unchanged fluid": ["run.resident=true", "output.pictures=false",
+                                                               "output.vtk_every_iteration=false", "run.reuse_fluid=false"],
 }
 LEAN = "fsi, no pictures, final VTK only"
 
