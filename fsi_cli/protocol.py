@@ -66,6 +66,17 @@ def load(k: int) -> str:
     return f"load_{k}.txt"
 
 
+# ------------------------------------------------------------------ the resident process's lines (run.resident)
+RESIDENT_STEPS = ("fluid", "structure")  # what fsi hands it, as "NAME K"; the mesh step keeps its own process
+RESIDENT_QUIT = "quit"  # the line that ends it
+RESIDENT_DONE = "fsi-done"  # its answer, "fsi-done NAME K", when the step's files are written
+RESIDENT_PREFIX = "fsi-"  # every answer starts so: any other such line is garbage, and the process is killed
+
+
+def resident_answer(name: str, k: int) -> str:
+    return f"{RESIDENT_DONE} {name} {k}"
+
+
 # ------------------------------------------------------------------ what work/ may hold
 # FreeFem++ runs in work/ and looks there first for what it loads: `load "/x/MUMPS_seq"` opens
 # ./x/MUMPS_seq.so if it exists, and a freefem++.pref there rewrites its load path. So work/ holds

@@ -23,11 +23,10 @@ import threading
 import time
 from pathlib import Path
 
-from . import freefem
+from . import freefem, protocol
 from .errors import FreeFemError
 
-STEPS = ("fluid", "structure")  # the steps resident.edp runs; the mesh step keeps its own process
-ANSWER = "fsi-"  # every line of the protocol starts so; any other line is FreeFEM's output, for the log
+STEPS = protocol.RESIDENT_STEPS
 MAX_LINE = 1 << 16  # a line without an end is read in pieces: a process printing garbage cannot fill memory
 QUIT_SECONDS = 30.0  # how long a process that was asked to quit may take before it is killed
 
@@ -86,7 +85,7 @@ class Resident:
         if proc is None:
             return
         try:
-            proc.stdin.write(b"quit\n")
+            proc.stdin.write(f"{protocol.RESIDENT_QUIT}\n".encode())
             proc.stdin.close()
             proc.wait(timeout=QUIT_SECONDS)
         except (OSError, subprocess.TimeoutExpired):
@@ -120,7 +119,7 @@ class Resident:
         return time.perf_counter() - start
 
     def _exchange(self, name: str, k: int, log, log_file: Path, label: str, start: float) -> None:
-        expected = f"{ANSWER}done {name} {k}"
+        expected = protocol.resident_answer(name, k)
         timeout = self.timeout if self.timeout is not None and self.timeout <= freefem.MAX_TIMER_SECONDS else None
         try:
             self.proc.stdin.write(f"{name} {k}\n".encode())
@@ -140,7 +139,7 @@ class Resident:
                 log.flush()
                 self._ended(label, log_file)
             line = raw.decode(errors="replace").rstrip("\r\n")
-            if line.startswith(ANSWER):
+            if line.startswith(protocol.RESIDENT_PREFIX):
                 if line == expected:
                     return
                 log.write(raw)

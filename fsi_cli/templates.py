@@ -228,7 +228,9 @@ def render_resident(base: dict, names: tuple[str, ...]) -> str:
     body = {name: env.get_template(f"{name}.edp.j2").render(**script_context(inner, name)) if name in names else ""
             for name in ("fluid", "structure")}
     return env.get_template("resident.edp.j2").render(
-        **script_context(base, "resident"), fluid_body=body["fluid"], structure_body=body["structure"])
+        **script_context(base, "resident"), fluid_body=body["fluid"], structure_body=body["structure"],
+        resident_steps=protocol.RESIDENT_STEPS, resident_quit=protocol.RESIDENT_QUIT,
+        resident_done=protocol.RESIDENT_DONE, resident_prefix=protocol.RESIDENT_PREFIX)
 
 
 def script_context(base: dict, name: str) -> dict:
