@@ -87,3 +87,48 @@ def test_a_fluid_only_scene_runs_resident_with_the_per_step_numbers(tmp_path):
     assert "> fluid 0" in (tmp_path / "resident" / "logs" / "fluid_0001.log").read_text()
     for name, probe in per_step.summary["probes"].items():
         assert resident.summary["probes"][name]["value"] == pytest.approx(probe["value"], rel=1e-12, abs=1e-14)
+
+
+def test_an_interrupt_ends_the_resident_process_and_resume_continues(tmp_path, per_step):
+    import os
+    import signal
+
+    from test_faults import _start, _wait_for
+
+    fake = make_fake_resident(tmp_path, "fluid", 2, "hang")
+    proc = _start(soft_case(tmp_path, **{"run.resident": True}), fake)
+    run = tmp_path / "run"
+    _wait_for(run / "logs" / "fluid_0003.log", proc)
+    os.kill(proc.pid, signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    s = json.loads((run / "summary.json").read_text())
+    assert s["status"] == "interrupted" and s["iterations"] == 2
+    # the stand-in and the real FreeFem++ behind it ended with the run
+    assert processes_running(fake) == [] and processes_running(run / "scripts" / "resident.edp") == []
+    res = CliRunner().invoke(main, ["run", "--resume", str(run), "--quiet", "--accept-invalid"])
+    assert res.exit_code == 0, res.output
+    same_result(run, per_step)
+
+
+def test_a_sweep_of_resident_runs_on_threads_gives_the_per_step_numbers(tmp_path):
+    from conftest import make_case
+
+    def sweep(name, resident):
+        path = make_case(tmp_path, name=f"{name}.toml", output__pictures=False, output__vtk_every_iteration=False,
+                         run__resident=resident)
+        out = tmp_path / name
+        res = CliRunner().invoke(main, ["sweep", str(path), "--vary", "penalization.epsilon=1e-3,1e-4",
+                                        "--out", str(out), "--jobs", "2"])
+        assert res.exit_code == 0, res.output
+        return out, sorted(p for p in out.iterdir() if (p / "summary.json").is_file())
+
+    out, points = sweep("resident", True)
+    _, reference = sweep("per_step", False)
+    assert len(points) == len(reference) == 2
+    for point, ref in zip(points, reference):
+        assert "resident.edp" in (point / "logs" / "fluid_0001.log").read_text()
+        a, b = (json.loads((p / "summary.json").read_text()) for p in (point, ref))
+        assert a["iterations"] == b["iterations"]
+        assert a["max_displacement"] == pytest.approx(b["max_displacement"], rel=1e-10)
+    assert processes_running(out) == []
