@@ -52,6 +52,21 @@ def fsi_command() -> list[str]:
     return [exe] if exe else [sys.executable, "-m", "fsi_cli"]
 
 
+def run_peak(argv: list[str], cwd: Path | None = None, env: dict | None = None) -> tuple[int, str, str, float, float]:
+    """(exit code, stdout, stderr, wall seconds, peak memory in MB) of one command: the peak is the
+    largest resident set of the command or any process under it (wait4's rusage, descendants
+    included once waited for), so a resident FreeFem++ and a per-step one are measured alike."""
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(argv, cwd=cwd, env=env, stdout=out, stderr=err)
+        _, status, usage = os.wait4(proc.pid, 0)
+        wall = time.perf_counter() - t0
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        return proc.returncode, out.read().decode(), err.read().decode(), wall, usage.ru_maxrss / 1024
+
+
 def time_fsi(mesh_size: float, sets: list[str], folder: Path) -> tuple[float, dict]:
     args = fsi_command() + ["run", "--out", str(folder), "--force", "--json",
                             "--set", f"geometry.fluid.mesh_size={mesh_size}"]
@@ -61,29 +76,29 @@ def time_fsi(mesh_size: float, sets: list[str], folder: Path) -> tuple[float, di
     # the checkout's modules with their bytecode cached, as an installed fsi has them: without it
     # every run compiles them again (a tenth of a second)
     env.pop("PYTHONDONTWRITEBYTECODE", None)
-    t0 = time.perf_counter()
-    proc = subprocess.run(args, capture_output=True, text=True, env=env)
-    wall = time.perf_counter() - t0
-    if proc.returncode != 0:
-        raise SystemExit(f"fsi run failed:\n{proc.stderr}")
-    return wall, json.loads(proc.stdout)
+    code, stdout, stderr, wall, peak = run_peak(args, env=env)
+    if code != 0:
+        raise SystemExit(f"fsi run failed:\n{stderr}")
+    return wall, {**json.loads(stdout), "peak_mb": peak}
 
 
 def _timed_script(ff: freefem.FreeFem, work: Path, script: str, pattern: str) -> tuple[float, tuple[str, ...]]:
     """Wall time of one benchmark script in one FreeFem++ process, and the groups of its result line."""
-    t0 = time.perf_counter()
-    proc = subprocess.run([ff.executable, "-nw", "-v", "0", str(ROOT / "benchmarks" / script)],
-                          cwd=work, capture_output=True, text=True, env=ff.environment())
-    wall = time.perf_counter() - t0
-    m = re.search(pattern, proc.stdout)
-    if proc.returncode != 0 or not m:
-        raise SystemExit(f"{script} failed:\n{proc.stdout}\n{proc.stderr}")
+    code, stdout, stderr, wall, peak = run_peak([ff.executable, "-nw", "-v", "0", str(ROOT / "benchmarks" / script)],
+                                                cwd=work, env=ff.environment())
+    m = re.search(pattern, stdout)
+    if code != 0 or not m:
+        raise SystemExit(f"{script} failed:\n{stdout}\n{stderr}")
+    _PEAKS[script] = peak
     return wall, m.groups()
+
+
+_PEAKS: dict[str, float] = {}  # the last peak memory of each benchmark script, in MB
 
 
 def time_script(ff: freefem.FreeFem, work: Path) -> tuple[float, dict]:
     wall, (iterations, umax) = _timed_script(ff, work, "algorithm1.edp", r"RESULT iterations (\d+) max_displacement (\S+)")
-    return wall, {"iterations": int(iterations), "max_displacement": float(umax)}
+    return wall, {"iterations": int(iterations), "max_displacement": float(umax), "peak_mb": _PEAKS["algorithm1.edp"]}
 
 
 def time_floor(ff: freefem.FreeFem, work: Path) -> tuple[float, dict]:
@@ -152,6 +167,12 @@ def measure(args) -> None:
                  for n in CONFIGS]
         print(f"| {r['triangles']:,} | {r['unknowns']:,} | {r['script'][0]:.2f} | {r['floor'][0]:.2f} | "
               + " | ".join(cells) + " |")
+    print("\npeak memory of the largest process (MB), against the script's:")
+    for r in rows:
+        script_peak = r["script"][1]["peak_mb"]
+        print(f"  {r['triangles']:,} triangles: script {script_peak:.0f}; "
+              + "; ".join(f"{n} {r['fsi'][n][1]['peak_mb']:.0f} ({r['fsi'][n][1]['peak_mb'] / script_peak:.2f}x)"
+                          for n in CONFIGS))
     print("\nthe floor: one fluid assembly, one fluid solve and one structure step in one FreeFem++ process "
           "(benchmarks/floor.edp), inside FreeFEM:")
     for r in rows:
