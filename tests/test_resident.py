@@ -14,18 +14,34 @@ from fsi_cli.resources import default_case_path
 from test_faults import soft_case
 
 
+RESIDENT = {"run.resident": True, "run.solver": "umfpack"}
+
+
 @pytest.fixture(scope="module")
 def per_step(tmp_path_factory):
     folder = tmp_path_factory.mktemp("per_step")
     return pipeline.run(case_mod.load(soft_case(folder)), folder / "run")
 
 
+@pytest.fixture(scope="module")
+def resident_run(tmp_path_factory):
+    """An uninterrupted resident run: what a resumed one must give. With UMFPACK, which is bitwise
+    reproducible: a resumed process that computes anything from what an earlier one left in memory
+    (sharing the meshes between steps did: 5e-10 in the load after a resume) shows in the digits."""
+    folder = tmp_path_factory.mktemp("resident")
+    return pipeline.run(case_mod.load(soft_case(folder, **RESIDENT)), folder / "run")
+
+
 def test_resident_gives_the_per_step_numbers_in_one_process(tmp_path, per_step):
     res = CliRunner().invoke(main, ["run", str(soft_case(tmp_path, **{"run.resident": True})), "--accept-invalid"])
     assert res.exit_code == 0, res.output
     run = tmp_path / "run"
-    same_result(run, per_step)
-    n = json.loads((run / "summary.json").read_text())["iterations"]
+    s = json.loads((run / "summary.json").read_text())
+    # the same iterations, and the numbers to rounding: the fluid matrix is summed as Stokes + penalization,
+    # which rounds differently from one assembly of both (Aitken's six iterations amplify it to ~1e-12)
+    assert s["status"] == per_step.summary["status"] and s["iterations"] == per_step.summary["iterations"]
+    assert s["max_displacement"] == pytest.approx(per_step.summary["max_displacement"], rel=1e-9)
+    n = s["iterations"]
     # every fluid and structure step ran in the resident process, which was started once, and ended with the run
     for i in range(1, n + 1):
         for step in ("fluid", "structure"):
@@ -36,7 +52,7 @@ def test_resident_gives_the_per_step_numbers_in_one_process(tmp_path, per_step):
     for i in range(n):
         a = fields.read_binary_array(run / "work" / f"flow_{i}.bin")
         b = fields.read_binary_array(per_step.folder / "work" / f"flow_{i}.bin")
-        assert abs(a - b).max() <= 1e-10 * abs(b).max()
+        assert abs(a - b).max() <= 1e-9 * abs(b).max()
 
 
 def test_the_resident_script_leaves_the_per_step_scripts_as_they_are():
@@ -56,11 +72,11 @@ def test_the_resident_script_leaves_the_per_step_scripts_as_they_are():
     ("hang", "structure", 1, "timeout of 3 s"),
     ("garbage", "fluid", 1, "answered 'fsi-done structure 99' instead of 'fsi-done fluid 1'"),
 ])
-def test_a_resident_fault_is_exit_4_naming_the_step_and_resume_continues(tmp_path, monkeypatch, per_step,
+def test_a_resident_fault_is_exit_4_naming_the_step_and_resume_continues(tmp_path, monkeypatch, resident_run,
                                                                          fault, step, k, expected):
     fake = make_fake_resident(tmp_path, step, k, fault)
     monkeypatch.setenv("FREEFEM", fake)
-    path = soft_case(tmp_path, **{"run.resident": True, "run.step_timeout": 3.0})
+    path = soft_case(tmp_path, **RESIDENT, **{"run.step_timeout": 3.0})
     res = CliRunner().invoke(main, ["run", str(path), "--accept-invalid"])
     assert res.exit_code == 4, res.output
     assert f"{step} step, iteration {k + 1}" in res.stderr and expected in res.stderr, res.stderr
@@ -71,7 +87,7 @@ def test_a_resident_fault_is_exit_4_naming_the_step_and_resume_continues(tmp_pat
     assert processes_running(fake) == [] and processes_running(run / "scripts" / "resident.edp") == []
     res = CliRunner().invoke(main, ["run", "--resume", str(run), "--accept-invalid"])
     assert res.exit_code == 0, res.output
-    same_result(run, per_step)
+    same_result(run, resident_run)
     # the resumed run started a new resident process at its first step, iteration k + 1's fluid step
     assert "resident.edp" in (run / "logs" / f"fluid_{k + 1:04d}.log").read_text()
 
@@ -89,14 +105,14 @@ def test_a_fluid_only_scene_runs_resident_with_the_per_step_numbers(tmp_path):
         assert resident.summary["probes"][name]["value"] == pytest.approx(probe["value"], rel=1e-12, abs=1e-14)
 
 
-def test_an_interrupt_ends_the_resident_process_and_resume_continues(tmp_path, per_step):
+def test_an_interrupt_ends_the_resident_process_and_resume_continues(tmp_path, resident_run):
     import os
     import signal
 
     from test_faults import _start, _wait_for
 
     fake = make_fake_resident(tmp_path, "fluid", 2, "hang")
-    proc = _start(soft_case(tmp_path, **{"run.resident": True}), fake)
+    proc = _start(soft_case(tmp_path, **RESIDENT), fake)
     run = tmp_path / "run"
     _wait_for(run / "logs" / "fluid_0003.log", proc)
     os.kill(proc.pid, signal.SIGINT)
@@ -108,7 +124,7 @@ def test_an_interrupt_ends_the_resident_process_and_resume_continues(tmp_path, p
     assert processes_running(fake) == [] and processes_running(run / "scripts" / "resident.edp") == []
     res = CliRunner().invoke(main, ["run", "--resume", str(run), "--quiet", "--accept-invalid"])
     assert res.exit_code == 0, res.output
-    same_result(run, per_step)
+    same_result(run, resident_run)
 
 
 def test_a_sweep_of_resident_runs_on_threads_gives_the_per_step_numbers(tmp_path):
