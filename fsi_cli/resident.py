@@ -32,9 +32,14 @@ QUIT_SECONDS = 30.0  # how long a process that was asked to quit may take before
 
 
 def _reader(stream, lines: queue.Queue) -> None:
-    for raw in iter(lambda: stream.readline(MAX_LINE), b""):
-        lines.put(raw)
-    lines.put(None)
+    # the only user of the stream: closing it from another thread would wait on its lock for a read
+    # that ends only at the process's end of output
+    try:
+        for raw in iter(lambda: stream.readline(MAX_LINE), b""):
+            lines.put(raw)
+    finally:
+        lines.put(None)
+        stream.close()
 
 
 class Resident:
@@ -45,7 +50,6 @@ class Resident:
         self.ff, self.script, self.cwd, self.timeout, self.threads = ff, Path(script), Path(cwd), timeout, threads
         self.proc: subprocess.Popen | None = None
         self.lines: queue.Queue = queue.Queue()
-        self.starts = 0  # how many processes this run started (a new one after each fault)
 
     # -------------------------------------------------------------- the process
     def argv(self) -> list[str]:
@@ -64,7 +68,6 @@ class Resident:
             raise FreeFemError(f"{label}: cannot start {self.ff.executable}: {exc}", log_file) from None
         freefem._register(proc)
         self.proc, self.lines = proc, queue.Queue()
-        self.starts += 1
         threading.Thread(target=_reader, args=(proc.stdout, self.lines), daemon=True).start()
 
     def kill(self) -> None:
@@ -73,11 +76,10 @@ class Resident:
         if proc is not None:
             freefem._kill(proc)
             freefem._unregister(proc)
-            for stream in (proc.stdin, proc.stdout):
-                try:
-                    stream.close()
-                except OSError:
-                    pass
+            try:
+                proc.stdin.close()
+            except OSError:
+                pass
 
     def close(self) -> None:
         """Ask the process to quit; kill it if it does not within QUIT_SECONDS."""
