@@ -144,6 +144,8 @@ RESIDENT_FAULTS = {
     "killed": "        child.stdin.write(line.encode()); child.stdin.flush(); child.kill()",
     "hang": "        time.sleep(120)",
     "garbage": "        sys.stdout.buffer.write(b'\\x00\\xff not an answer\\nfsi-done structure 99\\n'); sys.stdout.flush()",
+    # gone without a word and with exit code 0 (the real process then reads the end of its input)
+    "ended": "        os._exit(0)",
 }
 
 

@@ -71,6 +71,7 @@ def test_the_resident_script_leaves_the_per_step_scripts_as_they_are():
     ("killed", "fluid", 2, "killed by signal 9"),
     ("hang", "structure", 1, "timeout of 3 s"),
     ("garbage", "fluid", 1, "answered 'fsi-done structure 99' instead of 'fsi-done fluid 1'"),
+    ("ended", "structure", 2, "ended without answering"),
 ])
 def test_a_resident_fault_is_exit_4_naming_the_step_and_resume_continues(tmp_path, monkeypatch, resident_run,
                                                                          fault, step, k, expected):
@@ -148,3 +149,24 @@ def test_a_sweep_of_resident_runs_on_threads_gives_the_per_step_numbers(tmp_path
         assert a["iterations"] == b["iterations"]
         assert a["max_displacement"] == pytest.approx(b["max_displacement"], rel=1e-10)
     assert processes_running(out) == []
+
+
+def test_a_killed_fsi_takes_its_resident_process_along(tmp_path):
+    import os
+    import signal
+    import time
+
+    from test_faults import _start, _wait_for
+
+    fake = make_fake_resident(tmp_path, "fluid", 2, "hang")
+    proc = _start(soft_case(tmp_path, **RESIDENT), fake)
+    run = tmp_path / "run"
+    _wait_for(run / "logs" / "fluid_0003.log", proc)
+    assert processes_running(run / "scripts" / "resident.edp")
+    os.killpg(proc.pid, signal.SIGKILL)  # fsi's own group: its FreeFem++ child has a session of its own
+    proc.wait(timeout=30)
+    # the parent-death signal ends the stand-in, and the real process behind it reads the end of its input
+    end = time.monotonic() + 30
+    while processes_running(run / "scripts" / "resident.edp") and time.monotonic() < end:
+        time.sleep(0.1)
+    assert processes_running(run / "scripts" / "resident.edp") == []
