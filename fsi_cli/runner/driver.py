@@ -222,6 +222,9 @@ class Run:
         return "converged"
 
     # -------------------------------------------------------------- the end
+    def close(self) -> None:
+        self.steps.close()
+
     def write_final(self) -> None:
         note = None
         solver = {"newton_not_converged": "Newton", "picard_not_converged": "Picard"}.get(self.stop.status if self.stop else "")

@@ -8,17 +8,19 @@ log), and, while a --resume reads back what an earlier process wrote, a CaseErro
 
 from __future__ import annotations
 
+import contextlib
+
 from pathlib import Path
 
 import numpy as np
 
-from .. import fields, files, freefem, geometry_checks, mesh_cache, physics, protocol as p
+from .. import fields, files, freefem, geometry_checks, mesh_cache, physics, protocol as p, resident
 from ..case import Case
 from ..errors import CaseError, FreeFemError, IOFailure, NonFiniteFieldError
 from ..timing import Timer
 from . import newton
 from .loop import Stop
-from .prelude import start_step, step_files
+from .prelude import prepare_step, start_step, step_files
 from .state import FluidResult, Geometry, RunState
 
 # fluid-step scalars that describe the step itself, not its solution: never carried over to a reusing step
@@ -36,23 +38,44 @@ class Steps:
         self.resuming = False
         self.progress = None  # a run's progress callback: Newton steps while a step runs (newton.LogWatch)
         self.found: list[str] = []  # the effects' warnings after the steps, not yet taken
+        # run.resident: the fluid and structure steps in one FreeFem++ process, started at the first
+        self.resident = resident.Resident(ff, self.scripts / "resident.edp", self.work, case.run.step_timeout,
+                                          threads) if case.run.resident else None
 
     # -------------------------------------------------------------- running
     def run(self, name: str, iteration: int | None = None) -> float:
-        """Run one FreeFEM script (its own log); its seconds."""
+        """Run one FreeFEM step (its own log): in the resident process, or its own script; its seconds."""
         _, log, _, where = step_files(self.scripts.parent, name, iteration)
         self.last_step = (where, log)
+        if self.resident is not None and iteration is not None and name in resident.STEPS:
+            prepare_step(self.scripts.parent, name, iteration, log)
+            with self._watch(name, log, iteration):
+                try:
+                    seconds = self.resident.step(name, iteration - 1, log, where)
+                except OSError as exc:
+                    raise IOFailure.from_os(exc, exc.filename or log) from None
+            self.timer.add(f"freefem_{name}", seconds)
+            return seconds
         started = start_step(self.case, self.ff, self.scripts.parent, name, iteration, self.threads)
+        with self._watch(name, log, iteration):
+            return self.finish(name, started)
+
+    def _watch(self, name: str, log: Path, iteration: int | None):
+        """While a step that iterates Newton's method runs, its log's Newton lines as progress."""
         if self.progress is None or not self._newton(name):
-            return self.finish(name, started)
-        with newton.LogWatch(log, name, iteration or 0, self.progress):
-            return self.finish(name, started)
+            return contextlib.nullcontext()
+        return newton.LogWatch(log, name, iteration or 0, self.progress)
 
     def _newton(self, name: str) -> bool:
         """Whether the step `name` iterates Newton's method (and logs a line per step)."""
         if name == "fluid":
             return bool(self.case.effects.convection)
         return name == "structure" and self.case.has_structure and self.case.structure.law == "saint_venant_kirchhoff"
+
+    def close(self) -> None:
+        """End the resident process, if the run has one."""
+        if self.resident is not None:
+            self.resident.close()
 
     def finish(self, name: str, started: freefem.Started) -> float:
         """Wait for a step start_step started; its seconds."""
