@@ -182,7 +182,7 @@ def stop_children() -> int:
         _stopping = True
         # under the lock: a registered child is not yet unregistered, so its pid is not reused
         for proc in _children.values():
-            _kill(proc, wait=False)
+            kill_child(proc, wait=False)
         return len(_children)
 
 
@@ -192,16 +192,21 @@ def allow_children() -> None:
         _stopping = False
 
 
-def _register(proc: subprocess.Popen) -> None:
+def stopping() -> bool:
+    """Whether an interrupt is ending fsi's FreeFem++ children (their failures are its doing)."""
+    return _stopping
+
+
+def register_child(proc: subprocess.Popen) -> None:
     # under the lock, so that stop_children either sees this child or it sees the stop
     with _children_lock:
         _children[proc.pid] = proc
         stopping = _stopping
     if stopping:
-        _kill(proc, wait=False)
+        kill_child(proc, wait=False)
 
 
-def _unregister(proc: subprocess.Popen) -> None:
+def unregister_child(proc: subprocess.Popen) -> None:
     with _children_lock:
         _children.pop(proc.pid, None)
 
@@ -225,7 +230,7 @@ _PRCTL = _libc_prctl() if os.uname().sysname == "Linux" else None
 PR_SET_PDEATHSIG = 1
 
 
-def _die_with_parent(parent: int):
+def die_with_parent(parent: int):
     """A preexec_fn: the child gets SIGKILL when fsi dies, even by SIGKILL, which no handler of
     ours sees. PDEATHSIG fires when the *thread* that forked the child ends, not the process: that
     thread is the one blocked in run_script's wait for this very child, so it outlives it unless
@@ -264,22 +269,22 @@ class Started:
 
     def _expire(self) -> None:
         self._timed_out.set()
-        _kill(self.proc, wait=False)
+        kill_child(self.proc, wait=False)
 
     def _done(self) -> None:
         if self._timer is not None:
             self._timer.cancel()
-        _unregister(self.proc)
+        unregister_child(self.proc)
 
     def kill(self) -> None:
-        _kill(self.proc)
+        kill_child(self.proc)
         self._done()
 
     def wait(self) -> float:
         try:
             code = self.proc.wait()
         except BaseException:
-            _kill(self.proc)  # Ctrl-C or any error here must not leave a FreeFem++ child behind
+            kill_child(self.proc)  # Ctrl-C or any error here must not leave a FreeFem++ child behind
             raise
         finally:
             self._done()
@@ -347,11 +352,11 @@ def start_script(
         try:
             proc = subprocess.Popen(
                 argv, cwd=cwd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                env=ff.environment(threads), start_new_session=True, preexec_fn=_die_with_parent(os.getpid()),
+                env=ff.environment(threads), start_new_session=True, preexec_fn=die_with_parent(os.getpid()),
             )
         except OSError as exc:
             raise FreeFemError(f"{label}: cannot start {ff.executable}: {exc}", log_file) from None
-    _register(proc)
+    register_child(proc)
     return Started(proc, log_file, label, timeout, start, Path(cwd))
 
 
@@ -363,7 +368,7 @@ def run_script(ff: FreeFem, script: Path, cwd: Path, log_file: Path, args: list[
     return start_script(ff, script, cwd, log_file, args, timeout, step, threads).wait()
 
 
-def _kill(proc: subprocess.Popen, wait: bool = True) -> None:
+def kill_child(proc: subprocess.Popen, wait: bool = True) -> None:
     try:
         os.killpg(proc.pid, signal.SIGKILL)
     except (ProcessLookupError, PermissionError):

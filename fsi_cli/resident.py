@@ -56,17 +56,17 @@ class Resident:
         return [self.ff.executable, "-nw", "-v", "0", str(self.script.resolve())]
 
     def _start(self, label: str, log_file: Path) -> None:
-        if freefem._stopping:
+        if freefem.stopping():
             raise KeyboardInterrupt
         try:
             proc = subprocess.Popen(
                 self.argv(), cwd=self.cwd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                 env=self.ff.environment(self.threads), start_new_session=True,
-                preexec_fn=freefem._die_with_parent(os.getpid()),
+                preexec_fn=freefem.die_with_parent(os.getpid()),
             )
         except OSError as exc:
             raise FreeFemError(f"{label}: cannot start {self.ff.executable}: {exc}", log_file) from None
-        freefem._register(proc)
+        freefem.register_child(proc)
         self.proc, self.lines = proc, queue.Queue()
         threading.Thread(target=_reader, args=(proc.stdout, self.lines), daemon=True).start()
 
@@ -74,8 +74,8 @@ class Resident:
         """End the process now (a fault, an interrupt): the next step starts a new one."""
         proc, self.proc = self.proc, None
         if proc is not None:
-            freefem._kill(proc)
-            freefem._unregister(proc)
+            freefem.kill_child(proc)
+            freefem.unregister_child(proc)
             try:
                 proc.stdin.close()
             except OSError:
@@ -160,7 +160,7 @@ class Resident:
             self.kill()
             code = proc.wait()
         self.kill()
-        if code != 0 and freefem._stopping:
+        if code != 0 and freefem.stopping():
             raise KeyboardInterrupt
         how = f"killed by signal {-code}" if code < 0 else f"exit code {code}"
         if code == 0:
