@@ -122,8 +122,11 @@ def context(case: Case, plugin_dir: str | None = None) -> dict:
         ],
         **physics.context(case),
     }
+    ctx["splits"] = case.geometry.splits
     if fb.mesh_file is None:
         ctx["fluid_borders"] = fluid_borders(case, holes, _band(case) if case.has_structure else None)
+        # the refinement band's circle is not among them: it places vertices, it is no boundary of the scene
+        ctx["fluid_curves"] = curves(ctx["fluid_borders"])
     if case.has_structure:
         snx, sny = sb.divisions()
         lam, mu = case.structure.lame()
@@ -137,6 +140,8 @@ def context(case: Case, plugin_dir: str | None = None) -> dict:
                 "cx": number(sb.center[0]) if sb.center else None, "cy": number(sb.center[1]) if sb.center else None,
                 "r": number(sb.radius) if sb.radius else None,
                 "n": sb.circle_segments() if sb.shape == "circle" else None,
+                "curve": curve(1, number(sb.center[0]), number(sb.center[1]), number(sb.radius))
+                         if sb.shape == "circle" else None,
                 "edges": [] if sb.shape != "polygon" else [
                     {"x0": number(a[0]), "y0": number(a[1]), "dx": number(b[0] - a[0]), "dy": number(b[1] - a[1]),
                      "n": max(1, math.ceil(math.dist(a, b) / sb.mesh_size)), "label": i + 1}
@@ -172,6 +177,16 @@ def border(name: str, x: str, y: str, label, n, t0="0", t1="1", comment: str = "
     return {"name": name, "x": x, "y": y, "label": label, "n": n, "t0": t0, "t1": t1, "comment": comment}
 
 
+def curve(label, cx, cy, r) -> dict:
+    """A circle a border lies on: after a split its new vertices are moved back onto it."""
+    return {"label": label, "cx": cx, "cy": cy, "r": r}
+
+
+def curves(borders: list[dict]) -> list[dict]:
+    """The circles of the fluid mesh's borders, one per label (a hole drawn in arcs is one circle)."""
+    return list({b["curve"]["label"]: b["curve"] for b in borders if b.get("curve")}.values())
+
+
 def fluid_borders(case: Case, holes: list[dict], band: dict | None) -> list[dict]:
     """The borders of the fluid mesh in the order buildmesh takes them (the order numbers the
     mesh): the box's sides, the holes, the refinement band; then the effects' changes."""
@@ -182,8 +197,9 @@ def fluid_borders(case: Case, holes: list[dict], band: dict | None) -> list[dict
     for hole in holes:
         note = f"hole {hole['index']}: a rigid body cut out of the fluid mesh, label {hole['label']}"
         if hole["shape"] == "circle":
-            out.append(border(f"hole{hole['label']}", f"{hole['cx']} + {hole['r']} * cos(t)",
-                              f"{hole['cy']} + {hole['r']} * sin(t)", hole["label"], -hole["n"], t1="2 * pi", comment=note))
+            out.append({**border(f"hole{hole['label']}", f"{hole['cx']} + {hole['r']} * cos(t)",
+                                 f"{hole['cy']} + {hole['r']} * sin(t)", hole["label"], -hole["n"], t1="2 * pi",
+                                 comment=note), "curve": curve(hole["label"], hole["cx"], hole["cy"], hole["r"])})
         else:
             out += [border(f"hole{hole['label']}e{i}", f"{e['x0']} + t * {e['dx']}", f"{e['y0']} + t * {e['dy']}",
                            hole["label"], -e["n"], comment=note if i == 1 else "")

@@ -51,6 +51,12 @@ def _check_boundaries(case: Case) -> None:
             raise CaseError("geometry.holes", "holes are cut from the built-in box; draw them in the fluid mesh file instead")
         if case.geometry.fluid.refinement is not None:
             raise CaseError("geometry.fluid.refinement", "refine the fluid mesh file itself (the band is for the built-in box)")
+    files = [k for k, part in (("fluid", case.geometry.fluid), ("structure", case.geometry.structure))
+             if part is not None and part.mesh_file is not None]
+    if case.geometry.splits and files:
+        # fsi knows no curve of a mesh file's boundary to put the new vertices on
+        raise CaseError("geometry.splits", f"a mesh read from a file (geometry.{files[0]}.mesh_file) is not split; "
+                                           "refine the file itself")
 
 
 def _check_effects(case: Case) -> None:

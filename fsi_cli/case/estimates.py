@@ -127,8 +127,9 @@ def _borders(case: Case) -> list[tuple[str, int]]:
 
 def estimate(case: Case) -> dict:
     """Expected mesh sizes and memory of a case, before anything runs."""
-    fluid_t = math.ceil(_fluid_triangles(case))
-    structure_t = case.geometry.structure.estimated_triangles() if case.has_structure else 0
+    split = 4**case.geometry.splits  # each split: every triangle in four
+    fluid_t = math.ceil(_fluid_triangles(case)) * split
+    structure_t = case.geometry.structure.estimated_triangles() * split if case.has_structure else 0
     # with about half as many vertices as triangles and 1.5 times as many edges:
     # P1b/P1 2 (vertices + triangles) + vertices; P2/P1 2 (vertices + edges) + vertices
     unknowns = int((4.5 if case.fluid.element == "P2" else 3.5) * fluid_t)

@@ -224,10 +224,21 @@ class Hole(Strict):
         return max(8, math.ceil(2 * math.pi * self.radius / self.mesh_size))
 
 
+MAX_SPLITS = 5  # each split quadruples the triangles: five are 1024 times the mesh the borders draw
+
+
 class Geometry(Strict):
     fluid: FluidBox
     structure: StructureBox | None = None  # none: a fluid-only scene
     holes: list[Hole] = Field(default_factory=list, max_length=100)  # labels 5.. and the force scalars are numbered
+    # nested refinement: the meshes the borders draw, each triangle split in four this many times
+    # (the new vertices of a circle moved onto it), so that successive levels differ by refinement only
+    splits: int = Field(default=0, strict=True, ge=0, le=MAX_SPLITS)
+
+    @property
+    def split_scale(self) -> float:
+        """What the splits do to every mesh length: half per split."""
+        return 0.5**self.splits
 
 
 class Displacement(Strict):

@@ -252,7 +252,11 @@ class Case(Strict):
 
     def mesh_size_at_structure(self) -> float:
         """The fluid mesh size where the structure is: its own border segments on a conforming
-        mesh, else the refinement band's, else the finer of the box's and a hole's it is clamped on."""
+        mesh, else the refinement band's, else the finer of the box's and a hole's it is clamped on;
+        halved by each of geometry.splits."""
+        return self._drawn_mesh_size_at_structure() * self.geometry.split_scale
+
+    def _drawn_mesh_size_at_structure(self) -> float:
         g = self.geometry
         sb = g.structure
         if sb is None:

@@ -57,7 +57,7 @@ def diagnosis(case, scalars: dict) -> str:
             f"update {change:.2e} above fluid.newton_tolerance {fluid.newton_tolerance:.0e}")
     re_ = reynolds(case, scalars)
     if re_ is not None:
-        h = case.geometry.fluid.mesh_size
+        h = case.geometry.fluid.mesh_size * case.geometry.split_scale
         text += (f"; Reynolds number {re_['value']:.3g} (density {fluid.density:g} x mean inflow speed "
                  f"{re_['speed']:.3g} m/s x {re_['length']:g} m, {re_['length_is']}, / viscosity {fluid.viscosity:g}), "
                  f"{fluid.density * re_['speed'] * h / fluid.viscosity:.3g} on a cell of the box's mesh size {h:g} m")

@@ -144,7 +144,8 @@ def _fluid_borders(case, borders: list) -> list:
     if c["circle"]:
         k = c["circle"]
         out.append({"name": "sborder0", "x": f"{k['cx']} + {k['r']} * cos(t)", "y": f"{k['cy']} + {k['r']} * sin(t)",
-                    "label": k["label"], "n": k["n"], "t0": "0", "t1": "2 * pi", "comment": note})
+                    "label": k["label"], "n": k["n"], "t0": "0", "t1": "2 * pi", "comment": note,
+                    "curve": {"label": k["label"], "cx": k["cx"], "cy": k["cy"], "r": k["r"]}})
     return out
 
 
@@ -173,7 +174,8 @@ def _variant(case, kind) -> dict:
         # every structure point is penalized: the structure load needs no indicator factor
         return {**out, "ind": "chi(Td)", "sind": "1."}
     sb, band = case.geometry.structure, case.geometry.fluid.refinement
-    mu = case.penalization.regularization or (band.mesh_size if band else case.geometry.fluid.mesh_size)
+    mu = case.penalization.regularization or ((band.mesh_size if band else case.geometry.fluid.mesh_size)
+                                              * case.geometry.split_scale)
     if sb.shape == "circle":
         dist = f"({number(sb.radius)} - sqrt((x - {number(sb.center[0])})^2 + (y - {number(sb.center[1])})^2))"
     else:
