@@ -2,7 +2,7 @@
 lift) and level, the value, the true error against the benchmark, the study's estimated error,
 their ratio (an honest bar has 1 <= ratio <= 3) and the observed order.
 
-    .venv/bin/python benchmarks/fsi1_study.py [--refine 2] [--scale 1] [--out DIR] [--jobs 1]
+    .venv/bin/python benchmarks/fsi1_study.py [--refine 2] [--scale 1] [--out DIR] [--jobs 1] [--remesh]
 
 --scale multiplies every mesh size of the case file first: --scale 2 runs the levels of a
 case twice as coarse (seconds, not minutes), --scale 1 the case file's own ladder, whose finest
@@ -31,13 +31,14 @@ def main() -> None:
     ap.add_argument("--scale", type=float, default=1.0)
     ap.add_argument("--out", type=Path)
     ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--remesh", action="store_true", help="each level meshed anew (default: the coarsest split)")
     args = ap.parse_args()
     c = case_mod.load(ROOT / "cases" / "validation" / "fsi1.toml")
     c = case_mod.with_overrides(c, **{"output.pictures": False, "output.vtk_every_iteration": False})
     if args.scale != 1.0:
         c = study.level_case(c, study.Knob("mesh", [args.scale], [args.scale]), args.scale)
     out = args.out or Path(tempfile.mkdtemp(prefix="fsi1_study_"))
-    rows = study.run_study(c, [study.mesh_knob(args.refine + 1, coarse=True)], out, jobs=args.jobs)
+    rows = study.run_study(c, [study.mesh_knob(args.refine + 1, coarse=True, nested=not args.remesh)], out, jobs=args.jobs)
     print(f"{'quantity':8s} {'lvl':>3} {'triangles':>9} {'epsilon':>9} {'value':>12} {'true':>8} "
           f"{'estimated':>9} {'est/true':>8} {'order':>6}  method")
     for q, label in QUANTITIES.items():

@@ -806,16 +806,20 @@ def sweep_eps(ctx, case_file, eps, out, jobs, force, quiet, as_json, assignments
 @main.command(epilog=EXIT_CODES_HELP)
 @click.argument("case_file", required=False, type=click.Path(dir_okay=False))
 @click.option("--refine", default=0, show_default=True, type=click.IntRange(0, 7),
-              help="Refinements: N halvings of every mesh size, so N + 1 mesh levels (0: no mesh study).")
+              help="Refinements: N halvings of every mesh length, so N + 1 mesh levels (0: no mesh study); "
+                   "each level the one before with every triangle split in four.")
 @click.option("--coarse", is_flag=True,
               help="The mesh levels end at the case's mesh sizes (coarsened N times) instead of starting there.")
+@click.option("--remesh", is_flag=True,
+              help="Mesh every level anew at its sizes, instead of splitting the coarsest level's mesh "
+                   "(every triangle in four per level).")
 @click.option("--vary", "varies", multiple=True, metavar="KEY=V1,V2,...",
               help="Another accuracy knob, one run per value: --vary penalization.epsilon=1e-3,1e-4,1e-5, "
                    "keys as --set names them (repeatable).", shell_complete=_complete_keys)
 @_batch_options("Study folder.", "Runs at once.",
                  "Run every level again (by default levels already run are reused); lift the mesh-size limit.",
                  "Print only the table.")
-def study(ctx, case_file, refine, coarse, varies, out, jobs, force, quiet, assignments, as_json, accept_invalid, executor,
+def study(ctx, case_file, refine, coarse, remesh, varies, out, jobs, force, quiet, assignments, as_json, accept_invalid, executor,
           scheduler):
     """What accuracy costs: run CASE_FILE on refined meshes (--refine N) and for other
     accuracy knobs (--vary), with errors, observed orders and wall times."""
@@ -824,7 +828,7 @@ def study(ctx, case_file, refine, coarse, varies, out, jobs, force, quiet, assig
         from . import batch, freefem
         from . import study as study_mod
 
-        knobs = (([study_mod.mesh_knob(refine + 1, coarse)] if refine >= 1 else [])
+        knobs = (([study_mod.mesh_knob(refine + 1, coarse, nested=not remesh)] if refine >= 1 else [])
                  + [study_mod.parse_vary(v) for v in varies])
         if not knobs:
             raise CaseError("--refine", "give --refine N (N >= 1 refinements) or at least one --vary")

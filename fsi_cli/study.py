@@ -1,7 +1,8 @@
 """`fsi study`: what each digit of accuracy costs.
 
-A study varies one accuracy knob at a time (the mesh, by halving both mesh sizes
-per level, or any case value given with --vary), runs each level, and compares
+A study varies one accuracy knob at a time (the mesh, by halving every mesh length
+per level: by default the coarsest level's mesh split in four per level, or any case value
+given with --vary), runs each level, and compares
 the quantities of interest with a reference: Richardson extrapolation when the
 three finest levels converge monotonically with a constant ratio, else the
 finest level. The pure maths (extrapolation, observed orders) has no I/O.
@@ -17,6 +18,7 @@ from typing import Callable
 
 from . import batch, files, output
 from .case import Case, with_overrides
+from .case.geometry import MAX_SPLITS
 from .errors import CaseError
 from . import error_estimates
 from .results import INVALID, RESULT_COLUMNS, SCHEMA_VERSION, result_row, total_force
@@ -53,6 +55,7 @@ class Knob:
     values: list              # what the case key takes at each level (mesh: scale factors)
     params: list[float]       # the accuracy parameter that shrinks (h, epsilon, tolerance)
     order: float | None = None  # the order the discretization converges at in that parameter, if known
+    nested: bool = False      # mesh: each level the coarsest level's mesh split (geometry.splits), not a new mesh
 
 
 # P1b/P1 (and P2/P1) flows and P1/P2 displacements: forces and point values converge at second
@@ -60,11 +63,18 @@ class Knob:
 MESH_ORDER = 2.0
 
 
-def mesh_knob(levels: int, coarse: bool = False) -> Knob:
+def mesh_knob(levels: int, coarse: bool = False, nested: bool = True) -> Knob:
     """Mesh-size scale factors, halving per level: from the case's sizes down, or (coarse) up to
-    them, so that the finest level is the case as written (a validation case at its goal mesh)."""
+    them, so that the finest level is the case as written (a validation case at its goal mesh).
+    Nested, the coarsest level is meshed at its sizes and every other level is that mesh split
+    (every triangle in four per level); else each level is meshed anew at its sizes."""
     scales = [0.5**i * (2.0 ** (levels - 1) if coarse else 1.0) for i in range(levels)]
-    return Knob("mesh", scales, scales, MESH_ORDER)
+    return Knob("mesh", scales, scales, MESH_ORDER, nested)
+
+
+def level_splits(knob: Knob, value) -> int:
+    """How many times a nested level splits the coarsest level's mesh: one per halving."""
+    return round(math.log2(knob.values[0] / value)) if knob.nested else 0
 
 
 def parse_vary(text: str) -> Knob:
@@ -100,7 +110,17 @@ def level_case(case: Case, knob: Knob, value) -> Case:
                 # and the study would report a converged quantity with no error
                 raise CaseError(key, "--refine cannot refine a mesh read from a file; give the shape and its "
                                      "mesh_size, or study other knobs with --vary")
-        changes = {"geometry.fluid.mesh_size": g.fluid.mesh_size * value}
+        splits = level_splits(knob, value)
+        if splits:
+            # the split coarsest mesh: its sizes, and every length halved by each split
+            value = knob.values[0]
+            changes = {"geometry.splits": g.splits + splits}
+            if g.splits + splits > MAX_SPLITS:
+                raise CaseError("geometry.splits", f"{g.splits} splits of the case and {splits} of the study's finest "
+                                                   f"level: more than {MAX_SPLITS}")
+        else:
+            changes = {}
+        changes["geometry.fluid.mesh_size"] = g.fluid.mesh_size * value
         if g.structure is not None:
             changes["geometry.structure.mesh_size"] = g.structure.mesh_size * value
         if g.fluid.refinement is not None:
@@ -166,7 +186,7 @@ def _study_rows(case: Case, knobs: list[Knob], points: list, outcomes: list[batc
         rows += krows
     # a quantity no level has (a force without a body) is left out, not written as empty columns
     names = [q for q in names if any(isinstance(r.get(q), (int, float)) for r in rows)]
-    columns = (["knob", "level", "value", *RESULT_COLUMNS, "dofs", "epsilon"]
+    columns = (["knob", "level", "value", *RESULT_COLUMNS, "dofs", "epsilon", "splits"]
                + [f"{q}{x}" for q in names for x in ESTIMATE_COLUMNS if x not in ("_reference", "_error") or q in references]
                + ["folder"])
     for r in rows:
@@ -186,6 +206,7 @@ def _row(knob: Knob, level: int, o: batch.Outcome, out: Path) -> dict:
         **result_row({**s, "status": o.status}),
         "dofs": (mesh.get("fluid_unknowns") or 0) + (mesh.get("structure_unknowns") or 0) or None,
         "epsilon": s.get("epsilon"),
+        "splits": o.point.case.geometry.splits,
         **(values := quantities(s)),
         "_quantities": list(values),
         "folder": os.path.relpath(o.point.folder, out),
