@@ -13,6 +13,7 @@ from fsi_cli import case as case_mod
 from fsi_cli import fields, freefem, study, templates
 from fsi_cli.case.schema import AUTO_EPSILON
 from fsi_cli.cli import main
+from fsi_cli.errors import CaseError
 from fsi_cli.resources import cases_dir
 from test_meshfiles import poiseuille_case, rectangle_gmsh
 
@@ -153,3 +154,19 @@ def test_splits_refuse_a_mesh_read_from_a_file(tmp_path):
     res = CliRunner().invoke(main, ["check", str(path), "--set", "geometry.splits=1"])
     assert res.exit_code == 2, res.output
     assert "geometry.splits" in res.stderr and "mesh_file" in res.stderr
+
+
+def test_splits_halve_every_length_the_case_derives_from_the_mesh():
+    from fsi_cli.case.estimates import estimate
+
+    base = case_mod.with_overrides(case_mod.load(FSI1), **TEST_SIZE)
+    split = case_mod.with_overrides(base, **{"geometry.splits": 2})
+    assert split.mesh_size_at_structure() == pytest.approx(base.mesh_size_at_structure() / 4)
+    assert split.penalization.epsilon == pytest.approx(base.penalization.epsilon / 16)
+    one, four = estimate(base), estimate(split)
+    assert four["fluid_triangles"] == 16 * one["fluid_triangles"]
+    assert four["structure_triangles"] == 16 * one["structure_triangles"]
+    with pytest.raises(CaseError, match="geometry.splits"):
+        case_mod.with_overrides(base, **{"geometry.splits": 6})
+    with pytest.raises(CaseError, match="geometry.splits"):
+        study.level_case(case_mod.with_overrides(base, **{"geometry.splits": 4}), study.mesh_knob(3), 0.25)
