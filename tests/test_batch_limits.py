@@ -85,6 +85,15 @@ def test_points_at_once_beyond_the_available_memory_are_refused_naming_jobs(tmp_
     assert not out.exists() and ran == []
 
 
+def test_a_resident_run_is_estimated_with_what_its_process_keeps(tmp_path):
+    """run.resident keeps matrices beside each step's own: the estimate a batch budgets and
+    `fsi check` prints is larger by the factor measured (docs/performance.md)."""
+    per_step = estimate(load(make_case(tmp_path, name="a.toml")))["memory_mb"]
+    resident = estimate(load(make_case(tmp_path, name="b.toml", **{"run.resident": True})))["memory_mb"]
+    assert resident == pytest.approx(per_step * estimates.RESIDENT_MEMORY_FACTOR, abs=1)
+    assert resident > per_step
+
+
 def test_jobs_beyond_the_points_do_not_count_against_the_memory(monkeypatch):
     monkeypatch.setattr(estimates, "available_memory_mb", lambda: 1000.0)
     backend = executors.ThreadBackend(64)

@@ -22,6 +22,11 @@ MAX_BORDER_SEGMENTS = 200_000  # boundary points FreeFEM's mesher is handed for 
 # tall building: docs/performance.md)
 MEMORY_BASE_MB = 28.0
 MEMORY_PER_UNKNOWN_MB = {"P1b": 2.35e-3, "P2": 4.0e-3}
+# run.resident keeps, beside the step's own matrix and factors, what it sets up once (the Stokes
+# part of the fluid matrix under the P0 indicator, the structure's factors): its peak was this
+# factor above a per-step run's at 1x and 4x the tall building's mesh (docs/performance.md), an
+# upper bound where less is kept
+RESIDENT_MEMORY_FACTOR = 1.27
 
 
 def _triangles(area: float, h: float) -> float:
@@ -137,7 +142,8 @@ def estimate(case: Case) -> dict:
         "fluid_triangles": fluid_t,
         "fluid_unknowns": unknowns,
         "structure_triangles": structure_t,
-        "memory_mb": round(MEMORY_BASE_MB + MEMORY_PER_UNKNOWN_MB[case.fluid.element] * unknowns),
+        "memory_mb": round((MEMORY_BASE_MB + MEMORY_PER_UNKNOWN_MB[case.fluid.element] * unknowns)
+                           * (RESIDENT_MEMORY_FACTOR if case.run.resident else 1.0)),
     }
 
 
