@@ -122,13 +122,17 @@ def _new_run(case: Case, folder: Path, ff: freefem.FreeFem, progress: Progress |
 
 
 def _warm_up(case: Case) -> None:
-    """What only the end of a run needs: meshio for VTK, matplotlib for the pictures."""
+    """What only the end of a run needs: meshio for VTK, the picture workers (or matplotlib here)."""
     import meshio  # noqa: F401
 
     if case.output.pictures:
-        from . import pictures
+        from . import picture_pool
 
-        pictures.preload()
+        picture_pool.start()
+        if not picture_pool.drawn_by_helper():  # drawn here: matplotlib loads while the steps run
+            from . import pictures
+
+            pictures.preload()
 
 
 def _execute(r: Run, resume: bool) -> RunResult:

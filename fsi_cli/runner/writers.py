@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import output
+from .. import output, picture_pool
 from ..case import Case
 from ..timing import Timer
 from .state import Geometry, RunState
@@ -84,6 +84,8 @@ class Writers:
         disp = g.vertex_displacement(st.u) if st.u is not None else None
         if not has_fluid and (disp is None or not st.iterations):
             return  # nothing valid was computed
+        # handed to the picture workers first: they draw while the files below are written
+        drawing = self._pictures(st, disp, has_fluid, history) if self.case.output.pictures else []
         with self.timer.measure("write_vtk"):
             self._sidecar()
             if has_fluid and fluid_note:  # text: in the sidecar, as the units are (output.write_vtu)
@@ -96,9 +98,9 @@ class Writers:
             if disp is not None:
                 self._final_file("structure", st.iterations,
                                  lambda path: output.structure_vtu(path, g.structure_mesh, disp, meta=self._meta(st.iterations)))
-        if self.case.output.pictures:
-            with self.timer.measure("pictures"):
-                self._pictures(st, disp, has_fluid, history)
+        with self.timer.measure("pictures"):
+            for picture in drawing:
+                picture.result()
 
     def _final_file(self, which: str, iteration: int | None, write) -> None:
         """X_final.vtu: the last iteration's file when it holds the final state (a hard link, not a
@@ -115,19 +117,24 @@ class Writers:
                 pass
         write(final)
 
-    def _pictures(self, st: RunState, disp: np.ndarray | None, has_fluid: bool, history: list[dict] | None) -> None:
-        from .. import pictures  # matplotlib: loaded only by runs that draw
-
+    def _pictures(self, st: RunState, disp: np.ndarray | None, has_fluid: bool,
+                  history: list[dict] | None) -> list[picture_pool.Picture]:
         g = st.geometry
         out = self.case.output
         fmt, dpi = out.picture_format, out.dpi
-        if disp is not None and self.case.elastic:
-            pictures.deformed_structure(output.picture_path(self.figures, "deformed_structure", fmt), g.structure_mesh,
-                                        disp, out.magnification, dpi=dpi)
-        if has_fluid:
+        drawing = []
+        if has_fluid:  # the largest picture first: the others share the second worker
             velocity = np.column_stack([st.fluid.vertices["velocity_x"], st.fluid.vertices["velocity_y"]])
-            pictures.velocity_around_structure(output.picture_path(self.figures, "velocity", fmt), g.fluid_mesh, velocity,
-                                               g.structure_mesh, disp, dpi=dpi, note=self.fluid_note)
+            drawing.append(picture_pool.draw(
+                "velocity_around_structure", path=output.picture_path(self.figures, "velocity", fmt),
+                fluid_mesh=g.fluid_mesh, velocity=velocity, structure_mesh=g.structure_mesh, displacement=disp,
+                dpi=dpi, note=self.fluid_note))
+        if disp is not None and self.case.elastic:
+            drawing.append(picture_pool.draw(
+                "deformed_structure", path=output.picture_path(self.figures, "deformed_structure", fmt),
+                mesh=g.structure_mesh, displacement=disp, magnification=out.magnification, dpi=dpi))
         if history and self.case.coupling is not None and any(r.get("convergence_measure") is not None for r in history):
-            pictures.convergence(output.picture_path(self.figures, "convergence", fmt), history,
-                                 self.case.coupling.tolerance, self.case.coupling.measure, dpi=dpi)
+            drawing.append(picture_pool.draw(
+                "convergence", path=output.picture_path(self.figures, "convergence", fmt), history=history,
+                tolerance=self.case.coupling.tolerance, measure=self.case.coupling.measure, dpi=dpi))
+        return drawing

@@ -1,0 +1,155 @@
+"""A run's pictures drawn by a helper process, on the core FreeFem++ leaves idle.
+
+The pictures are drawn at the end of a run, when every step is done: drawn one after the other in
+fsi's own process they add their whole time to the run, and matplotlib's import and first text
+(its font cache) add theirs before the first one. Here a helper process (picture_worker) starts
+with the run, imports matplotlib and draws a first text while the steps work (FreeFem++ keeps one
+core busy; this takes the other), and at the end draws the pictures side by side, each in a
+copy of itself (a fork of a warm, single-threaded process: cheap and safe, which a fork of fsi's
+threaded process is not).
+
+It is a plain subprocess (argv list, no shell), not multiprocessing: multiprocessing's workers
+import the caller's main script again, which runs again a user's script that calls fsi_cli.run
+without a __main__ guard. Jobs and answers are pickles over its pipes, between fsi's own
+processes. Where no helper can be had (it cannot start, or it died), a picture is drawn in this
+process, as before: the same function, the same file.
+"""
+
+from __future__ import annotations
+
+import atexit
+import itertools
+import subprocess
+import sys
+import threading
+from concurrent.futures import Future
+
+from . import picture_worker as wire
+
+_lock = threading.Lock()
+_helper: _Helper | None = None
+_unusable = False
+
+
+class _Helper:
+    def __init__(self) -> None:
+        # in its own process group, so a terminal's Ctrl-C does not reach it (fsi decides what an
+        # interrupt ends); it ends when its stdin closes, which fsi's end does however fsi ends,
+        # SIGKILL included. (No parent-death signal: it fires when the thread that started the
+        # helper ends, and a short-lived one starts it.)
+        self.proc = subprocess.Popen([sys.executable, "-m", "fsi_cli.picture_worker"],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                     close_fds=True, process_group=0)
+        self.futures: dict[int, Future] = {}
+        self.ids = itertools.count(1)
+        self.write_lock = threading.Lock()
+        self.reader = threading.Thread(target=self._read, name="fsi-pictures", daemon=True)
+        self.reader.start()
+
+    def submit(self, name: str, kwargs: dict) -> Future:
+        future: Future = Future()
+        with self.write_lock:
+            job = next(self.ids)
+            self.futures[job] = future
+            wire.send(self.proc.stdin, (job, name, kwargs))
+        return future
+
+    def _read(self) -> None:
+        while True:
+            try:
+                message = wire.receive(self.proc.stdout)
+            except (OSError, EOFError, ValueError):
+                message = None
+            if message is None:
+                break
+            job, ok, value = message
+            future = self.futures.pop(job, None)
+            if future is not None:
+                future.set_result(value) if ok else future.set_exception(value)
+        # the helper ended: whatever it still had is drawn here (Picture.result)
+        with self.write_lock:
+            pending, self.futures = self.futures, {}
+        for future in pending.values():
+            future.set_exception(HelperGone())
+
+    def close(self) -> None:
+        try:
+            self.proc.stdin.close()
+        except OSError:
+            pass
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+
+
+class HelperGone(Exception):
+    """The picture helper ended before it answered."""
+
+
+def start() -> None:
+    """Start the helper (once per process), so that it is warm when the run ends; nothing waits
+    for it here."""
+    global _helper, _unusable
+    with _lock:
+        if _helper is not None or _unusable:
+            return
+        try:
+            _helper = _Helper()
+        except (OSError, ValueError, subprocess.SubprocessError):
+            _unusable = True
+            return
+        atexit.register(_stop)
+
+
+def _stop() -> None:
+    global _helper
+    with _lock:
+        helper, _helper = _helper, None
+    if helper is not None:
+        helper.close()
+
+
+def _give_up() -> None:
+    global _unusable
+    with _lock:
+        _unusable = True
+    _stop()
+
+
+class Picture:
+    """A picture being drawn: result() waits for it and returns what the picture function
+    returned (its layout), or raises what it raised."""
+
+    def __init__(self, name: str, kwargs: dict, future: Future | None):
+        self.name, self.kwargs, self._future = name, kwargs, future
+
+    def result(self):
+        if self._future is not None:
+            try:
+                return self._future.result()
+            except HelperGone:
+                _give_up()
+            except wire.RedrawHere:
+                pass
+        return wire.draw(self.name, self.kwargs)
+
+
+def draw(name: str, **kwargs) -> Picture:
+    """pictures.<name>(**kwargs), handed to the helper when there is one, else drawn by result()."""
+    start()
+    with _lock:
+        helper = _helper
+    if helper is not None:
+        try:
+            return Picture(name, kwargs, helper.submit(name, kwargs))
+        except (OSError, ValueError):  # its stdin is closed: it died
+            _give_up()
+    return Picture(name, kwargs, None)
+
+
+def drawn_by_helper() -> bool:
+    """Whether pictures go to the helper process in this process (for tests)."""
+    with _lock:
+        return _helper is not None and _helper.proc.poll() is None
