@@ -1,12 +1,14 @@
 """What fsi costs on top of FreeFEM: `fsi run` against Algorithm 1 in one FreeFem++ process.
 
-    .venv/bin/python benchmarks/overhead.py [--sizes 7.43,5.25,3.715] [--repeat 3]
+    .venv/bin/python benchmarks/overhead.py [--sizes 7.43,3.715,1.8575] [--repeat 3] [--load quiet,busy] [--fsi1]
 
 For each fluid mesh size it runs, side by side on the same meshes: the `fsi run`
 command (a fresh process, as a user types it) on the tall building, in several
 configurations (per-step FreeFem++ processes and the resident one, run.resident), and benchmarks/algorithm1.edp (the whole Algorithm 1 in a single
 FreeFem++ process). It prints the wall times (best of --repeat), their ratios and
-the growth of wall time with the number of fluid unknowns (fitted exponent).
+the growth of wall time with the number of fluid unknowns (fitted exponent), first with both
+cores free, then with one kept busy (--load). With --fsi1, also the FSI1 validation case's wall
+time and errors per mode.
 """
 
 from __future__ import annotations
@@ -125,10 +127,62 @@ def main() -> None:
     parser.add_argument("--sizes", default="7.43,3.715,1.8575",
                         help="fluid mesh sizes (m); 7.43 is the paper's, then 4x and 16x the triangles")
     parser.add_argument("--repeat", type=int, default=3)
-    parser.add_argument("--loaded", action="store_true", help="keep one core busy while measuring")
+    parser.add_argument("--load", default="quiet,busy",
+                        help="quiet (both cores free), busy (one core kept busy), or both, measured one after the other")
+    parser.add_argument("--fsi1", action="store_true",
+                        help="also the FSI1 validation case's wall time per mode (a minute or two each)")
+    parser.add_argument("--loaded", action="store_true", help="the same as --load busy")
     args = parser.parse_args()
-    with one_core_taken(args.loaded):
-        measure(args)
+    loads = ["busy"] if args.loaded else [x.strip() for x in args.load.split(",") if x.strip()]
+    for load in loads:
+        if load not in ("quiet", "busy"):
+            raise SystemExit(f"--load: {load!r} is neither quiet nor busy")
+        with one_core_taken(load == "busy"):
+            print(f"\n## {'one core kept busy' if load == 'busy' else 'both cores free'}\n", flush=True)
+            measure(args)
+            if args.fsi1:
+                measure_fsi1(args)
+
+
+FSI1_MODES = {
+    "per-step, no pictures, final VTK only": ["output.pictures=false", "output.vtk_every_iteration=false"],
+    "resident, no pictures, final VTK only": ["run.resident=true", "output.pictures=false",
+                                              "output.vtk_every_iteration=false"],
+    "resident, defaults": ["run.resident=true"],
+}
+
+
+def measure_fsi1(args) -> None:
+    """The FSI1 validation case as its file is, per mode: wall time, iterations and its errors
+    against the case's references (Turek & Hron), best of --repeat (at most 2: a minute or two each)."""
+    case = ROOT / "cases" / "validation" / "fsi1.toml"
+    import tomllib
+
+    refs = tomllib.loads(case.read_text())["case"]["references"]
+    tmp = Path(tempfile.mkdtemp(prefix="fsi-bench-fsi1-"))
+    print("\n| FSI1, mode | wall (s) | iterations | peak MB | ux error | uy error | drag error | lift error |")
+    print("|---|---|---|---|---|---|---|---|")
+    for i, (name, sets) in enumerate(FSI1_MODES.items()):
+        best = None
+        for _ in range(min(args.repeat, 2)):
+            argv = fsi_command() + ["run", str(case), "--out", str(tmp / f"m{i}"), "--force", "--json"]
+            for a in sets:
+                argv += ["--set", a]
+            env = {**os.environ, "PYTHONPATH": str(ROOT)}
+            env.pop("PYTHONDONTWRITEBYTECODE", None)
+            code, stdout, stderr, wall, peak = run_peak(argv, env=env)
+            if code != 0:
+                raise SystemExit(f"fsi run fsi1 failed:\n{stderr}")
+            if best is None or wall < best[0]:
+                best = (wall, json.loads(stdout), peak)
+        wall, summary, peak = best
+        forces = summary["forces"]
+        drag = sum(f["drag"] for f in forces.values())
+        lift = sum(f["lift"] for f in forces.values())
+        ux, uy = summary["probes"]["tip"]["value"]
+        err = lambda value, key: f"{100 * (value - refs[key]) / refs[key]:+.2f} %"  # noqa: E731
+        print(f"| {name} | {wall:.1f} | {summary['iterations']} | {peak:.0f} | {err(ux, 'probe_tip_x')} | "
+              f"{err(uy, 'probe_tip_y')} | {err(drag, 'drag')} | {err(lift, 'lift')} |", flush=True)
 
 
 def measure(args) -> None:
