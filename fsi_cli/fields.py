@@ -1,12 +1,12 @@
 """Field files exchanged with FreeFem++, read and written with numpy. Every format's reader
 shares the same count, length and finiteness checks, which is why they stay together.
 
-Formats (all text, written by FreeFEM's ``<<`` or by :func:`write_array`):
+Formats (text written by FreeFEM's ``<<`` or by :func:`write_array`, and binary):
 
 * array file: ``n`` then ``n`` numbers (FreeFEM's ``f << u[]``);
-* named-array file: repeated ``name`` / ``n`` / ``n numbers`` blocks;
 * binary array (``.bin``, FreeFEM's bfstream ``f.write(u[])``): a little-endian int64 ``n``,
-  then ``n`` float64 values; used for the large vectors (the fluid solution, chi);
+  then ``n`` float64 values; used for the large vectors (the fluid solution, chi); several of
+  them one after the other for the fluid vertex dof map;
 * scalars file: one ``name value`` pair per line;
 * FreeFEM mesh (``savemesh``): ``nv nt nbe``, then ``nv`` lines ``x y label``,
   ``nt`` lines ``i j k label`` (1-based), ``nbe`` lines ``i j label``.
@@ -129,26 +129,6 @@ def read_binary_array(path: Path, expected: int | None = None) -> np.ndarray:
     return _finite(np.frombuffer(data, dtype="<f8", offset=8).copy(), path)
 
 
-def read_named_arrays(path: Path) -> dict[str, np.ndarray]:
-    path = Path(path)
-    tokens = _read_text(path).split()
-    out: dict[str, np.ndarray] = {}
-    i = 0
-    while i < len(tokens):
-        name = tokens[i]
-        if _is_number(name) or i + 1 >= len(tokens):
-            raise FieldFileError(f"field file {path}: expected a field name at token {i + 1}, found {name!r}")
-        n = _count(tokens[i + 1], path)
-        block = tokens[i + 2 : i + 2 + n]
-        if len(block) != n:
-            raise FieldFileError(f"field file {path}: field {name!r} has {len(block)} of {n} values (truncated?)")
-        out[name] = _numbers(block, path)
-        i += 2 + n
-    if not out:
-        raise FieldFileError(f"field file {path}: empty")
-    return out
-
-
 def read_scalars(path: Path) -> dict[str, float]:
     path = Path(path)
     out = {}
@@ -180,19 +160,34 @@ def write_array(path: Path, values: np.ndarray) -> None:
     atomic_write_text(path, format_array(values))
 
 
-def read_sized_arrays(path: Path, sizes: dict[str, int], indices: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
-    """Named arrays, each of its expected size; those named in `indices` hold indices (FreeFEM
-    writes them as reals) and come back as integers."""
-    arrays = read_named_arrays(path)
+def read_binary_arrays(path: Path, sizes: dict[str, int], indices: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """Binary arrays written one after the other (bfstream's f.write, in the order of `sizes`),
+    each of its expected size and nothing after the last; those named in `indices` hold indices
+    (FreeFEM writes them as reals) and come back as integers."""
+    path = Path(path)
+    data = _read_bytes(path)
+    if not data:
+        raise FieldFileError(f"field file {path}: empty")
+    arrays, offset = {}, 0
     for name, size in sizes.items():
-        values = arrays.get(name)
-        if values is None or len(values) != size:
-            raise FieldFileError(f"field file {path}: {name!r} missing or not of {size} values")
-        if name in indices:
-            index = np.rint(values)
-            if np.abs(values - index).max(initial=0.0) > 1e-6 or index.min(initial=0) < 0:
-                raise FieldFileError(f"field file {path}: {name!r} holds values that are not indices")
-            arrays[name] = index.astype(np.int64)
+        if len(data) - offset < 8:
+            raise FieldFileError(f"field file {path}: {name!r} missing (truncated?)")
+        n = int(np.frombuffer(data, dtype="<i8", count=1, offset=offset)[0])
+        if n != size:
+            raise FieldFileError(f"field file {path}: {name!r} has {n} values, expected {size}")
+        found = (len(data) - offset - 8) // 8
+        if found < n:
+            raise FieldFileError(f"field file {path}: {name!r} has {found} of {n} values (truncated?)")
+        arrays[name] = _finite(np.frombuffer(data, dtype="<f8", count=n, offset=offset + 8).copy(), path)
+        offset += 8 + 8 * n
+    if offset != len(data):
+        raise FieldFileError(f"field file {path}: {len(data) - offset} bytes after its last array")
+    for name in indices:
+        values = arrays[name]
+        index = np.rint(values)
+        if np.abs(values - index).max(initial=0.0) > 1e-6 or index.min(initial=0) < 0:
+            raise FieldFileError(f"field file {path}: {name!r} holds values that are not indices")
+        arrays[name] = index.astype(np.int64)
     return arrays
 
 

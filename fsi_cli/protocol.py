@@ -36,13 +36,15 @@ def probe_velocity(index: int) -> tuple[str, str]:
 # ------------------------------------------------------------------ files the mesh step writes
 FLUID_MESH = "fluid.msh"
 STRUCTURE_MESH = "structure.msh"
-FLUID_VERTEX_DOFS = "fluid_vertex_dofs.txt"  # per fluid vertex, its dofs in the flow vector
+FLUID_VERTEX_DOFS = "fluid_vertex_dofs.bin"  # per fluid vertex, its dofs in the flow vector (binary arrays)
 STRUCTURE_VERTICES = "structure_vertices.txt"  # the vertices to full precision (the .msh rounds them)
 FLUID_INPUT_MESH, STRUCTURE_INPUT_MESH = "fluid_input.msh", "structure_input.msh"  # a case's gmsh meshes, converted
 MASS = "mass.txt"  # the structure's mass matrix, for the L2(Omega_S) norm
 DOFS = "dofs.txt"  # the coordinates of the displacement nodes, interleaved
-VELOCITY_X, VELOCITY_Y, PRESSURE = "velocity_x", "velocity_y", "pressure"  # sections of FLUID_VERTEX_DOFS
+VELOCITY_X, VELOCITY_Y, PRESSURE = "velocity_x", "velocity_y", "pressure"  # arrays of FLUID_VERTEX_DOFS
 PRESSURE_HYDROSTATIC = "pressure_hydrostatic"  # a value per vertex, not a dof index
+# FLUID_VERTEX_DOFS holds one bfstream array per name, in this order (binary arrays carry no names)
+FLUID_VERTEX_ARRAYS = (VELOCITY_X, VELOCITY_Y, PRESSURE, PRESSURE_HYDROSTATIC)
 
 
 # ------------------------------------------------------------------ files of the iterations (k: the iterate)
@@ -97,7 +99,7 @@ def rejected(k: int) -> str:
 
 
 # ------------------------------------------------------------------ the resident process's lines (run.resident)
-RESIDENT_STEPS = ("fluid", "structure")  # what fsi hands it, as "NAME K"; the mesh step keeps its own process
+RESIDENT_STEPS = ("mesh", "fluid", "structure")  # what fsi hands it, as "NAME K" (the mesh step: "mesh 0")
 RESIDENT_QUIT = "quit"  # the line that ends it
 RESIDENT_DONE = "fsi-done"  # its answer, "fsi-done NAME K", when the step's files are written
 RESIDENT_PREFIX = "fsi-"  # every answer starts so: any other such line is garbage, and the process is killed

@@ -1,8 +1,9 @@
-"""One FreeFem++ process for all the fluid and structure steps of a run (run.resident).
+"""One FreeFem++ process for all the steps of a run (run.resident): the mesh step, then every
+fluid and structure step.
 
 The process runs scripts/resident.edp in the run's work/ folder. fsi hands it one step at a
-time as a line on its standard input ("fluid K", "structure K", K as the per-step scripts'
--k K) and waits for the line "fsi-done NAME K" on its standard output; what it prints before
+time as a line on its standard input ("mesh 0", "fluid K", "structure K", K as the per-step
+scripts' -k K) and waits for the line "fsi-done NAME K" on its standard output; what it prints before
 that goes to the step's own log. The step reads and writes the same files of work/ as the
 per-step scripts, and fsi reads them as untrusted input as it does after a per-step run.
 
@@ -43,7 +44,8 @@ def _reader(stream, lines: queue.Queue) -> None:
 
 
 class Resident:
-    """The resident FreeFem++ process of one run, started at its first step."""
+    """The resident FreeFem++ process of one run, started at its first step (the mesh step; the
+    first fluid step of a resumed run, whose meshes are in work/ already)."""
 
     def __init__(self, ff: freefem.FreeFem, script: Path, cwd: Path, timeout: float | None = 600.0,
                  threads: int | None = None):
@@ -99,6 +101,11 @@ class Resident:
     def step(self, name: str, k: int, log_file: Path, label: str) -> float:
         """Run step `name` with index k in the process (started first if there is none); its
         seconds, or FreeFemError naming `label` (KeyboardInterrupt when an interrupt ended it)."""
+        return self.begin(name, k, log_file, label).wait()
+
+    def begin(self, name: str, k: int, log_file: Path, label: str) -> "Pending":
+        """Hand the process step `name` (started first if there is none) and return at once: the
+        mesh step runs so while the run's modules load. Pending.wait() waits for its answer."""
         log_file = Path(log_file)
         log_file.parent.mkdir(parents=True, exist_ok=True)
         try:
@@ -106,28 +113,26 @@ class Resident:
         except FileNotFoundError:
             pass
         start = time.perf_counter()
-        with open(os.open(log_file, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644),
-                  "wb") as log:
+        log = open(os.open(log_file, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644), "wb")
+        try:
             if self.proc is None:
                 self._start(label, log_file)
                 log.write(("$ " + " ".join(self.argv()) + "\n").encode())
             log.write(f"> {name} {k}\n".encode())
             log.flush()
             try:
-                self._exchange(name, k, log, log_file, label, start)
-            except BaseException:
-                self.kill()  # a fault, Ctrl-C or any error: no process is left in an unknown state
-                raise
-        return time.perf_counter() - start
+                self.proc.stdin.write(f"{name} {k}\n".encode())
+                self.proc.stdin.flush()
+            except OSError:
+                pass  # the process is gone: its end of output, read by wait(), says how
+        except BaseException:
+            log.close()
+            self.kill()
+            raise
+        return Pending(self, protocol.resident_answer(name, k), log, log_file, label, start)
 
-    def _exchange(self, name: str, k: int, log, log_file: Path, label: str, start: float) -> None:
-        expected = protocol.resident_answer(name, k)
+    def _answer(self, expected: str, log, log_file: Path, label: str, start: float) -> None:
         timeout = self.timeout if self.timeout is not None and self.timeout <= freefem.MAX_TIMER_SECONDS else None
-        try:
-            self.proc.stdin.write(f"{name} {k}\n".encode())
-            self.proc.stdin.flush()
-        except OSError:
-            pass  # the process is gone: its end of output below says how
         while True:
             wait = None if timeout is None else max(0.0, start + timeout - time.perf_counter())
             try:
@@ -168,3 +173,26 @@ class Resident:
         if freefem.disk_full(self.cwd):
             raise freefem.full_disk_error(self.cwd, f"{label}: FreeFem++ failed ({how}) writing or reading there")
         raise FreeFemError(f"{label}: FreeFem++ failed ({how})", log_file, freefem.tail(log_file))
+
+
+class Pending:
+    """A step handed to the resident process and not yet answered; waited for as freefem.Started is."""
+
+    def __init__(self, owner: Resident, expected: str, log, log_file: Path, label: str, start: float):
+        self.owner, self.expected, self.log, self.log_file, self.label, self.start = (
+            owner, expected, log, log_file, label, start)
+
+    def wait(self) -> float:
+        """The step's seconds once the process answered; FreeFemError naming it otherwise."""
+        with self.log:
+            try:
+                self.owner._answer(self.expected, self.log, self.log_file, self.label, self.start)
+            except BaseException:
+                self.owner.kill()  # a fault, Ctrl-C or any error: no process is left in an unknown state
+                raise
+        return time.perf_counter() - self.start
+
+    def kill(self) -> None:
+        """The run will not wait for the step: end the process."""
+        self.log.close()
+        self.owner.kill()

@@ -277,14 +277,14 @@ def render(case: Case, plugin_dir: str | None = None) -> dict[str, str]:
 
 
 def render_resident(base: dict, names: tuple[str, ...]) -> str:
-    """resident.edp: the fluid and structure steps' own templates, each rendered as its script
-    would be but without the header, as the branches of one loop over the steps fsi hands it."""
+    """resident.edp: the mesh, fluid and structure steps' own templates, each rendered as its
+    script would be but without the header, as the branches of one loop over the steps fsi hands it."""
     env = _environment()
     inner = {**base, "resident": True}
     body = {name: env.get_template(f"{name}.edp.j2").render(**script_context(inner, name)) if name in names else ""
-            for name in ("fluid", "structure")}
+            for name in protocol.RESIDENT_STEPS}
     return env.get_template("resident.edp.j2").render(
-        **script_context(base, "resident"), fluid_body=body["fluid"], structure_body=body["structure"],
+        **script_context(base, "resident"), bodies=body,
         resident_steps=protocol.RESIDENT_STEPS, resident_quit=protocol.RESIDENT_QUIT,
         resident_done=protocol.RESIDENT_DONE, resident_prefix=protocol.RESIDENT_PREFIX)
 

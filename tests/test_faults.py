@@ -49,10 +49,10 @@ def invoke(args, env_freefem=None, monkeypatch=None):
         ("structure", 1, "pass", "pathlib.Path('utilde_2.txt').unlink()", "field file missing"),
         ("mesh", None, "pass", "pathlib.Path('mass.txt').write_text('')", "empty"),
         ("mesh", None, "pass",
-         "p = pathlib.Path('fluid_vertex_dofs.txt'); t = p.read_text(); p.write_text(t[: t.index('pressure')])",
-         "'pressure' missing"),
+         "p = pathlib.Path('fluid_vertex_dofs.bin'); p.write_bytes(p.read_bytes()[:-8])",
+         "'pressure_hydrostatic' has"),
     ],
-    ids=["crash-by-signal", "garbage", "truncated", "missing", "empty-matrix", "field-missing"],
+    ids=["crash-by-signal", "garbage", "truncated", "missing", "empty-matrix", "dof-map-truncated"],
 )
 def test_a_broken_step_is_exit_4_naming_step_iteration_and_log(tmp_path, monkeypatch, step, k, before, after, expected):
     fake = make_fake_freefem(tmp_path, step, k, before, after)

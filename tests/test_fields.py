@@ -55,15 +55,6 @@ def test_missing_file_and_wrong_size(tmp_path):
         fields.read_array(tmp_path / "a.txt", expected=6)
 
 
-def test_named_arrays_and_truncation(tmp_path):
-    (tmp_path / "f.txt").write_text("velocity_x\n3\n1 2 3\nchi\n2\n0 1\n")
-    got = fields.read_named_arrays(tmp_path / "f.txt")
-    assert list(got) == ["velocity_x", "chi"] and got["chi"].tolist() == [0, 1]
-    (tmp_path / "g.txt").write_text("velocity_x\n3\n1 2 3\nchi\n2\n0\n")
-    with pytest.raises(FieldFileError, match="truncated"):
-        fields.read_named_arrays(tmp_path / "g.txt")
-
-
 def test_scalars(tmp_path):
     (tmp_path / "s").write_text("v_structure_l2 0.0076\nchi_area 5338\n")
     assert fields.read_scalars(tmp_path / "s") == {"v_structure_l2": 0.0076, "chi_area": 5338.0}
@@ -121,16 +112,34 @@ def test_replacing_leaves_the_old_file_and_no_temporary_on_failure(tmp_path):
     assert target.read_text() == "new" and len(list(tmp_path.iterdir())) == 1
 
 
-def test_sized_arrays_check_sizes_and_indices(tmp_path):
-    f = tmp_path / "dofs.txt"
-    f.write_text("velocity_x\n3\n0 3 6.0000000001\nh\n3\n0.5 1 2\n")
-    got = fields.read_sized_arrays(f, {"velocity_x": 3, "h": 3}, indices=("velocity_x",))
+def _binary(*arrays) -> bytes:
+    """Arrays as bfstream's f.write writes them, one after the other."""
+    return b"".join(np.int64(len(a)).astype("<i8").tobytes() + np.asarray(a, dtype="<f8").tobytes() for a in arrays)
+
+
+def test_binary_arrays_check_sizes_indices_and_truncation(tmp_path):
+    f = tmp_path / "dofs.bin"
+    f.write_bytes(_binary([0, 3, 6.0000000001], [0.5, 1, 2]))
+    got = fields.read_binary_arrays(f, {"velocity_x": 3, "h": 3}, indices=("velocity_x",))
     assert got["velocity_x"].tolist() == [0, 3, 6] and got["velocity_x"].dtype.kind == "i"
     assert got["h"].tolist() == [0.5, 1.0, 2.0]
-    with pytest.raises(FieldFileError, match="'h' missing or not of 4 values"):
-        fields.read_sized_arrays(f, {"h": 4})
+    with pytest.raises(FieldFileError, match="'velocity_x' has 3 values, expected 4"):
+        fields.read_binary_arrays(f, {"velocity_x": 4, "h": 3})
+    with pytest.raises(FieldFileError, match="'pressure' missing"):
+        fields.read_binary_arrays(f, {"velocity_x": 3, "h": 3, "pressure": 3})
+    with pytest.raises(FieldFileError, match="24 bytes after its last array"):
+        fields.read_binary_arrays(f, {"velocity_x": 3})
     with pytest.raises(FieldFileError, match="not indices"):
-        fields.read_sized_arrays(f, {"h": 3}, indices=("h",))
+        fields.read_binary_arrays(f, {"velocity_x": 3, "h": 3}, indices=("h",))
+    f.write_bytes(f.read_bytes()[:-8])
+    with pytest.raises(FieldFileError, match="'h' has 2 of 3 values"):
+        fields.read_binary_arrays(f, {"velocity_x": 3, "h": 3})
+    f.write_bytes(_binary([0, 1, np.nan]))
+    with pytest.raises(FieldFileError):
+        fields.read_binary_arrays(f, {"velocity_x": 3})
+    f.write_bytes(b"")
+    with pytest.raises(FieldFileError, match="empty"):
+        fields.read_binary_arrays(f, {"velocity_x": 3})
 
 
 def test_scalars_round_trip_every_digit_and_links_share_content(tmp_path):

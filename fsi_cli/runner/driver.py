@@ -39,7 +39,8 @@ class Run:
         self.stop: Stop | None = None
         self.updater = coupling.make(case.coupling.settings() if case.coupling else "none")
         self.plan = scene.plan(case)
-        self.steps = Steps(case, ff, folder, self.timer, threads, mesh_cache_dir)
+        self.steps = Steps(case, ff, folder, self.timer, threads, mesh_cache_dir,
+                           early.resident if early is not None else None)
         self.steps.progress = progress  # None in a batch point: nobody watches its steps live
         self.writers = Writers(case, folder, self.timer)
         self.columns = records.columns(case)

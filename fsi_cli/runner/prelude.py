@@ -1,5 +1,5 @@
 """The start of a run, before its numerical modules are imported: the folders, the rendered
-scripts, and the mesh step started. pipeline.run calls these first, so that numpy and the rest
+scripts, and the mesh step started (in its own FreeFem++ process, or as the resident process's first step). pipeline.run calls these first, so that numpy and the rest
 of the run load while FreeFem++ meshes (the imports before FreeFem++ starts: 0.31 s -> 0.24 s).
 Nothing here imports numpy."""
 
@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .. import freefem, protocol, templates
+from .. import freefem, protocol, resident, templates
 from ..case import Case
 from ..errors import FsiError, IOFailure
 from ..timing import Timer
@@ -32,14 +32,23 @@ def step_files(folder: Path, name: str, iteration: int | None) -> tuple[Path, Pa
 
 
 def start_step(case: Case, ff: freefem.FreeFem, folder: Path, name: str, iteration: int | None = None,
-               threads: int | None = None) -> freefem.Started:
+               threads: int | None = None, process: resident.Resident | None = None) -> freefem.Started | resident.Pending:
+    """Start one step, in its own FreeFem++ process or handed to the resident `process`; waited
+    for with .wait()."""
     script, log, args, where = step_files(folder, name, iteration)
     prepare_step(folder, name, iteration, log)
     try:
+        if process is not None:
+            return process.begin(name, 0 if iteration is None else iteration - 1, log, where)
         return freefem.start_script(ff, script, folder / "work", log, args=args, timeout=case.run.step_timeout,
                                     step=where, threads=threads)
     except OSError as exc:  # FreeFEM's failures are FreeFemErrors; what is left is the log it writes
         raise IOFailure.from_os(exc, exc.filename or log) from None
+
+
+def resident_process(case: Case, ff: freefem.FreeFem, folder: Path, threads: int | None = None) -> resident.Resident:
+    """The resident FreeFem++ process of a run (run.resident), not started yet."""
+    return resident.Resident(ff, folder / "scripts" / "resident.edp", folder / "work", case.run.step_timeout, threads)
 
 
 def prepare_step(folder: Path, name: str, iteration: int | None, log: Path) -> None:
@@ -62,15 +71,17 @@ class Prelude:
 
     def __init__(self, case: Case, folder: Path, ff: freefem.FreeFem, threads: int | None = None):
         self.timer = Timer()
-        self._started: freefem.Started | None = None
+        self._started: freefem.Started | resident.Pending | None = None
         self._error: FsiError | None = None
+        # run.resident: the mesh step is the resident process's first, so no process of its own
+        self.resident = resident_process(case, ff, folder, threads) if case.run.resident else None
         try:
             write_scripts(case, folder, self.timer, ff)
-            self._started = start_step(case, ff, folder, "mesh", threads=threads)
+            self._started = start_step(case, ff, folder, "mesh", threads=threads, process=self.resident)
         except FsiError as exc:
             self._error = exc
 
-    def mesh_step(self) -> freefem.Started:
+    def mesh_step(self) -> freefem.Started | resident.Pending:
         if self._error is not None:
             raise self._error
         return self._started
@@ -79,3 +90,5 @@ class Prelude:
         """End the mesh step: the run will not wait for it."""
         if self._started is not None:
             self._started.kill()
+        if self.resident is not None:
+            self.resident.kill()

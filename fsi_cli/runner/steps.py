@@ -20,7 +20,7 @@ from ..errors import CaseError, FreeFemError, IOFailure, NonFiniteFieldError
 from ..timing import Timer
 from . import newton
 from .loop import Stop
-from .prelude import prepare_step, start_step, step_files
+from .prelude import prepare_step, resident_process, start_step, step_files
 from .state import FluidResult, Geometry, RunState
 
 # fluid-step scalars that describe the step itself, not its solution: never carried over to a reusing step
@@ -29,7 +29,7 @@ STEP_OWN = (p.REUSED, p.UNKNOWNS, p.SECONDS, p.EPSILON, p.STRUCTURE_AREA, p.DEFO
 
 class Steps:
     def __init__(self, case: Case, ff: freefem.FreeFem, folder: Path, timer: Timer, threads: int | None = None,
-                 mesh_cache_dir: Path | None = None):
+                 mesh_cache_dir: Path | None = None, process: resident.Resident | None = None):
         self.case, self.ff, self.timer, self.threads = case, ff, timer, threads
         self.scripts, self.logs, self.work = folder / "scripts", folder / "logs", folder / "work"
         self.mesh_cache_dir, self.shared_mesh = mesh_cache_dir, False
@@ -38,20 +38,21 @@ class Steps:
         self.resuming = False
         self.progress = None  # a run's progress callback: Newton steps while a step runs (newton.LogWatch)
         self.found: list[str] = []  # the effects' warnings after the steps, not yet taken
-        # run.resident: the fluid and structure steps in one FreeFem++ process, started at the first
-        self.resident = resident.Resident(ff, self.scripts / "resident.edp", self.work, case.run.step_timeout,
-                                          threads) if case.run.resident else None
+        # run.resident: every step in one FreeFem++ process, started at the first (`process`, when
+        # runner/prelude.py started it with the mesh step)
+        self.resident = process if process is not None else (
+            resident_process(case, ff, folder, threads) if case.run.resident else None)
 
     # -------------------------------------------------------------- running
     def run(self, name: str, iteration: int | None = None) -> float:
         """Run one FreeFEM step (its own log): in the resident process, or its own script; its seconds."""
         _, log, _, where = step_files(self.scripts.parent, name, iteration)
         self.last_step = (where, log)
-        if self.resident is not None and iteration is not None and name in resident.STEPS:
+        if self.resident is not None and name in resident.STEPS:
             prepare_step(self.scripts.parent, name, iteration, log)
             with self._watch(name, log, iteration):
                 try:
-                    seconds = self.resident.step(name, iteration - 1, log, where)
+                    seconds = self.resident.step(name, 0 if iteration is None else iteration - 1, log, where)
                 except OSError as exc:
                     raise IOFailure.from_os(exc, exc.filename or log) from None
             self.timer.add(f"freefem_{name}", seconds)
@@ -77,7 +78,7 @@ class Steps:
         if self.resident is not None:
             self.resident.close()
 
-    def finish(self, name: str, started: freefem.Started) -> float:
+    def finish(self, name: str, started: freefem.Started | resident.Pending) -> float:
         """Wait for a step start_step started; its seconds."""
         self.last_step = (started.label, started.log_file)
         try:
@@ -87,7 +88,7 @@ class Steps:
         self.timer.add(f"freefem_{name}", seconds)
         return seconds
 
-    def mesh(self, started: freefem.Started | None = None) -> None:
+    def mesh(self, started: freefem.Started | resident.Pending | None = None) -> None:
         """The mesh step (`started` already, see runner/prelude.py), or, in a sweep, the outputs of
         the same mesh step run by another point."""
         log = self.logs / "mesh.log"
@@ -137,8 +138,8 @@ class Steps:
         fmesh = self.read(fields.read_mesh, p.FLUID_MESH, 0, what)
         g = state.geometry = Geometry(fmesh)
         nv = fmesh.n_vertices
-        dofs = self.read(fields.read_sized_arrays, p.FLUID_VERTEX_DOFS, 0, what,
-                         sizes={p.VELOCITY_X: nv, p.VELOCITY_Y: nv, p.PRESSURE: nv, p.PRESSURE_HYDROSTATIC: nv},
+        dofs = self.read(fields.read_binary_arrays, p.FLUID_VERTEX_DOFS, 0, what,
+                         sizes={name: nv for name in p.FLUID_VERTEX_ARRAYS},
                          indices=(p.VELOCITY_X, p.VELOCITY_Y, p.PRESSURE))
         g.hydrostatic_vertices = dofs.pop(p.PRESSURE_HYDROSTATIC)
         g.fluid_dofs = dofs
