@@ -164,6 +164,27 @@ def make_fake_resident(folder: Path, step: str, k: int, fault: str) -> str:
     return str(fake)
 
 
+COUNTING = '''#!{python}
+"""A FreeFem++ stand-in that writes down each process fsi starts (its arguments), then becomes the real one."""
+import os, sys
+with open({record!r}, "a") as f:
+    f.write(" ".join(sys.argv[1:]) + "\\n")
+os.execv({real!r}, [{real!r}] + sys.argv[1:])
+'''
+
+
+def make_counting_freefem(folder: Path) -> tuple[str, Path]:
+    """A FreeFem++ stand-in (for FREEFEM) and the file where it lists every process started, one line each."""
+    import sys
+
+    from fsi_cli import freefem
+
+    fake, record = folder / "FreeFem++", folder / "started.txt"
+    fake.write_text(COUNTING.format(python=sys.executable, record=str(record), real=freefem.find_executable()))
+    fake.chmod(0o755)
+    return str(fake), record
+
+
 def processes_running(marker, *more) -> list[int]:
     """Pids whose command line mentions every marker (what pgrep -f does, without procps, which a
     minimal Debian lacks)."""

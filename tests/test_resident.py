@@ -6,9 +6,9 @@ import json
 import pytest
 from click.testing import CliRunner
 
-from conftest import make_fake_resident, processes_running, same_result
+from conftest import make_counting_freefem, make_fake_resident, processes_running, same_result
 from fsi_cli import case as case_mod
-from fsi_cli import fields, pipeline, templates
+from fsi_cli import fields, pipeline, protocol, templates
 from fsi_cli.cli import main
 from fsi_cli.resources import default_case_path
 from test_faults import soft_case
@@ -32,23 +32,35 @@ def resident_run(tmp_path_factory):
     return pipeline.run(case_mod.load(soft_case(folder, **RESIDENT)), folder / "run")
 
 
-def test_resident_gives_the_per_step_numbers_in_one_process(tmp_path, per_step):
+def test_resident_gives_the_per_step_numbers_in_one_process(tmp_path, monkeypatch, per_step):
+    fake, started = make_counting_freefem(tmp_path)
+    monkeypatch.setenv("FREEFEM", fake)
     res = CliRunner().invoke(main, ["run", str(soft_case(tmp_path, **{"run.resident": True})), "--accept-invalid"])
     assert res.exit_code == 0, res.output
     run = tmp_path / "run"
+    # one FreeFem++ process for the whole run, the mesh step's too
+    assert [line.split()[-1] for line in started.read_text().splitlines()] == [str(run / "scripts" / "resident.edp")]
     s = json.loads((run / "summary.json").read_text())
     # the same iterations, and the numbers to rounding: the fluid matrix is summed as Stokes + penalization,
     # which rounds differently from one assembly of both (Aitken's six iterations amplify it to ~1e-12)
     assert s["status"] == per_step.summary["status"] and s["iterations"] == per_step.summary["iterations"]
     assert s["max_displacement"] == pytest.approx(per_step.summary["max_displacement"], rel=1e-9)
     n = s["iterations"]
-    # every fluid and structure step ran in the resident process, which was started once, and ended with the run
+    # the mesh step started the resident process, which ran every fluid and structure step and ended with the run
+    mesh_log = (run / "logs" / "mesh.log").read_text()
+    assert "resident.edp" in mesh_log and "> mesh 0\n" in mesh_log and "fluid mesh: " in mesh_log
     for i in range(1, n + 1):
         for step in ("fluid", "structure"):
             log = (run / "logs" / f"{step}_{i:04d}.log").read_text()
-            assert f"> {step} {i - 1}\n" in log
-            assert ("resident.edp" in log) == (i == 1 and step == "fluid")
+            assert f"> {step} {i - 1}\n" in log and "resident.edp" not in log
     assert processes_running(run / "scripts" / "resident.edp") == []
+    # the mesh step's files are the per-step mesh step's, byte for byte (but the address of the
+    # matrix in memory, which FreeFEM writes in a comment of mass.txt)
+    def content(path):
+        return b"".join(line for line in path.read_bytes().splitlines(True) if not line.startswith(b"#"))
+
+    for name in protocol.mesh_step_files():
+        assert content(run / "work" / name) == content(per_step.folder / "work" / name), name
     for i in range(n):
         a = fields.read_binary_array(run / "work" / f"flow_{i}.bin")
         b = fields.read_binary_array(per_step.folder / "work" / f"flow_{i}.bin")
@@ -86,11 +98,42 @@ def test_a_resident_fault_is_exit_4_naming_the_step_and_resume_continues(tmp_pat
     s = json.loads((run / "summary.json").read_text())
     assert s["status"] == "freefem_failed" and s["iterations"] == k
     assert processes_running(fake) == [] and processes_running(run / "scripts" / "resident.edp") == []
+    meshes = {name: (run / "work" / name).read_bytes() for name in protocol.mesh_step_files()}
+    mesh_log = (run / "logs" / "mesh.log").read_text()
     res = CliRunner().invoke(main, ["run", "--resume", str(run), "--accept-invalid"])
     assert res.exit_code == 0, res.output
     same_result(run, resident_run)
-    # the resumed run started a new resident process at its first step, iteration k + 1's fluid step
-    assert "resident.edp" in (run / "logs" / f"fluid_{k + 1:04d}.log").read_text()
+    # the resumed run started a new resident process at its first step, iteration k + 1's fluid step,
+    # and did not mesh again: it read the meshes the first process left
+    log = (run / "logs" / f"fluid_{k + 1:04d}.log").read_text()
+    assert "resident.edp" in log and "> mesh" not in log
+    assert (run / "logs" / "mesh.log").read_text() == mesh_log
+    assert {name: (run / "work" / name).read_bytes() for name in meshes} == meshes
+
+
+@pytest.mark.parametrize("fault, expected", [
+    ("killed", "killed by signal 9"),
+    ("ended", "ended without answering"),
+    ("garbage", "answered 'fsi-done structure 99' instead of 'fsi-done mesh 0'"),
+])
+def test_a_mesh_step_fault_in_the_resident_process_is_exit_4_naming_it_and_resume_meshes_again(
+        tmp_path, monkeypatch, resident_run, fault, expected):
+    fake = make_fake_resident(tmp_path, "mesh", 0, fault)
+    monkeypatch.setenv("FREEFEM", fake)
+    res = CliRunner().invoke(main, ["run", str(soft_case(tmp_path, **RESIDENT)), "--accept-invalid"])
+    assert res.exit_code == 4, res.output
+    assert "error: mesh: " in res.stderr and expected in res.stderr, res.stderr
+    run = tmp_path / "run"
+    assert "(log: run/logs/mesh.log)" in res.stderr
+    s = json.loads((run / "summary.json").read_text())
+    assert s["status"] == "freefem_failed" and s["iterations"] == 0
+    assert not (run / "logs" / "fluid_0001.log").exists()
+    assert processes_running(fake) == [] and processes_running(run / "scripts" / "resident.edp") == []
+    # nothing was checkpointed: the resumed run starts again, its mesh step in a new resident process
+    res = CliRunner().invoke(main, ["run", "--resume", str(run), "--accept-invalid"])
+    assert res.exit_code == 0, res.output
+    same_result(run, resident_run)
+    assert "resident.edp" in (run / "logs" / "mesh.log").read_text()
 
 
 def test_a_fluid_only_scene_runs_resident_with_the_per_step_numbers(tmp_path):
@@ -144,7 +187,13 @@ def test_a_sweep_of_resident_runs_on_threads_gives_the_per_step_numbers(tmp_path
     _, reference = sweep("per_step", False)
     assert len(points) == len(reference) == 2
     for point, ref in zip(points, reference):
-        assert "resident.edp" in (point / "logs" / "fluid_0001.log").read_text()
+        # one resident process per point: started by its mesh step, or by its first fluid step
+        # when the point took the mesh another point's step left in the sweep's mesh cache
+        mesh_log, fluid_log = ((point / "logs" / name).read_text() for name in ("mesh.log", "fluid_0001.log"))
+        if "not run again" in mesh_log:
+            assert "resident.edp" in fluid_log
+        else:
+            assert "resident.edp" in mesh_log and "resident.edp" not in fluid_log
         a, b = (json.loads((p / "summary.json").read_text()) for p in (point, ref))
         assert a["iterations"] == b["iterations"]
         assert a["max_displacement"] == pytest.approx(b["max_displacement"], rel=1e-10)
