@@ -127,7 +127,7 @@ def test_binary_arrays_check_sizes_indices_and_truncation(tmp_path):
         fields.read_binary_arrays(f, {"velocity_x": 4, "h": 3})
     with pytest.raises(FieldFileError, match="'pressure' missing"):
         fields.read_binary_arrays(f, {"velocity_x": 3, "h": 3, "pressure": 3})
-    with pytest.raises(FieldFileError, match="24 bytes after its last array"):
+    with pytest.raises(FieldFileError, match="32 bytes after its last array"):
         fields.read_binary_arrays(f, {"velocity_x": 3})
     with pytest.raises(FieldFileError, match="not indices"):
         fields.read_binary_arrays(f, {"velocity_x": 3, "h": 3}, indices=("h",))
