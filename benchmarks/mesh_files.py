@@ -9,7 +9,7 @@ the case's mesh step, then one FreeFem++ process that writes each file both ways
 12 digits, and as bfstream arrays; the mass matrix, the structure's vertices, its dof coordinates
 and u^0 as FreeFEM's `<<` text, at 17 digits, and as bfstream arrays, the matrix as its COO
 triples), then reads each file REPEATS times with fsi's reader of that format (the text dof map
-with the parse fsi used before). It prints the best time of each, in milliseconds.
+and the mass matrix with the parses fsi used before). It prints the best time of each, in milliseconds.
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ WRITES = {
                  'f << "pressure_hydrostatic\\n" << ph[] << "\\n";',
     "dofs_binary": 'ofstream f("dofs_map.bin"); f.write(vdx[]); f.write(vdy[]); f.write(vdp[]); f.write(ph[]);',
     "mass_text": 'ofstream f("mass.txt"); f.precision(17); f << M;',
-    "mass_binary": 'ofstream f("mass.bin"); f.write(I); f.write(J); f.write(C);',   # int64 indices, float64 values
+    "mass_binary": 'int[int] shape = [M.n, M.m]; ofstream f("mass.bin"); f.write(shape); f.write(I); f.write(J); f.write(C);',
     "vertices_text": 'ofstream f("vertices.txt"); f.precision(17); f << vtx[] << endl;',
     "vertices_binary": 'ofstream f("vertices.bin"); f.write(vtx[]);',
     "coordinates_text": 'ofstream f("coordinates.txt"); f.precision(17); f << cx[] << endl;',
@@ -89,24 +89,16 @@ def old_dof_map(path: Path, nv: int) -> dict:
     return out
 
 
-def binary_matrix(path: Path, n: int, nnz: int):
-    """The mass matrix from its COO triples in binary (bfstream writes an int[int] as int64s), as
-    fsi would read it: the three arrays' lengths and the indices' range checked."""
+def old_matrix(path: Path):
+    """The parse of the text mass matrix (FreeFEM's `f << M`) fsi used before it was binary."""
     from fsi_cli.norms import SparseMatrix
 
-    data = path.read_bytes()
-    if len(data) != 3 * (8 + 8 * nnz):
+    lines = [line for line in path.read_text().splitlines() if line.strip() and not line.lstrip().startswith("#")]
+    n, m, nnz = (int(v) for v in lines[0].split()[:3])
+    triples = np.array(" ".join(lines[1:]).split(), dtype=float).reshape(nnz, 3)
+    if not np.all(np.isfinite(triples)):
         raise ValueError(path)
-    parts = []
-    for i, dtype in enumerate(("<i8", "<i8", "<f8")):
-        offset = i * (8 + 8 * nnz)
-        if int(np.frombuffer(data, "<i8", count=1, offset=offset)[0]) != nnz:
-            raise ValueError(path)
-        parts.append(np.frombuffer(data, dtype, count=nnz, offset=offset + 8))
-    rows, cols, vals = parts
-    if rows.min() < 0 or rows.max() >= n or cols.min() < 0 or cols.max() >= n or not np.all(np.isfinite(vals)):
-        raise ValueError(path)
-    return SparseMatrix(rows.astype(np.int64), cols.astype(np.int64), vals.copy(), (n, n))
+    return SparseMatrix(triples[:, 0].astype(np.int64), triples[:, 1].astype(np.int64), triples[:, 2], (n, m))
 
 
 def best(fn, repeats: int) -> float:
@@ -142,8 +134,8 @@ def measure(path: Path, repeats: int) -> None:
             "dofs_text": best(lambda: old_dof_map(work / "dofs_map.txt", nv), repeats),
             "dofs_binary": best(lambda: fields.read_binary_arrays(work / "dofs_map.bin", sizes,
                                                                   ("velocity_x", "velocity_y", "pressure")), repeats),
-            "mass_text": best(lambda: fields.read_matrix(work / "mass.txt"), repeats),
-            "mass_binary": best(lambda: binary_matrix(work / "mass.bin", nu, nnz), repeats),
+            "mass_text": best(lambda: old_matrix(work / "mass.txt"), repeats),
+            "mass_binary": best(lambda: fields.read_binary_matrix(work / "mass.bin"), repeats),
         }
         for name, file in (("vertices", "vertices"), ("coordinates", "coordinates"), ("u0", "u0")):
             reads[f"{name}_text"] = best(lambda: fields.read_array(work / f"{file}.txt"), repeats)

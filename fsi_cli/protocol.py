@@ -37,10 +37,10 @@ def probe_velocity(index: int) -> tuple[str, str]:
 FLUID_MESH = "fluid.msh"
 STRUCTURE_MESH = "structure.msh"
 FLUID_VERTEX_DOFS = "fluid_vertex_dofs.bin"  # per fluid vertex, its dofs in the flow vector (binary arrays)
-STRUCTURE_VERTICES = "structure_vertices.txt"  # the vertices to full precision (the .msh rounds them)
+STRUCTURE_VERTICES = "structure_vertices.bin"  # the vertices to full precision (the .msh rounds them), binary
 FLUID_INPUT_MESH, STRUCTURE_INPUT_MESH = "fluid_input.msh", "structure_input.msh"  # a case's gmsh meshes, converted
-MASS = "mass.txt"  # the structure's mass matrix, for the L2(Omega_S) norm
-DOFS = "dofs.txt"  # the coordinates of the displacement nodes, interleaved
+MASS = "mass.bin"  # the structure's mass matrix, for the L2(Omega_S) norm: its shape and COO triples, binary
+DOFS = "dofs.bin"  # the coordinates of the displacement nodes, interleaved, binary
 VELOCITY_X, VELOCITY_Y, PRESSURE = "velocity_x", "velocity_y", "pressure"  # arrays of FLUID_VERTEX_DOFS
 PRESSURE_HYDROSTATIC = "pressure_hydrostatic"  # a value per vertex, not a dof index
 # FLUID_VERTEX_DOFS holds one bfstream array per name, in this order (binary arrays carry no names)
