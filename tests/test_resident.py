@@ -77,6 +77,10 @@ def test_the_resident_script_leaves_the_per_step_scripts_as_they_are():
     # what is set up once: the Stokes matrix (P0 indicator) and the linear law's factorized matrix
     assert "if (stokesA.n == 0)" in resident and "if (structureA.n == 0)" in resident
     assert "matrix A = fluidStep" not in resident
+    # the mesh step is a branch of the loop, its body the per-step mesh script's without its header
+    assert 'if (command == "mesh")' in resident
+    body = scripts["mesh"][scripts["mesh"].index("// Meshes of the fluid box D"):]
+    assert body in resident
 
 
 @pytest.mark.parametrize("fault, step, k, expected", [
