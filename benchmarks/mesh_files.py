@@ -1,7 +1,7 @@
 """What the mesh step's files cost in text and in binary (bfstream), written by FreeFEM and read
 by fsi, on a case's own meshes: the measurement behind which of them are binary.
 
-    .venv/bin/python benchmarks/mesh_files.py [CASE ...] [--repeats N]
+    .venv/bin/python benchmarks/mesh_files.py [CASE ...] [--repeats N] [--set KEY=VALUE ...]
 
 For each case (default: the tall building and FSI1, whose structure is 25 times finer) it runs
 the case's mesh step, then one FreeFem++ process that writes each file both ways REPEATS times
@@ -28,6 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 from fsi_cli import case as case_mod  # noqa: E402
 from fsi_cli import fields, freefem, templates  # noqa: E402
+from fsi_cli.case.assign import parse_assignment  # noqa: E402
 from fsi_cli.resources import cases_dir, default_case_path  # noqa: E402
 
 TIMING = r"""
@@ -141,8 +142,8 @@ def best(fn, repeats: int) -> float:
     return t
 
 
-def measure(path: Path, repeats: int) -> None:
-    c = case_mod.with_overrides(case_mod.load(path), **{"output.pictures": False})
+def measure(path: Path, repeats: int, sets: dict) -> None:
+    c = case_mod.with_overrides(case_mod.load(path), **{"output.pictures": False, **sets})
     ff = freefem.locate()
     with tempfile.TemporaryDirectory(prefix="fsi-mesh-files-") as tmp:
         work = Path(tmp)
@@ -189,9 +190,11 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("cases", nargs="*", type=Path)
     parser.add_argument("--repeats", type=int, default=10)
+    parser.add_argument("--set", action="append", default=[], help="a case key, as fsi run's --set")
     args = parser.parse_args()
+    sets = dict(parse_assignment(s) for s in args.set)
     for path in args.cases or [default_case_path(), cases_dir() / "validation" / "fsi1.toml"]:
-        measure(path, args.repeats)
+        measure(path, args.repeats, sets)
     return 0
 
 
