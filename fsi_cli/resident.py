@@ -3,8 +3,8 @@ fluid and structure step.
 
 The process runs scripts/resident.edp in the run's work/ folder. fsi hands it one step at a
 time as a line on its standard input ("mesh 0", "fluid K", "structure K", K as the per-step
-scripts' -k K) and waits for the line "fsi-done NAME K" on its standard output; what it prints before
-that goes to the step's own log. The step reads and writes the same files of work/ as the
+scripts' -k K) and waits for the line "fsi-done NAME K" on its standard output; what it prints
+before that goes to the step's own log. The step reads and writes the same files of work/ as the
 per-step scripts, and fsi reads them as untrusted input as it does after a per-step run.
 
 A step keeps the guarantees freefem.start_script gives: an argv list without a shell, the checked

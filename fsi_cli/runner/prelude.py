@@ -1,6 +1,7 @@
 """The start of a run, before its numerical modules are imported: the folders, the rendered
-scripts, and the mesh step started (in its own FreeFem++ process, or as the resident process's first step). pipeline.run calls these first, so that numpy and the rest
-of the run load while FreeFem++ meshes (the imports before FreeFem++ starts: 0.31 s -> 0.24 s).
+scripts, and the mesh step started (in its own FreeFem++ process, or as the resident process's
+first step). pipeline.run calls these first, so that numpy and the rest of the run load while
+FreeFem++ meshes (the imports before FreeFem++ starts: 0.31 s -> 0.24 s).
 Nothing here imports numpy."""
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ def step_files(folder: Path, name: str, iteration: int | None) -> tuple[Path, Pa
 
 
 def start_step(case: Case, ff: freefem.FreeFem, folder: Path, name: str, iteration: int | None = None,
-               threads: int | None = None, process: resident.Resident | None = None) -> freefem.Started | resident.Pending:
+               threads: int | None = None,
+               process: resident.Resident | None = None) -> freefem.Started | resident.Pending:
     """Start one step, in its own FreeFem++ process or handed to the resident `process`; waited
     for with .wait()."""
     script, log, args, where = step_files(folder, name, iteration)
