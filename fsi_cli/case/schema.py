@@ -149,7 +149,7 @@ class Run(Strict):
     # solvers agree to every digit there): a warning is for a residual that costs digits of the answer
     residual_warning: Positive = 1e-6
     reuse_fluid: Flag = True  # skip the fluid solve when chi is the same as at the previous iteration
-    resident: Flag = False  # one FreeFem++ process for every fluid and structure step (fsi_cli/resident.py)
+    resident: Flag = False  # one FreeFem++ process for every step, the mesh step first (fsi_cli/resident.py)
     slurm: Slurm | None = None  # where --executor slurm runs the points (fsi_cli/case/slurm.py)
 
 
