@@ -102,37 +102,6 @@ def old_matrix(path: Path):
     return SparseMatrix(triples[:, 0].astype(np.int64), triples[:, 1].astype(np.int64), triples[:, 2], (n, m))
 
 
-def binary_matrix(path: Path):
-    """The mass matrix in binary (bfstream: the int64 arrays [n, m], rows and columns, then the
-    float64 values, each its int64 length first), read with the checks fsi's readers make."""
-    from fsi_cli.norms import SparseMatrix
-
-    path = Path(path)
-    data = path.read_bytes()
-    if not data:
-        raise ValueError(f"matrix file {path}: empty")
-    parts, offset = [], 0
-    for name, dtype in (("shape", "<i8"), ("rows", "<i8"), ("columns", "<i8"), ("values", "<f8")):
-        if len(data) - offset < 8:
-            raise ValueError(f"matrix file {path}: its {name} missing (truncated?)")
-        n = int(np.frombuffer(data, dtype="<i8", count=1, offset=offset)[0])
-        expected = 2 if name == "shape" else len(parts[1]) if name != "rows" else None
-        if n < 0 or (expected is not None and n != expected):
-            raise ValueError(f"matrix file {path}: {n} {name}, expected {expected}")
-        if (len(data) - offset - 8) // 8 < n:
-            raise ValueError(f"matrix file {path}: its {name} truncated")
-        parts.append(np.frombuffer(data, dtype=dtype, count=n, offset=offset + 8).copy())
-        offset += 8 + 8 * n
-    if offset != len(data):
-        raise ValueError(f"matrix file {path}: {len(data) - offset} bytes after its values")
-    (n, m), rows, cols, vals = parts
-    if not np.all(np.isfinite(vals)):
-        raise ValueError(path)
-    if n < 0 or m < 0 or (len(rows) and (rows.min() < 0 or rows.max() >= n or cols.min() < 0 or cols.max() >= m)):
-        raise ValueError(f"matrix file {path}: an index is out of range")
-    return SparseMatrix(rows, cols, vals, (int(n), int(m)))
-
-
 def best(fn, repeats: int) -> float:
     t = float("inf")
     for _ in range(repeats):
@@ -167,7 +136,7 @@ def measure(path: Path, repeats: int, sets: dict) -> None:
             "dofs_binary": best(lambda: fields.read_binary_arrays(work / "dofs_map.bin", sizes,
                                                                   ("velocity_x", "velocity_y", "pressure")), repeats),
             "mass_text": best(lambda: old_matrix(work / "mass.txt"), repeats),
-            "mass_binary": best(lambda: binary_matrix(work / "mass.bin"), repeats),
+            "mass_binary": best(lambda: fields.read_binary_matrix(work / "mass.bin"), repeats),
         }
         for name, file in (("vertices", "vertices"), ("coordinates", "coordinates"), ("u0", "u0")):
             reads[f"{name}_text"] = best(lambda: fields.read_array(work / f"{file}.txt"), repeats)

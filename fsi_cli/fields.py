@@ -8,6 +8,8 @@ Formats (text written by FreeFEM's ``<<`` or by :func:`write_array`, and binary)
   then ``n`` float64 values; used for the large vectors (the fluid solution, chi); several of
   them one after the other for the fluid vertex dof map;
 * scalars file: one ``name value`` pair per line;
+* binary matrix (the mass matrix): the int64 arrays ``[n, m]``, rows and columns, then the
+  float64 values, each as bfstream writes an array;
 * FreeFEM mesh (``savemesh``): ``nv nt nbe``, then ``nv`` lines ``x y label``,
   ``nt`` lines ``i j k label`` (1-based), ``nbe`` lines ``i j label``.
 
@@ -225,33 +227,34 @@ def read_mesh(path: Path) -> TriMesh:
     )
 
 
-def read_matrix(path: Path):
-    """A sparse matrix written by FreeFEM's ``f << M`` (COO: '# ...' comments, then
-    ``n m nnz half fortran state``, then ``i j value`` lines)."""
+def read_binary_matrix(path: Path):
+    """A sparse matrix as the mesh step writes it (bfstream): the int64 arrays [n, m], rows and
+    columns, then the float64 values, each array its int64 length first."""
     from .norms import SparseMatrix
 
     path = Path(path)
-    lines = [line for line in _read_text(path).splitlines() if line.strip() and not line.lstrip().startswith("#")]
-    if not lines:
+    data = _read_bytes(path)
+    if not data:
         raise FieldFileError(f"matrix file {path}: empty")
-    head = lines[0].split()
-    if len(head) < 5:
-        raise FieldFileError(f"matrix file {path}: bad header {lines[0]!r}")
-    n, m, nnz = (_count(t, path) for t in head[:3])
-    half, fortran = int(head[3]), int(head[4])
-    body = " ".join(lines[1:]).split()
-    if len(body) != 3 * nnz:
-        raise FieldFileError(f"matrix file {path}: header says {nnz} entries, found {len(body) / 3:g} (truncated?)")
-    triples = _numbers(body, path).reshape(nnz, 3) if nnz else np.zeros((0, 3))
-    rows = triples[:, 0].astype(np.int64) - fortran
-    cols = triples[:, 1].astype(np.int64) - fortran
-    vals = triples[:, 2]
-    if nnz and (rows.min() < 0 or rows.max() >= n or cols.min() < 0 or cols.max() >= m):
+    parts, offset = [], 0
+    for name, dtype in (("shape", "<i8"), ("rows", "<i8"), ("columns", "<i8"), ("values", "<f8")):
+        if len(data) - offset < 8:
+            raise FieldFileError(f"matrix file {path}: its {name} missing (truncated?)")
+        n = int(np.frombuffer(data, dtype="<i8", count=1, offset=offset)[0])
+        expected = 2 if name == "shape" else len(parts[1]) if name != "rows" else None
+        if n < 0 or (expected is not None and n != expected):
+            raise FieldFileError(f"matrix file {path}: {n} {name}, expected {expected}")
+        if (len(data) - offset - 8) // 8 < n:
+            raise FieldFileError(f"matrix file {path}: its {name} truncated")
+        parts.append(np.frombuffer(data, dtype=dtype, count=n, offset=offset + 8).copy())
+        offset += 8 + 8 * n
+    if offset != len(data):
+        raise FieldFileError(f"matrix file {path}: {len(data) - offset} bytes after its values")
+    (n, m), rows, cols, vals = parts
+    _finite(vals, path)
+    if n < 0 or m < 0 or (len(rows) and (rows.min() < 0 or rows.max() >= n or cols.min() < 0 or cols.max() >= m)):
         raise FieldFileError(f"matrix file {path}: an index is out of range")
-    if half:  # only one triangle stored: add the mirrored off-diagonal entries
-        off = rows != cols
-        rows, cols, vals = np.concatenate([rows, cols[off]]), np.concatenate([cols, rows[off]]), np.concatenate([vals, vals[off]])
-    return SparseMatrix(rows, cols, vals, (n, m))
+    return SparseMatrix(rows, cols, vals, (int(n), int(m)))
 
 
 def split_vector(interleaved: np.ndarray) -> np.ndarray:

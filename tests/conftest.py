@@ -238,7 +238,7 @@ def same_result(resumed: Path, reference) -> None:
 
 
 # ------------------------------------------------------------------ a reference P1 mass matrix
-# The product reads the structure's mass matrix from FreeFEM (work/mass.txt); this one, built from
+# The product reads the structure's mass matrix from FreeFEM (work/mass.bin); this one, built from
 # the mesh alone, is what the tests hold FreeFEM's matrix and norms against.
 _P1_LOCAL = [[2.0, 1.0, 1.0], [1.0, 2.0, 1.0], [1.0, 1.0, 2.0]]  # times area / 12: exact on a triangle
 

@@ -47,7 +47,7 @@ def invoke(args, env_freefem=None, monkeypatch=None):
         ("fluid", 0, "pass", "p = pathlib.Path('flow_0.bin'); p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2])",
          "truncated"),
         ("structure", 1, "pass", "pathlib.Path('utilde_2.txt').unlink()", "field file missing"),
-        ("mesh", None, "pass", "pathlib.Path('mass.txt').write_text('')", "empty"),
+        ("mesh", None, "pass", "pathlib.Path('mass.bin').write_bytes(b'')", "empty"),
         ("mesh", None, "pass",
          "p = pathlib.Path('fluid_vertex_dofs.bin'); p.write_bytes(p.read_bytes()[:-8])",
          "'pressure_hydrostatic' has"),

@@ -84,18 +84,32 @@ def test_split_vector_deinterleaves():
         fields.split_vector(np.ones(3))
 
 
-def test_freefem_matrix_file(tmp_path):
-    (tmp_path / "M.txt").write_text(
-        "#  HashMatrix Matrix (COO) 0x55\n#    n       m        nnz     half     fortran   state  \n"
-        "2 2 3 0 0 0 0 \n         0         0 2.5\n         0         1 -1\n         1         1 4\n"
-    )
-    m = fields.read_matrix(tmp_path / "M.txt").toarray()
-    assert m.tolist() == [[2.5, -1.0], [0.0, 4.0]]
-    (tmp_path / "H.txt").write_text("2 2 2 1 0 0 0\n0 0 1\n1 0 3\n")
-    assert fields.read_matrix(tmp_path / "H.txt").toarray().tolist() == [[1.0, 3.0], [3.0, 0.0]]
-    (tmp_path / "T.txt").write_text("2 2 3 0 0 0 0\n0 0 1\n")
-    with pytest.raises(FieldFileError, match="truncated"):
-        fields.read_matrix(tmp_path / "T.txt")
+def _int64(*arrays) -> bytes:
+    return b"".join(np.int64(len(a)).astype("<i8").tobytes() + np.asarray(a, dtype="<i8").tobytes() for a in arrays)
+
+
+def test_binary_matrix_file(tmp_path):
+    f = tmp_path / "M.bin"
+    f.write_bytes(_int64([2, 2], [0, 0, 1], [0, 1, 1]) + _binary([2.5, -1, 4]))
+    assert fields.read_binary_matrix(f).toarray().tolist() == [[2.5, -1.0], [0.0, 4.0]]
+    f.write_bytes(_int64([2, 2], [0, 0, 2], [0, 1, 1]) + _binary([2.5, -1, 4]))
+    with pytest.raises(FieldFileError, match="out of range"):
+        fields.read_binary_matrix(f)
+    f.write_bytes(_int64([2, 2], [0, 0, 1], [0, 1]) + _binary([2.5, -1, 4]))
+    with pytest.raises(FieldFileError, match="2 columns, expected 3"):
+        fields.read_binary_matrix(f)
+    f.write_bytes(_int64([2, 2], [0, 0, 1], [0, 1, 1]) + _binary([2.5, -1, 4])[:-8])
+    with pytest.raises(FieldFileError, match="values truncated"):
+        fields.read_binary_matrix(f)
+    f.write_bytes(_int64([2, 2], [0, 0, 1], [0, 1, 1]))
+    with pytest.raises(FieldFileError, match="values missing"):
+        fields.read_binary_matrix(f)
+    f.write_bytes(_int64([2, 2], [0], [0]) + _binary([np.inf]))
+    with pytest.raises(FieldFileError):
+        fields.read_binary_matrix(f)
+    f.write_bytes(b"")
+    with pytest.raises(FieldFileError, match="empty"):
+        fields.read_binary_matrix(f)
 
 
 def test_replacing_leaves_the_old_file_and_no_temporary_on_failure(tmp_path):

@@ -34,7 +34,7 @@ def failed_checks(s: dict) -> set:
 
 def final_u(result):
     work = result.folder / "work"
-    return fields.read_array(work / f"u_{result.summary['iterations']}.txt"), fields.read_matrix(work / "mass.txt")
+    return fields.read_array(work / f"u_{result.summary['iterations']}.txt"), fields.read_binary_matrix(work / "mass.bin")
 
 
 def test_tiny_epsilon_converges_with_bounded_ratio(tmp_path):

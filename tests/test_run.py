@@ -317,7 +317,7 @@ def test_freefem_mass_matrix_is_the_p1_mass_matrix(coarse_run):
     result, _ = coarse_run
     work = result.folder / "work"
     smesh = fields.read_mesh(work / "structure.msh")
-    exported = fields.read_matrix(work / "mass.txt").toarray()
+    exported = fields.read_binary_matrix(work / "mass.bin").toarray()
     scalar = p1_mass_matrix(smesh.points, smesh.triangles).toarray()
     assert np.allclose(exported[0::2, 0::2], scalar, rtol=1e-12, atol=1e-12)
     assert np.allclose(exported[1::2, 1::2], scalar, rtol=1e-12, atol=1e-12)

@@ -233,7 +233,7 @@ def test_points_with_the_same_mesh_share_one_mesh_step(tmp_path):
     shared = "shared with an earlier point of the sweep"
     assert [s["mesh"]["mesh_step"] for s in summaries] == ["run", shared, shared]
     assert "mesh" in summaries[0]["timings"]["freefem"] and "mesh" not in summaries[1]["timings"]["freefem"]
-    for name in ("fluid.msh", "structure.msh", "mass.txt", "u_0.txt", "fluid_vertex_dofs.bin"):
+    for name in ("fluid.msh", "structure.msh", "mass.bin", "u_0.txt", "fluid_vertex_dofs.bin"):
         assert (folders[0] / "work" / name).read_bytes() == (folders[1] / "work" / name).read_bytes()
     assert "not run again" in (folders[1] / "logs" / "mesh.log").read_text()
     # the shared mesh gives the very answer the point's own mesh step gives

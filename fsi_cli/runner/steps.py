@@ -149,7 +149,7 @@ class Steps:
         exact = self.read(fields.read_binary_array, p.STRUCTURE_VERTICES, 0, what, expected=2 * smesh.n_vertices)
         smesh = fields.TriMesh(fields.split_vector(exact), smesh.triangles, smesh.triangle_labels,
                                smesh.edges, smesh.edge_labels)
-        mass = self.read(fields.read_matrix, p.MASS, 0, what)
+        mass = self.read(fields.read_binary_matrix, p.MASS, 0, what)
         nodes = fields.split_vector(self.read(fields.read_binary_array, p.DOFS, 0, what, expected=mass.shape[0]))
         vertex_dofs = geometry_checks.vertex_dofs(smesh, nodes)
         # all at once: a structure is either complete or absent
