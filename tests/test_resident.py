@@ -54,8 +54,8 @@ def test_resident_gives_the_per_step_numbers_in_one_process(tmp_path, monkeypatc
             log = (run / "logs" / f"{step}_{i:04d}.log").read_text()
             assert f"> {step} {i - 1}\n" in log and "resident.edp" not in log
     assert processes_running(run / "scripts" / "resident.edp") == []
-    # the mesh step's files are the per-step mesh step's, byte for byte (but the address of the
-    # matrix in memory, which FreeFEM writes in a comment of mass.txt)
+    # the mesh step's files are the per-step mesh step's, byte for byte (but for comment lines:
+    # FreeFEM's text matrices carry the matrix's address in memory in one)
     def content(path):
         return b"".join(line for line in path.read_bytes().splitlines(True) if not line.startswith(b"#"))
 

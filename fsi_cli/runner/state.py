@@ -19,7 +19,7 @@ class Geometry:
     fluid_dofs: dict[str, np.ndarray] = field(default_factory=dict)  # vertex -> dof in the flow vector, by field
     hydrostatic_vertices: np.ndarray | None = None  # added to the solved (dynamic) pressure at each vertex
     structure_mesh: fields.TriMesh | None = None
-    mass: object | None = None  # the structure's mass matrix (norms.SparseMatrix, from FreeFEM's mass.txt)
+    mass: object | None = None  # the structure's mass matrix (norms.SparseMatrix, from FreeFEM's mass.bin)
     nodes: np.ndarray | None = None  # displacement node coordinates, (n, 2)
     vertex_dofs: np.ndarray | None = None  # structure vertex -> displacement node
 
