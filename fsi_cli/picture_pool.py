@@ -43,34 +43,42 @@ class _Helper:
         self.futures: dict[int, Future] = {}
         self.ids = itertools.count(1)
         self.write_lock = threading.Lock()
+        self.closed = False  # set by the reader when it ends: no job is handed after that
+        self.ended_by: BaseException | None = None
         self.reader = threading.Thread(target=self._read, name="fsi-pictures", daemon=True)
         self.reader.start()
 
     def submit(self, name: str, kwargs: dict) -> Future:
         future: Future = Future()
         with self.write_lock:
+            if self.closed:
+                raise OSError("the picture helper's answers are no longer read")
             job = next(self.ids)
             self.futures[job] = future
             wire.send(self.proc.stdin, (job, name, kwargs))
         return future
 
     def _read(self) -> None:
-        while True:
-            try:
+        try:
+            while True:
                 message = wire.receive(self.proc.stdout)
-            except (OSError, EOFError, ValueError):
-                message = None
-            if message is None:
-                break
-            job, ok, value = message
-            future = self.futures.pop(job, None)
-            if future is not None:
-                future.set_result(value) if ok else future.set_exception(value)
-        # the helper ended: whatever it still had is drawn here (Picture.result)
-        with self.write_lock:
-            pending, self.futures = self.futures, {}
-        for future in pending.values():
-            future.set_exception(HelperGone())
+                if message is None:
+                    break
+                job, ok, value = message
+                with self.write_lock:
+                    future = self.futures.pop(job, None)
+                if future is not None and not future.done():
+                    future.set_result(value) if ok else future.set_exception(value)
+        except BaseException as exc:  # noqa: BLE001  (whatever ends the reader, no picture waits forever)
+            self.ended_by = exc
+        finally:
+            # the helper ended, or its answers cannot be read: what it still had is drawn here
+            with self.write_lock:
+                pending, self.futures = self.futures, {}
+                self.closed = True
+            for future in pending.values():
+                if not future.done():
+                    future.set_exception(HelperGone())
 
     def close(self) -> None:
         try:
