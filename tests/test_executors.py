@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from conftest import make_case, make_fake_freefem
+from conftest import make_case, make_fake_freefem, processes_running
 from fsi_cli import batch, executors
 from fsi_cli.case import load
 from fsi_cli.cli import main
@@ -108,6 +108,47 @@ def test_slurm_jobs_give_the_threads_numbers(tmp_path, threads_rows, slurm):
     logs = list((out / ".slurm").glob("*.err"))
     assert logs and any("Starting Worker" in p.read_text() or "Start worker" in p.read_text() for p in logs), \
         [p.read_text()[-500:] for p in logs]
+
+
+# ------------------------------------------------------------------ sweeps of resident processes
+RESIDENT = ["--set", "run.resident=true"]
+
+
+def _resident_sweep(out: Path, threads_rows: dict[str, dict]) -> None:
+    """Each point ran its steps in one resident FreeFem++ process, gave the per-step runs' numbers,
+    and left no FreeFem++ process behind it."""
+    _same_numbers(threads_rows, _rows(out))
+    points = sorted(out.glob("eps_*"))
+    assert len(points) == len(EPS.split(","))
+    for point in points:
+        # the first fluid step started the process (the log names its script), every later step went to it
+        logs = sorted((point / "logs").glob("fluid_*.log")) + sorted((point / "logs").glob("structure_*.log"))
+        assert len(logs) >= 4, logs
+        started = [log.name for log in logs if "resident.edp" in log.read_text()]
+        assert started == ["fluid_0001.log"], started
+        assert all(f"> {log.name.split('_')[0]} " in log.read_text() for log in logs)
+    assert processes_running(out, "resident.edp") == []
+    assert processes_running(out, "FreeFem++") == []
+
+
+@pytest.mark.parametrize("executor", ["threads", "dask"])
+def test_a_sweep_of_resident_runs_gives_the_per_step_numbers_and_leaves_no_process(tmp_path, threads_rows,
+                                                                                   executor):
+    out = tmp_path / "out"
+    res = _fsi(["sweep-eps", str(make_case(tmp_path)), "--eps", EPS, "--out", str(out), "--jobs", "2",
+                "--executor", executor, *LEAN, *RESIDENT])
+    assert res.returncode == 0, res.stderr
+    _resident_sweep(out, threads_rows)
+
+
+def test_a_sweep_of_resident_runs_on_slurm_gives_the_per_step_numbers_and_leaves_no_process(tmp_path, threads_rows,
+                                                                                            slurm):
+    case = make_case(tmp_path, **{"run.slurm": {"interface": "lo", "memory": "2GB", "walltime": "00:15:00"}})
+    out = tmp_path / "out"
+    res = _fsi(["sweep-eps", str(case), "--eps", EPS, "--out", str(out), "--jobs", "2", "--executor", "slurm",
+                *LEAN, *RESIDENT])
+    assert res.returncode == 0, res.stderr
+    _resident_sweep(out, threads_rows)
 
 
 @pytest.mark.parametrize("table, says", [({"queue": "no_such_partition"}, "no_such_partition"),
