@@ -81,6 +81,8 @@ load "PLUGIN_MUMPS_seq"
 load "PLUGIN_UMFPACK64"
 load "PLUGIN_bfstream"
 string[int] names = [NAMES];
+int[int] orders = [ORDERS];
+PROTOTYPE
 int repeat = REPEAT;
 macro readMatrix(M, name) {
   real[int] ri(1), rj(1), c(1);
@@ -103,16 +105,25 @@ set(A0, solver = "MUMPS"); x = A0^-1 * b0;
 set(A1, solver = "MUMPS"); x = A1^-1 * b1;
 for (int r = 0; r < repeat; ++r) {
   for (int s = 0; s < names.n; ++s) {
+    int[int] lp = [orders[s]];   // the prototype plugin's ICNTL(7); -1: a solver without parameters
+    string label = names[s] + (orders[s] < 0 ? "" : "-" + orders[s]);
     for (int which = 0; which < 2; ++which) {
       real t = clock();
-      if (which == 0) { set(A0, solver = names[s]); x = A0^-1 * b0; }
-      else { set(A1, solver = names[s]); x = A1^-1 * b1; }
+      if (which == 0) {
+        if (orders[s] < 0) set(A0, solver = names[s]); else set(A0, solver = names[s], lparams = lp);
+        x = A0^-1 * b0;
+      } else {
+        if (orders[s] < 0) set(A1, solver = names[s]); else set(A1, solver = names[s], lparams = lp);
+        x = A1^-1 * b1;
+      }
       t = clock() - t;
-      cout << "FBSOLVE " << names[s] << " " << which << " " << t << endl;
-      { ofstream f("fb_ff_" + names[s] + "_" + which + ".bin"); f.write(x); }
+      cout << "FBSOLVE " << label << " " << which << " " << t << endl;
+      { ofstream f("fb_ff_" + label + "_" + which + ".bin"); f.write(x); }
     }
   }
-  // the second system by GMRES, preconditioned with the first one's MUMPS factors
+  // the second system by GMRES, preconditioned with the first one's MUMPS factors: once (at 4x it
+  // runs its 200 iterations without converging, a minute a time)
+  if (r > 0) continue;
   set(A0, solver = "MUMPS");
   x = A0^-1 * b1;   // factorizes A0 (not timed: the previous step would have them)
   real t = clock();
@@ -195,6 +206,21 @@ def build_mumps(out: Path) -> Path:
     return exe
 
 
+def build_plugin(out: Path) -> Path | None:
+    """benchmarks/mumps_ordering.cpp as a FreeFEM plugin, or None without FreeFEM's headers."""
+    so = out / "mumps_ordering.so"
+    if not so.exists():
+        if not Path("/usr/include/freefem++/ff++.hpp").exists():
+            return None
+        lib = Path("/usr/lib/x86_64-linux-gnu")
+        # the defines of Debian's build of FreeFEM (ff-c++ -n prints them): its headers' layout follows them
+        subprocess.run(["g++", "-O2", "-shared", "-fPIC", "-std=c++14", "-DBAMG_LONG_LONG", "-DNCHECKPTR", "-DNDEBUG",
+                        "-I/usr/include/freefem++", "-I/usr/include/mumps_seq", "-o", str(so),
+                        str(ROOT / "benchmarks" / "mumps_ordering.cpp"),
+                        str(lib / "libdmumps_seq-5.5.so"), str(lib / "libmumps_common_seq-5.5.so")], check=True)
+    return so
+
+
 def rel_diff(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
 
@@ -203,7 +229,7 @@ def fmt(times: list[float]) -> str:
     return f"{min(times):.3f} (+{max(times) - min(times):.3f})"
 
 
-def measure(name: str, work: Path, ff: freefem.FreeFem, exe: Path, repeat: int) -> None:
+def measure(name: str, work: Path, ff: freefem.FreeFem, exe: Path, plugin: Path | None, repeat: int) -> None:
     env = ff.environment()
     x0, x1 = read_bf(work / "fb_x_0.bin"), read_bf(work / "fb_x_1.bin")
     n = x0.size
@@ -215,11 +241,16 @@ def measure(name: str, work: Path, ff: freefem.FreeFem, exe: Path, repeat: int) 
     print(f"\n## {name}: {n} unknowns, {nnz} entries, {vals_changed} entries differ between the two systems")
 
     # FreeFEM's solvers, one FreeFem++ process (its clock(): CPU time of a single-threaded process)
-    names = ["MUMPS", "UMFPACK", "UMFPACK64"]
+    solvers = [("MUMPS", -1), ("UMFPACK", -1), ("UMFPACK64", -1)]
+    if plugin:  # the prototype: MUMPS_seq's library and options, with the ordering chosen
+        solvers += [("MUMPSORDER", 7), ("MUMPSORDER", 0), ("MUMPSORDER", 6)]
+    labels = [s if o < 0 else f"{s}-{o}" for s, o in solvers]
     edp = SOLVERS_EDP
-    for plugin in ("MUMPS_seq", "UMFPACK64", "bfstream"):
-        edp = edp.replace(f"PLUGIN_{plugin}", freefem.plugin(ff, plugin))
-    edp = edp.replace("NAMES", ", ".join(f'"{s}"' for s in names)).replace("REPEAT", str(repeat))
+    for name in ("MUMPS_seq", "UMFPACK64", "bfstream"):
+        edp = edp.replace(f"PLUGIN_{name}", freefem.plugin(ff, name))
+    edp = edp.replace("PROTOTYPE", f'load "{plugin.with_suffix("")}"' if plugin else "")
+    edp = edp.replace("NAMES", ", ".join(f'"{s}"' for s, _ in solvers))
+    edp = edp.replace("ORDERS", ", ".join(str(o) for _, o in solvers)).replace("REPEAT", str(repeat))
     (work / "fb_solvers.edp").write_text(edp)
     proc = subprocess.run([ff.executable, "-nw", "-v", "0", "fb_solvers.edp"], cwd=work, env=env,
                           capture_output=True, text=True)
@@ -234,13 +265,14 @@ def measure(name: str, work: Path, ff: freefem.FreeFem, exe: Path, repeat: int) 
     print("| solver | system 1 (s) | system 2 (s) | x / MUMPS's, system 1 | system 2 |")
     print("|---|---|---|---|---|")
     base = ff_times[("MUMPS", 0)]
-    for s in names:
+    for s in labels:
         d0 = rel_diff(read_bf(work / f"fb_ff_{s}_0.bin"), x0)
         d1 = rel_diff(read_bf(work / f"fb_ff_{s}_1.bin"), x1)
         ratio = min(ff_times[(s, 0)]) / min(base)
-        print(f"| {s} | {fmt(ff_times[(s, 0)])} ({ratio:.2f}x) | {fmt(ff_times[(s, 1)])} | {d0:.1e} | {d1:.1e} |")
+        shown = f"{s} (prototype plugin, ICNTL(7) = {s.split('-')[1]})" if s.startswith("MUMPSORDER") else s
+        print(f"| {shown} | {fmt(ff_times[(s, 0)])} ({ratio:.2f}x) | {fmt(ff_times[(s, 1)])} | {d0:.1e} | {d1:.1e} |")
     g = [t for t, _ in gmres]
-    print(f"| GMRES on system 2, system 1's MUMPS factors as preconditioner | | {fmt(g)} "
+    print(f"| GMRES on system 2, system 1's MUMPS factors as preconditioner (one run) | | {fmt(g)} "
           f"(relative residual {gmres[-1][1]:.1e}) | | {rel_diff(read_bf(work / 'fb_ff_GMRES_1.bin'), x1):.1e} |")
 
     # Debian's MUMPS itself: every option in turn, interleaved, best of repeat (wall s)
@@ -298,10 +330,13 @@ def main() -> None:
     ff = freefem.locate()
     with contextlib_dir(args.keep) as root:
         exe = build_mumps(root)
+        plugin = build_plugin(root)
+        if plugin is None:
+            print("(no prototype plugin: it needs libfreefem++-dev, apt-get install libfreefem++-dev)")
         print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} (1, 5, 15 min)")
         for name in args.systems.split(","):
             work = prepare(name, root, ff)
-            measure(name, work, ff, exe, args.repeat)
+            measure(name, work, ff, exe, plugin, args.repeat)
         print(f"\nload at the end: {os.getloadavg()[0]:.2f}")
 
 
