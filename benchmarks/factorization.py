@@ -35,7 +35,6 @@ import argparse
 import os
 import re
 import shutil
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -214,7 +213,7 @@ def build_plugin(out: Path) -> Path | None:
             return None
         lib = Path("/usr/lib/x86_64-linux-gnu")
         # the defines of Debian's build of FreeFEM (ff-c++ -n prints them): its headers' layout follows them
-        subprocess.run(["g++", "-O2", "-shared", "-fPIC", "-std=c++14", "-DBAMG_LONG_LONG", "-DNCHECKPTR", "-DNDEBUG",
+        subprocess.run(["g++", "-w", "-O2", "-shared", "-fPIC", "-std=c++14", "-DBAMG_LONG_LONG", "-DNCHECKPTR", "-DNDEBUG",
                         "-I/usr/include/freefem++", "-I/usr/include/mumps_seq", "-o", str(so),
                         str(ROOT / "benchmarks" / "mumps_ordering.cpp"),
                         str(lib / "libdmumps_seq-5.5.so"), str(lib / "libmumps_common_seq-5.5.so")], check=True)
@@ -241,9 +240,10 @@ def measure(name: str, work: Path, ff: freefem.FreeFem, exe: Path, plugin: Path 
     print(f"\n## {name}: {n} unknowns, {nnz} entries, {vals_changed} entries differ between the two systems")
 
     # FreeFEM's solvers, one FreeFem++ process (its clock(): CPU time of a single-threaded process)
-    solvers = [("MUMPS", -1), ("UMFPACK", -1), ("UMFPACK64", -1)]
+    solvers = [("MUMPS", -1)]
     if plugin:  # the prototype: MUMPS_seq's library and options, with the ordering chosen
         solvers += [("MUMPSORDER", 7), ("MUMPSORDER", 0), ("MUMPSORDER", 6)]
+    solvers += [("UMFPACK", -1), ("UMFPACK64", -1)]
     labels = [s if o < 0 else f"{s}-{o}" for s, o in solvers]
     edp = SOLVERS_EDP
     for name in ("MUMPS_seq", "UMFPACK64", "bfstream"):
@@ -328,7 +328,7 @@ def main() -> None:
     parser.add_argument("--keep", type=Path, help="folder for the runs and matrices (kept, reused by a later call)")
     args = parser.parse_args()
     ff = freefem.locate()
-    with contextlib_dir(args.keep) as root:
+    with work_folder(args.keep) as root:
         exe = build_mumps(root)
         plugin = build_plugin(root)
         if plugin is None:
@@ -340,7 +340,7 @@ def main() -> None:
         print(f"\nload at the end: {os.getloadavg()[0]:.2f}")
 
 
-class contextlib_dir:
+class work_folder:
     """The --keep folder, or a temporary one removed at the end."""
 
     def __init__(self, keep: Path | None):
