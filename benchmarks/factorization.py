@@ -11,7 +11,9 @@ then times, side by side in one call, best of --repeat with the spread:
   first solve after it: analysis, factorization and solve): MUMPS_seq, which fsi uses and whose
   options a script cannot set (its source hard-codes ICNTL(7) = 7 and leaves the rest to MUMPS),
   FreeFEM's UMFPACK, the UMFPACK64 plugin; and GMRES on the second system preconditioned with the
-  first one's MUMPS factors;
+  first one's MUMPS factors (once); with libfreefem++-dev installed, also benchmarks/mumps_ordering.cpp,
+  a prototype plugin built here (MUMPS_seq's library and options, the ordering chosen), so that an
+  ordering's gain is measured inside FreeFem++ as fsi would get it;
 - Debian's MUMPS library itself (benchmarks/mumps_options.c, built here; it needs
   libmumps-headers-dev), with each ordering ICNTL(7) it has and the scaling and permutation options
   ICNTL(6), ICNTL(8): analysis, factorization, solve, and the factorization of the second system
