@@ -22,9 +22,14 @@ import itertools
 import subprocess
 import sys
 import threading
-from concurrent.futures import Future
+from concurrent.futures import Future, TimeoutError
+from pathlib import Path
 
 from . import picture_worker as wire
+
+# the longest a picture is waited for before it is drawn here instead: far above any picture's
+# time, so that only a helper that hangs reaches it
+PATIENCE = 300.0
 
 _lock = threading.Lock()
 _helper: _Helper | None = None
@@ -80,13 +85,14 @@ class _Helper:
                 if not future.done():
                     future.set_exception(HelperGone())
 
-    def close(self) -> None:
+    def close(self, wait: float = 10.0) -> None:
+        """Its stdin closed: it ends once its pictures are done; killed if it takes over `wait` s."""
         try:
             self.proc.stdin.close()
         except OSError:
             pass
         try:
-            self.proc.wait(timeout=10)
+            self.proc.wait(timeout=wait)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
@@ -111,19 +117,20 @@ def start() -> None:
         atexit.register(_stop)
 
 
-def _stop() -> None:
+def _stop(wait: float = 10.0) -> None:
     global _helper
     with _lock:
         helper, _helper = _helper, None
     if helper is not None:
-        helper.close()
+        helper.close(wait)
 
 
 def _give_up() -> None:
+    """No helper from now on in this process: the one there is ended at once."""
     global _unusable
     with _lock:
         _unusable = True
-    _stop()
+    _stop(wait=0.0)
 
 
 class Picture:
@@ -136,8 +143,10 @@ class Picture:
     def result(self):
         if self._future is not None:
             try:
-                return self._future.result()
+                return self._future.result(timeout=PATIENCE)
             except HelperGone:
+                _give_up()
+            except TimeoutError:  # a helper that neither answers nor ends: not waited for again
                 _give_up()
             except wire.RedrawHere:
                 pass
@@ -145,7 +154,10 @@ class Picture:
 
 
 def draw(name: str, **kwargs) -> Picture:
-    """pictures.<name>(**kwargs), handed to the helper when there is one, else drawn by result()."""
+    """pictures.<name>(**kwargs), handed to the helper when there is one, else drawn by result().
+    Paths are made absolute here: the helper's working folder is where it started, not this
+    process's now."""
+    kwargs = {key: Path(value).absolute() if isinstance(value, Path) else value for key, value in kwargs.items()}
     start()
     with _lock:
         helper = _helper

@@ -123,3 +123,26 @@ def test_the_helper_ends_with_a_killed_fsi_and_runs_no_unguarded_script_twice(tm
         pytest.fail("the picture helper outlived the process that started it")
     assert (tmp_path / "c.png").stat().st_size > 0
     assert np.isfinite(pid)
+
+
+def test_a_relative_path_is_where_this_process_means_it(tmp_path, helper, monkeypatch):
+    # the helper started elsewhere: a relative name must land in this process's working folder
+    monkeypatch.chdir(tmp_path)
+    picture_pool.draw("convergence", path=Path("c.png"), history=HISTORY, tolerance=1e-3,
+                      measure="absolute").result()
+    assert (tmp_path / "c.png").stat().st_size > 0
+
+
+def test_a_helper_that_never_answers_is_not_waited_for_forever(tmp_path, helper, monkeypatch):
+    monkeypatch.setattr(picture_pool, "PATIENCE", 0.5)
+    os.kill(helper.proc.pid, signal.SIGSTOP)  # alive, silent
+    try:
+        picture = picture_pool.draw("convergence", path=tmp_path / "c.png", history=HISTORY, tolerance=1e-3,
+                                    measure="absolute")
+        assert picture.result()["axes"]
+        assert (tmp_path / "c.png").stat().st_size > 0
+        assert not picture_pool.drawn_by_helper()
+    finally:
+        if helper.proc.poll() is None:
+            os.kill(helper.proc.pid, signal.SIGCONT)
+    assert helper.proc.poll() is not None  # given up on: ended, not left stopped
