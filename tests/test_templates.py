@@ -51,9 +51,11 @@ def test_structure_element_and_clamped_sides():
     assert "on(1, sx = 0, sy = 0)" in s["structure"] and "on(4, sx = 0, sy = 0)" in s["structure"]
 
 
-def test_umfpack_choice_drops_mumps():
-    s = templates.render(case_with(run__solver="umfpack"))
-    assert all('load "MUMPS_seq"' not in text and "sparsesolver" not in text for text in s.values())
+@pytest.mark.parametrize("resident", [False, True])
+def test_umfpack_choice_drops_mumps(resident):
+    s = templates.render(case_with(run__solver="umfpack", run__resident=resident))
+    assert ("resident" in s) == resident
+    assert all("MUMPS_seq" not in text and "sparsesolver" not in text for text in s.values())
 
 
 def test_render_is_deterministic():
