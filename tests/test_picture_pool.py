@@ -24,6 +24,8 @@ HISTORY = [{"iteration": i, "convergence_measure": 10.0 ** -i, "relaxation": 1.0
 
 @pytest.fixture
 def helper():
+    picture_pool._stop()
+    picture_pool._unusable = False  # an earlier test may have given the helper up in this process
     picture_pool.start()
     assert picture_pool.drawn_by_helper()
     yield picture_pool._helper
