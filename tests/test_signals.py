@@ -171,7 +171,8 @@ def test_stop_children_kills_the_live_steps_and_refuses_new_ones_until_allowed(t
     worker.start()
     try:
         end = time.monotonic() + 60
-        while not _processes_running(fake):
+        # running, and registered (the thread registers the child just after it started it)
+        while not (_processes_running(fake) and freefem._children):
             assert time.monotonic() < end and worker.is_alive()
             time.sleep(0.02)
         assert freefem.stop_children() == 1
