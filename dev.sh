@@ -19,6 +19,11 @@ dpkg -s libfreefem++ >/dev/null 2>&1 || need_apt+=(libfreefem++)
 # reference BLAS freefem++ pulls in (benchmarks/overhead.py). Single-threaded, so that `--jobs N`
 # runs N solves on N cores without oversubscribing them; Debian's alternatives switch to it.
 dpkg -s libopenblas0-serial >/dev/null 2>&1 || need_apt+=(libopenblas0-serial)
+# fsi's own FreeFEM plugin (fsi_cli/plugins/fsi_mumps.cpp, MUMPS with the AMD ordering) is built
+# below against FreeFEM's and MUMPS's headers; without them fsi falls back to MUMPS_seq
+command -v g++ >/dev/null 2>&1 || need_apt+=(g++)
+dpkg -s libfreefem++-dev >/dev/null 2>&1 || need_apt+=(libfreefem++-dev)
+dpkg -s libmumps-headers-dev >/dev/null 2>&1 || need_apt+=(libmumps-headers-dev)
 # the tests run `--executor slurm` on a single-node Slurm (.ci/slurm-single-node starts and stops it
 # for the session; tests/test_executors.py fails, never skips, when it cannot)
 if [[ "${1:-run}" == test ]]; then
@@ -65,6 +70,43 @@ else
     "$venv/bin/python" -I -c "import fsi_cli" || { say "the fsi package did not install"; exit 1; }
     printf '%s\n' "$stamp" >"$stamp_file"
 fi
+
+# fsi's MUMPS plugin, into the folder of this installation fsi loads it from (freefem.fsi_plugin_dir:
+# <venv>/lib/fsi/plugins), owned by whoever runs this and writable by no one else, as fsi requires of
+# code it loads. Built again when its source changes; linked to the MUMPS library MUMPS_seq uses.
+build_plugin() {
+    local source="$here/fsi_cli/plugins/fsi_mumps.cpp" dest="$venv/lib/fsi/plugins"
+    local want have="" mumps common
+    want="$(sha256sum "$source" | cut -d' ' -f1)"
+    [[ -f "$dest/fsi_mumps.sha256" ]] && have="$(cat "$dest/fsi_mumps.sha256")"
+    if [[ -f "$dest/fsi_mumps.so" && "$want" == "$have" ]]; then
+        return 0
+    fi
+    mumps="$(ldd "$plugin_dir/MUMPS_seq.so" 2>/dev/null | awk '$1 ~ /^libdmumps_seq/ {print $3}')"
+    common="$(ldd "$plugin_dir/MUMPS_seq.so" 2>/dev/null | awk '$1 ~ /^libmumps_common_seq/ {print $3}')"
+    if [[ -z "$mumps" || -z "$common" || ! -f /usr/include/freefem++/ff++.hpp || ! -f /usr/include/dmumps_c.h ]] \
+        || ! command -v g++ >/dev/null 2>&1; then
+        say "fsi's MUMPS plugin not built (needs g++, libfreefem++-dev, libmumps-headers-dev): fsi uses MUMPS_seq"
+        return 0
+    fi
+    say "building fsi's MUMPS plugin into $dest"
+    (umask 022 && mkdir -p "$dest")
+    chmod go-w "$venv/lib/fsi" "$dest"
+    # the defines of Debian's build of FreeFEM (ff-c++ -n): the layout of its headers follows them
+    if ! g++ -w -O3 -shared -fPIC -std=c++14 -DBAMG_LONG_LONG -DNCHECKPTR -DNDEBUG \
+        -I/usr/include/freefem++ -I/usr/include/mumps_seq -o "$dest/.fsi_mumps.so.tmp" "$source" \
+        "$mumps" "$common" 2>"$venv/plugin-build.log"; then
+        tail -n 15 "$venv/plugin-build.log" >&2
+        rm -f "$dest/.fsi_mumps.so.tmp"
+        say "fsi's MUMPS plugin did not compile (whole log: $venv/plugin-build.log)"
+        exit 1
+    fi
+    chmod 755 "$dest/.fsi_mumps.so.tmp"
+    mv -f "$dest/.fsi_mumps.so.tmp" "$dest/fsi_mumps.so"
+    printf '%s\n' "$want" >"$dest/fsi_mumps.sha256"
+}
+plugin_dir="$("$venv/bin/python" -I -c "from fsi_cli import freefem; print(freefem.find_plugin_dir() or '')")"
+build_plugin
 
 cmd="${1:-run}"
 shift || true

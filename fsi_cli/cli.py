@@ -977,6 +977,8 @@ def doctor(ctx, scheduler):
         blas = report["blas"] or "not found"
         hint = "" if "openblas" in blas.lower() else "  (reference BLAS: fluid solves ~25% slower; apt-get install libopenblas0-serial)"
         click.echo(f"BLAS:          {blas}{hint}")
+        own = "" if report["sparse_solver"].startswith("fsi_mumps") else "  (fsi's fsi_mumps not built: ./dev.sh builds it)"
+        click.echo(f"sparse solver: {report['sparse_solver']}{own}")
         ok = report["version"] is not None and report["plugin_dir"] is not None
         for name, loaded in report["plugins"].items():
             click.echo(f"  {name:10s} {'loads' if loaded else 'DOES NOT LOAD'}")

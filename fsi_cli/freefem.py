@@ -16,6 +16,7 @@ import shutil
 import signal
 import stat
 import subprocess
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -31,6 +32,11 @@ _PLUGIN_GLOBS = (
     "/usr/local/lib/ff++/*/lib",
     "/usr/lib/ff++/*/lib",
 )
+# fsi's own plugin (fsi_cli/plugins/fsi_mumps.cpp): MUMPS with the AMD ordering, which MUMPS_seq
+# cannot be asked for. ./dev.sh builds it into the installation, FSI_PLUGIN_DIR names another
+# folder (empty: none, so MUMPS_seq).
+FSI_MUMPS = "fsi_mumps"
+FSI_PLUGIN_DIR = "FSI_PLUGIN_DIR"
 TAIL_LINES = 15
 # threading.Timer cannot wait longer than the C clock allows (1e300 s raises OverflowError in the
 # timer thread, leaving the step unguarded): a timeout beyond 1e7 s (four months) means none
@@ -115,32 +121,78 @@ def find_plugin_dir() -> str | None:
 _PLAIN_PATH = re.compile(r"/[A-Za-z0-9_.+/-]{0,4000}")
 
 
-def trusted_plugin_dir(folder: str | None) -> str:
-    """The plugin folder FreeFEM may load from, as the real absolute path the scripts name it by.
-    FreeFem++ loads a plugin as native code: a folder (or a plugin in it) another user can change
-    would run their code as ours, so one that is group- or world-writable, or owned by a user
-    other than root and us, is refused (FreeFemError naming it)."""
-    if not folder:
-        raise FreeFemError("FreeFEM's plugin folder (the one holding iovtk.so) was not found: install libfreefem++ "
-                           "(as root: apt-get install -y libfreefem++), or set FF_LOADPATH to it")
+def _plain_folder(folder: str, what: str) -> str:
     real = os.path.realpath(folder)
     if not _PLAIN_PATH.fullmatch(real) or any(part in (".", "..") for part in real.split("/")):
-        raise FreeFemError(f"FreeFEM's plugin folder {folder!r} is not a plain absolute path "
+        raise FreeFemError(f"{what} {folder!r} is not a plain absolute path "
                            "([A-Za-z0-9_.+/-] only): fsi names plugins by it inside the scripts")
-    for path in [real] + [os.path.join(real, f"{name}.so") for name in PLUGINS]:
+    return real
+
+
+def _refuse_strangers_code(paths: list[str], what: str) -> None:
+    """FreeFem++ loads a plugin as native code: a folder (or a plugin in it) another user can
+    change would run their code as ours (FreeFemError naming it)."""
+    for path in paths:
         try:
             st = os.stat(path)
         except FileNotFoundError:
             continue  # a missing plugin fails where it is loaded, with FreeFEM's own message
         except OSError as exc:
-            raise FreeFemError(f"cannot inspect FreeFEM's plugin folder {path}: {exc.strerror}") from None
+            raise FreeFemError(f"cannot inspect {what} {path}: {exc.strerror}") from None
         if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
-            raise FreeFemError(f"FreeFEM's plugin folder {path} is writable by other users "
+            raise FreeFemError(f"{what} {path} is writable by other users "
                                f"(mode {stat.filemode(st.st_mode)}): fsi loads no code another user can change")
         if st.st_uid not in (0, os.geteuid()):
-            raise FreeFemError(f"FreeFEM's plugin folder {path} is owned by another user (uid {st.st_uid}): "
+            raise FreeFemError(f"{what} {path} is owned by another user (uid {st.st_uid}): "
                                "fsi loads no code another user can change")
+
+
+def trusted_plugin_dir(folder: str | None) -> str:
+    """The plugin folder FreeFEM may load from, as the real absolute path the scripts name it by;
+    one that is group- or world-writable, or owned by a user other than root and us, is refused
+    (FreeFemError naming it)."""
+    if not folder:
+        raise FreeFemError("FreeFEM's plugin folder (the one holding iovtk.so) was not found: install libfreefem++ "
+                           "(as root: apt-get install -y libfreefem++), or set FF_LOADPATH to it")
+    real = _plain_folder(folder, "FreeFEM's plugin folder")
+    _refuse_strangers_code([real] + [os.path.join(real, f"{name}.so") for name in PLUGINS], "FreeFEM's plugin folder")
     return real
+
+
+def fsi_plugin_dir() -> str:
+    """Where fsi's own plugins are: FSI_PLUGIN_DIR if set (empty: nowhere), else the folder of
+    this installation ./dev.sh builds them into (its prefix, the virtual environment)."""
+    explicit = os.environ.get(FSI_PLUGIN_DIR)
+    if explicit is not None:
+        return explicit
+    return os.path.join(sys.prefix, "lib", "fsi", "plugins")
+
+
+def fsi_mumps() -> str | None:
+    """fsi's MUMPS plugin as a script's `load` names it (absolute, without `.so`), or None where
+    it was not built. Its folder and the plugin are checked as FreeFEM's plugin folder is."""
+    folder = fsi_plugin_dir()
+    if not folder or not os.path.isfile(os.path.join(folder, f"{FSI_MUMPS}.so")):
+        return None
+    real = _plain_folder(folder, "fsi's plugin folder")
+    _refuse_strangers_code([real, os.path.join(real, f"{FSI_MUMPS}.so")], "fsi's plugin folder")
+    return f"{real}/{FSI_MUMPS}"
+
+
+def mumps_plugin(plugin_dir: str | None) -> str:
+    """The plugin whose solver the scripts' `sparsesolver` is: fsi's (AMD ordering) where it was
+    built, else FreeFEM's MUMPS_seq."""
+    return fsi_mumps() or f"{trusted_plugin_dir(plugin_dir)}/MUMPS_seq"
+
+
+def sparse_solver(solver: str) -> str:
+    """What ran the linear solves of a run with `run.solver = solver`, as summary.json says it."""
+    if solver != "mumps":
+        return solver.upper()
+    try:
+        return "fsi_mumps (MUMPS, AMD ordering)" if fsi_mumps() else "MUMPS_seq (MUMPS, SCOTCH ordering)"
+    except FreeFemError:
+        return "refused"  # never reached by a run: locate() refused it first
 
 
 def plugin(ff: "FreeFem | str | None", name: str) -> str:
@@ -153,6 +205,7 @@ def plugin(ff: "FreeFem | str | None", name: str) -> str:
 
 def locate() -> FreeFem:
     folder = find_plugin_dir()
+    fsi_mumps()  # an untrusted one is refused here, before a run makes its folder
     return FreeFem(find_executable(), trusted_plugin_dir(folder) if folder else None)
 
 
@@ -401,11 +454,13 @@ def probe(ff: FreeFem, workdir: Path) -> dict:
                 report["version"] = line.split()[1]
     except FreeFemError as exc:
         report["error"] = str(exc)
-    for name in PLUGINS:
+    report["sparse_solver"] = sparse_solver("mumps")
+    own = fsi_mumps()
+    for name in PLUGINS + ((FSI_MUMPS,) if own else ()):
         script = workdir / f"load_{name}.edp"
         # by its absolute path, as the run's scripts load it (never from the working directory)
         try:
-            script.write_text(f'load "{plugin(ff, name)}"\ncout << "LOADED" << endl;\n')
+            script.write_text(f'load "{own if name == FSI_MUMPS else plugin(ff, name)}"\ncout << "LOADED" << endl;\n')
         except FreeFemError as exc:
             report["plugins"][name] = False
             report.setdefault("error", str(exc))

@@ -261,7 +261,8 @@ def plugins(plugin_dir: str | None = None) -> dict[str, str]:
     from . import freefem
 
     folder = freefem.trusted_plugin_dir(plugin_dir if plugin_dir is not None else freefem.find_plugin_dir())
-    return {name: f"{folder}/{name}" for name in freefem.PLUGINS}
+    # `mumps`: the plugin that makes `sparsesolver` MUMPS, fsi's own (AMD ordering) where it was built
+    return {**{name: f"{folder}/{name}" for name in freefem.PLUGINS}, "mumps": freefem.mumps_plugin(folder)}
 
 
 def render(case: Case, plugin_dir: str | None = None) -> dict[str, str]:

@@ -128,7 +128,8 @@ def build(case: Case, plan: scene.Plan, st: RunState, history: list[dict], *, st
         error=error,
         files={k: v for k, v in result_files(case).items() if (folder / v).exists()},
         fsi_version=__version__,
-        freefem={"executable": ff.executable, "plugin_dir": ff.plugin_dir},
+        freefem={"executable": ff.executable, "plugin_dir": ff.plugin_dir,
+                 "sparse_solver": freefem.sparse_solver(case.run.solver)},
         case=case.model_dump(mode="json"),
     )
 
