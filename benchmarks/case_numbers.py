@@ -9,7 +9,7 @@ changes that must not change results (refactors, speed work).
 `compare` prints, for each case, "identical", "rounding" (every difference below 1e-8
 relative, linear residuals aside: MUMPS with OpenBLAS is not bitwise reproducible from one run
 to the next here, the same code differs at 1e-15 relative in the forces) or the largest
-difference, and exits 1 if any case differs by more than rounding. `record --umfpack` solves
+difference, and exits 1 if any case differs by more than rounding (`--tolerance`: another bound). `record --umfpack` solves
 every system with UMFPACK, which is bitwise reproducible, for a check to the last digit; `record
 --resident` runs each case with run.resident, against a per-step record. --variants also runs the tall building with each effect variant the
 templates have (indicators, transport, power law, P2 elements, UMFPACK), so that every branch
@@ -102,7 +102,7 @@ def _differences(a, b, path=""):
         yield path, a, b, rel
 
 
-def compare(before: Path, after: Path) -> int:
+def compare(before: Path, after: Path, tolerance: float = ROUNDING) -> int:
     a, b = json.loads(before.read_text()), json.loads(after.read_text())
     bad = 0
     for name in sorted(set(a) | set(b)):
@@ -111,7 +111,7 @@ def compare(before: Path, after: Path) -> int:
             print(f"{name:40s} identical")
             continue
         worst = max(diffs, key=lambda d: d[3])
-        real = [d for d in diffs if d[3] > ROUNDING and "residual" not in d[0]]
+        real = [d for d in diffs if d[3] > tolerance and "residual" not in d[0]]
         if not real:
             values = [d for d in diffs if "residual" not in d[0]] or diffs
             worst = max(values, key=lambda d: d[3])
@@ -135,11 +135,13 @@ def main() -> int:
     cmp = sub.add_parser("compare")
     cmp.add_argument("before", type=Path)
     cmp.add_argument("after", type=Path)
+    cmp.add_argument("--tolerance", type=float, default=ROUNDING, help=f"largest relative difference that is rounding "
+                     f"(default {ROUNDING:g})")
     args = parser.parse_args()
     if args.command == "record":
         record(args.out, args.only, args.variants, args.umfpack, args.resident)
         return 0
-    return compare(args.before, args.after)
+    return compare(args.before, args.after, args.tolerance)
 
 
 if __name__ == "__main__":
