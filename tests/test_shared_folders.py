@@ -93,7 +93,9 @@ def test_the_scripts_load_every_plugin_by_its_absolute_path():
     scripts = templates.render(case_mod.load(make_case(Path.cwd())))
     loads = [line for text in scripts.values() for line in text.splitlines() if line.startswith("load ")]
     folder = freefem.trusted_plugin_dir(freefem.find_plugin_dir())
-    assert loads and all(line.startswith(f'load "{folder}/') for line in loads), loads
+    own = freefem.fsi_mumps()  # fsi's own plugin, from its own checked folder (tests/test_fsi_mumps.py)
+    assert loads and all(line.startswith(f'load "{folder}/') or (own and line.startswith(f'load "{own}"'))
+                         for line in loads), loads
 
 
 def test_a_plugin_planted_beside_a_script_is_not_loaded_but_a_planted_folder_would_be(tmp_path):
@@ -104,12 +106,12 @@ def test_a_plugin_planted_beside_a_script_is_not_loaded_but_a_planted_folder_wou
     script.write_text(templates.render(case_mod.load(make_case(tmp_path)), ff.plugin_dir)["fluid"].split("// iteration")[0]
                       + 'cout << "RAN" << endl;\n')
     canary = tmp_path / "canary"
-    canary_plugin(tmp_path / "MUMPS_seq.so", canary)
-    canary_plugin(tmp_path / "bfstream.so", canary)
+    for name in ("MUMPS_seq", "fsi_mumps", "bfstream"):
+        canary_plugin(tmp_path / f"{name}.so", canary)
     freefem.run_script(ff, script, tmp_path, tmp_path / "solve.log", timeout=60)
     assert "RAN" in (tmp_path / "solve.log").read_text() and not canary.exists()
-    # the measured fact the work/ rule rests on
-    canary_plugin(tmp_path / ff.plugin_dir.lstrip("/") / "MUMPS_seq.so", canary)
+    # the measured fact the work/ rule rests on (the MUMPS plugin: fsi's own, or MUMPS_seq)
+    canary_plugin(tmp_path / (freefem.mumps_plugin(ff.plugin_dir).lstrip("/") + ".so"), canary)
     freefem.run_script(ff, script, tmp_path, tmp_path / "solve2.log", timeout=60)
     assert canary.exists()
 
