@@ -82,8 +82,8 @@ build_plugin() {
     if [[ -f "$dest/fsi_mumps.so" && "$want" == "$have" ]]; then
         return 0
     fi
-    mumps="$(ldd "$plugin_dir/MUMPS_seq.so" 2>/dev/null | awk '$1 ~ /^libdmumps_seq/ {print $3}')"
-    common="$(ldd "$plugin_dir/MUMPS_seq.so" 2>/dev/null | awk '$1 ~ /^libmumps_common_seq/ {print $3}')"
+    mumps="$(ldd "$plugin_dir/MUMPS_seq.so" 2>/dev/null | awk '$1 ~ /^libdmumps_seq/ {print $3}' || true)"
+    common="$(ldd "$plugin_dir/MUMPS_seq.so" 2>/dev/null | awk '$1 ~ /^libmumps_common_seq/ {print $3}' || true)"
     if [[ -z "$mumps" || -z "$common" || ! -f /usr/include/freefem++/ff++.hpp || ! -f /usr/include/dmumps_c.h ]] \
         || ! command -v g++ >/dev/null 2>&1; then
         say "fsi's MUMPS plugin not built (needs g++, libfreefem++-dev, libmumps-headers-dev): fsi uses MUMPS_seq"
@@ -105,7 +105,7 @@ build_plugin() {
     mv -f "$dest/.fsi_mumps.so.tmp" "$dest/fsi_mumps.so"
     printf '%s\n' "$want" >"$dest/fsi_mumps.sha256"
 }
-plugin_dir="$("$venv/bin/python" -I -c "from fsi_cli import freefem; print(freefem.find_plugin_dir() or '')")"
+plugin_dir="$("$venv/bin/python" -I -c "from fsi_cli import freefem; print(freefem.find_plugin_dir() or '')" || true)"
 build_plugin
 
 cmd="${1:-run}"

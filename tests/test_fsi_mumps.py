@@ -5,6 +5,7 @@ another user can change."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -49,6 +50,10 @@ def built(monkeypatch):
     """The plugin ./dev.sh built into this installation; FSI_PLUGIN_DIR left to its default."""
     monkeypatch.delenv(freefem.FSI_PLUGIN_DIR, raising=False)
     assert BUILT.is_file(), f"{BUILT} is missing: ./dev.sh builds fsi's MUMPS plugin (run the tests with ./dev.sh test)"
+    # built from this source, not an older one: dev.sh builds again when the source changes
+    source = Path(__file__).resolve().parents[1] / "fsi_cli" / "plugins" / "fsi_mumps.cpp"
+    stamp = (BUILT.parent / "fsi_mumps.sha256").read_text().strip()
+    assert stamp == hashlib.sha256(source.read_bytes()).hexdigest(), "fsi_mumps.so is older than its source: ./dev.sh"
     return BUILT
 
 
