@@ -20,10 +20,19 @@ dpkg -s libfreefem++ >/dev/null 2>&1 || need_apt+=(libfreefem++)
 # runs N solves on N cores without oversubscribing them; Debian's alternatives switch to it.
 dpkg -s libopenblas0-serial >/dev/null 2>&1 || need_apt+=(libopenblas0-serial)
 # fsi's own FreeFEM plugin (fsi_cli/plugins/fsi_mumps.cpp, MUMPS with the AMD ordering) is built
-# below against FreeFEM's and MUMPS's headers; without them fsi falls back to MUMPS_seq
-command -v g++ >/dev/null 2>&1 || need_apt+=(g++)
-dpkg -s libfreefem++-dev >/dev/null 2>&1 || need_apt+=(libfreefem++-dev)
-dpkg -s libmumps-headers-dev >/dev/null 2>&1 || need_apt+=(libmumps-headers-dev)
+# below against FreeFEM's and MUMPS's headers: installed as root; without them (not root) fsi
+# runs with MUMPS_seq, so they are no reason to stop
+need_build=()
+command -v g++ >/dev/null 2>&1 || need_build+=(g++)
+dpkg -s libfreefem++-dev >/dev/null 2>&1 || need_build+=(libfreefem++-dev)
+dpkg -s libmumps-headers-dev >/dev/null 2>&1 || need_build+=(libmumps-headers-dev)
+if ((${#need_build[@]})); then
+    if [[ $(id -u) -eq 0 ]]; then
+        need_apt+=("${need_build[@]}")
+    else
+        say "not root: fsi's MUMPS plugin needs ${need_build[*]} (sudo apt-get install -y ${need_build[*]}); fsi uses MUMPS_seq"
+    fi
+fi
 # the tests run `--executor slurm` on a single-node Slurm (.ci/slurm-single-node starts and stops it
 # for the session; tests/test_executors.py fails, never skips, when it cannot)
 if [[ "${1:-run}" == test ]]; then
