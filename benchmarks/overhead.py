@@ -69,19 +69,23 @@ def run_peak(argv: list[str], cwd: Path | None = None, env: dict | None = None) 
         return proc.returncode, out.read().decode(), err.read().decode(), wall, usage.ru_maxrss / 1024
 
 
-def time_fsi(mesh_size: float, sets: list[str], folder: Path) -> tuple[float, dict]:
-    args = fsi_command() + ["run", "--out", str(folder), "--force", "--json",
-                            "--set", f"geometry.fluid.mesh_size={mesh_size}"]
+def run_fsi(args: list[str], sets: list[str]) -> tuple[float, dict]:
+    """(wall seconds, summary with its peak_mb) of `fsi run ARGS --json --set ...`, a whole process."""
+    argv = fsi_command() + ["run", *args, "--force", "--json"]
     for s in sets:
-        args += ["--set", s]
+        argv += ["--set", s]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     # the checkout's modules with their bytecode cached, as an installed fsi has them: without it
     # every run compiles them again (a tenth of a second)
     env.pop("PYTHONDONTWRITEBYTECODE", None)
-    code, stdout, stderr, wall, peak = run_peak(args, env=env)
+    code, stdout, stderr, wall, peak = run_peak(argv, env=env)
     if code != 0:
-        raise SystemExit(f"fsi run failed:\n{stderr}")
+        raise SystemExit(f"fsi run {' '.join(args)} failed:\n{stderr}")
     return wall, {**json.loads(stdout), "peak_mb": peak}
+
+
+def time_fsi(mesh_size: float, sets: list[str], folder: Path) -> tuple[float, dict]:
+    return run_fsi(["--out", str(folder)], [f"geometry.fluid.mesh_size={mesh_size}", *sets])
 
 
 def _timed_script(ff: freefem.FreeFem, work: Path, script: str, pattern: str) -> tuple[float, tuple[str, ...]]:
@@ -163,19 +167,10 @@ def measure_fsi1(args) -> None:
     print("\n| FSI1, mode | wall (s) | iterations | peak MB | ux error | uy error | drag error | lift error |")
     print("|---|---|---|---|---|---|---|---|")
     for i, (name, sets) in enumerate(FSI1_MODES.items()):
-        best = None
-        for _ in range(min(args.repeat, 2)):
-            argv = fsi_command() + ["run", str(case), "--out", str(tmp / f"m{i}"), "--force", "--json"]
-            for a in sets:
-                argv += ["--set", a]
-            env = {**os.environ, "PYTHONPATH": str(ROOT)}
-            env.pop("PYTHONDONTWRITEBYTECODE", None)
-            code, stdout, stderr, wall, peak = run_peak(argv, env=env)
-            if code != 0:
-                raise SystemExit(f"fsi run fsi1 failed:\n{stderr}")
-            if best is None or wall < best[0]:
-                best = (wall, json.loads(stdout), peak)
-        wall, summary, peak = best
+        best = min((run_fsi([str(case), "--out", str(tmp / f"m{i}")], sets) for _ in range(min(args.repeat, 2))),
+                   key=lambda r: r[0])
+        wall, summary = best
+        peak = summary["peak_mb"]
         forces = summary["forces"]
         drag = sum(f["drag"] for f in forces.values())
         lift = sum(f["lift"] for f in forces.values())

@@ -281,3 +281,19 @@ def complete(*words: str) -> list[str]:
         "_FSI_COMPLETE": "bash_complete", "COMP_WORDS": " ".join(("fsi",) + words), "COMP_CWORD": str(len(words))})
     assert res.exit_code == 0, res.output
     return [line.split(",", 1)[1] for line in res.output.splitlines() if "," in line]
+
+
+def run_probe(probe: str, cwd: Path):
+    """`python -c PROBE` in cwd with the fsi_cli under test first on the path (not an installed
+    one): for what only a fresh interpreter shows, such as which modules are loaded when."""
+    import os
+    import subprocess
+    import sys
+
+    import fsi_cli
+
+    checkout = str(Path(fsi_cli.__file__).resolve().parent.parent)
+    env = {**os.environ, "PYTHONPATH": checkout + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=cwd, env=env)
+    assert proc.returncode == 0, proc.stderr
+    return proc

@@ -9,7 +9,6 @@ import hashlib
 import json
 import os
 import shutil
-import subprocess
 import sys
 from pathlib import Path
 
@@ -17,6 +16,7 @@ import pytest
 from click.testing import CliRunner
 
 from conftest import make_case
+from test_shared_folders import canary_plugin
 from fsi_cli import case as case_mod
 from fsi_cli import freefem, templates
 from fsi_cli.cli import main
@@ -28,17 +28,6 @@ BUILT = Path(sys.prefix) / "lib" / "fsi" / "plugins" / "fsi_mumps.so"
 
 def cli(*args):
     return CliRunner().invoke(main, [str(a) for a in args])
-
-
-def canary_plugin(so: Path, canary: Path) -> Path:
-    """A shared object that writes `canary` when loaded: what an attacker plants."""
-    source = so.parent / f".{so.name}.c"
-    so.parent.mkdir(parents=True, exist_ok=True)
-    source.write_text('#include <stdio.h>\n__attribute__((constructor)) static void canary(void) {\n'
-                      f'  FILE *f = fopen("{canary}", "w"); if (f) {{ fputs("loaded", f); fclose(f); }}\n}}\n')
-    subprocess.run(["gcc", "-shared", "-fPIC", "-o", str(so), str(source)], check=True, capture_output=True)
-    source.unlink()
-    return so
 
 
 def loads(scripts: dict[str, str]) -> set[str]:

@@ -6,7 +6,7 @@ import json
 import pytest
 from click.testing import CliRunner
 
-from conftest import make_counting_freefem, make_fake_resident, processes_running, same_result
+from conftest import make_counting_freefem, make_fake_resident, processes_running, same_result, run_probe
 from fsi_cli import case as case_mod
 from fsi_cli import fields, pipeline, protocol, templates
 from fsi_cli.cli import main
@@ -228,10 +228,6 @@ def test_a_killed_fsi_takes_its_resident_process_along(tmp_path):
 def test_the_resident_mesh_step_starts_before_the_numerical_modules_load(tmp_path):
     """As per step (test_run.py), the mesh step is handed to the resident process before numpy and
     the run's modules are imported, so that they load while it meshes."""
-    import os
-    import subprocess
-    import sys
-    from pathlib import Path
 
     case_file = soft_case(tmp_path, **RESIDENT)
     probe = f"""
@@ -246,8 +242,5 @@ resident.Resident.begin = begin
 result = pipeline.run(case.load({str(case_file)!r}), {str(tmp_path / "run")!r})
 print(result.summary["status"], handed[:2])
 """
-    checkout = str(Path(fields.__file__).resolve().parent.parent)  # the fsi_cli under test, not an installed one
-    env = {**os.environ, "PYTHONPATH": checkout + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=tmp_path, env=env)
-    assert proc.returncode == 0, proc.stderr
+    proc = run_probe(probe, tmp_path)
     assert "[('mesh', False), ('fluid', True)]" in proc.stdout, proc.stdout

@@ -1,17 +1,13 @@
 """End-to-end runs of coarse versions of the tall building with the real FreeFem++."""
 
 import json
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import meshio
 import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from conftest import make_case
+from conftest import make_case, run_probe
 from fsi_cli import case as case_mod
 from fsi_cli import fields, freefem, pipeline
 from fsi_cli.cli import main
@@ -340,10 +336,7 @@ freefem.start_script = start_script
 result = pipeline.run(case.load({str(case_file)!r}), {str(tmp_path / "run")!r})
 print(result.summary["status"], started[:2])
 """
-    checkout = str(Path(fields.__file__).resolve().parent.parent)  # the fsi_cli under test, not an installed one
-    env = {**os.environ, "PYTHONPATH": checkout + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=tmp_path, env=env)
-    assert proc.returncode == 0, proc.stderr
+    proc = run_probe(probe, tmp_path)
     assert proc.stdout.split()[0] == "converged"
     assert "[('mesh.edp', False), ('fluid.edp', True)]" in proc.stdout
 
