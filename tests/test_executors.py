@@ -121,12 +121,16 @@ def _resident_sweep(out: Path, threads_rows: dict[str, dict]) -> None:
     points = sorted(out.glob("eps_*"))
     assert len(points) == len(EPS.split(","))
     for point in points:
-        # the first fluid step started the process (the log names its script), every later step went to it
-        logs = sorted((point / "logs").glob("fluid_*.log")) + sorted((point / "logs").glob("structure_*.log"))
-        assert len(logs) >= 4, logs
-        started = [log.name for log in logs if "resident.edp" in log.read_text()]
-        assert started == ["fluid_0001.log"], started
-        assert all(f"> {log.name.split('_')[0]} " in log.read_text() for log in logs)
+        # one process per point, started by its mesh step (its log names this point's script) or,
+        # where its mesh came from the sweep's cache (mesh.log is the other point's, copied), by its
+        # first fluid step; every later step went to it
+        own = str(point / "scripts" / "resident.edp")
+        logs = ([point / "logs" / "mesh.log"] + sorted((point / "logs").glob("fluid_*.log"))
+                + sorted((point / "logs").glob("structure_*.log")))
+        assert len(logs) >= 5, logs
+        started = [log.name for log in logs if own in log.read_text()]
+        assert started in (["mesh.log"], ["fluid_0001.log"]), started
+        assert all(f"> {log.name.split('_')[0].removesuffix('.log')} " in log.read_text() for log in logs)
     assert processes_running(out, "resident.edp") == []
     assert processes_running(out, "FreeFem++") == []
 
