@@ -203,13 +203,16 @@ def _closing_displays(func, *args, **kwargs):
             _DISPLAYS.pop().close()
 
 
-def _load(case_path: str | None, force: bool = False, assignments: tuple[str, ...] = ()):
+def _load(case_path: str | None, force: bool = False, assignments: tuple[str, ...] = (), three_d: bool = False):
     from . import case as case_mod
     from .resources import default_case_path
 
     case = case_mod.load(Path(case_path) if case_path else default_case_path())
     if assignments:
         case = case_mod.with_overrides(case, **dict(case_mod.parse_assignment(a) for a in assignments))
+    if getattr(case, "dimension", 2) == 3 and not three_d:
+        raise CaseError("geometry.fluid.origin", "a 3D case runs with fsi run and fsi check (this command is 2D only yet)",
+                        case_path)
     case_mod.check_size(case, force=force)
     return case
 
@@ -226,6 +229,8 @@ def _progress_printer(quiet: bool):
         kind = event["event"]
         if kind == "start":
             _say(f"fsi: case {event['case']} -> {event['folder']}")
+        elif kind == "meshes" and "fluid_tetrahedra" in event:
+            _say(f"mesh: fluid {_fmt(event['fluid_tetrahedra'], 'd')} tetrahedra (gmsh)")
         elif kind == "meshes":
             _say(f"meshes: fluid {_fmt(event.get('fluid_triangles'), 'd')} triangles, "
                  f"structure {_fmt(event.get('structure_triangles'), 'd')} triangles")
@@ -526,6 +531,8 @@ def _fmt(value, spec: str) -> str:
 
 def _final_line(result) -> str:
     s = result.summary
+    if s.get("dimension") == 3:
+        return _final_line_3d(result)
     single = s["scene"]["steps"]["coupling"] == "skipped"
     done = ("done in a single pass (" + ", ".join(f"{k} {v}" for k, v in s["scene"]["steps"].items()) + ")"
             if single else f"converged in {s['iterations']} iterations")
@@ -541,6 +548,16 @@ def _final_line(result) -> str:
     return (f"{state}: max displacement {_fmt(s['max_displacement'], '.4g')} m, "
             f"||v||_L2(S) {_fmt(s['v_structure_l2'], '.4e')}, last change {_fmt(s['displacement_change'], '.3e')}, "
             f"{s['seconds']:.1f} s; results in {result.folder}/ (summary.json)")
+
+
+def _final_line_3d(result) -> str:
+    s = result.summary
+    state = "done in a single pass (mesh, fluid)" if s["converged"] else f"STOPPED ({s['status']})"
+    forces = "; ".join(f"force on {name} ({_fmt(f['drag'], '.6g')}, {_fmt(f['lift'], '.6g')}, {_fmt(f['side'], '.6g')}) N"
+                       for name, f in s["forces"].items())
+    mesh = s.get("mesh") or {}
+    return (f"{state}: {_fmt(mesh.get('tetrahedra'), 'd')} tetrahedra, {_fmt(mesh.get('unknowns'), 'd')} unknowns"
+            + (f"; {forces}" if forces else "") + f", {s['seconds']:.1f} s; results in {result.folder}/ (summary.json)")
 
 
 class _Group(click.Group):
@@ -647,7 +664,7 @@ def run(ctx, case_file, out, force, quiet, as_json, assignments, resume_dir, acc
             with _resumable(folder):
                 result = pipeline.resume(folder, progress=progress)
         else:
-            case = _load(case_file, force, assignments)
+            case = _load(case_file, force, assignments, three_d=True)
             folder = Path(out) if out else case.output_folder()
             if not quiet and not as_json:
                 for c in case.choices:
@@ -723,7 +740,9 @@ def check(ctx, case_file, assignments, as_json, as_toml):
             raise CaseError("--toml", "give --json or --toml, not both")
         from .validity import Outcome, evaluate
 
-        case = _load(case_file, force=True, assignments=assignments)
+        case = _load(case_file, force=True, assignments=assignments, three_d=True)
+        if getattr(case, "dimension", 2) == 3:
+            return _check_3d(case, as_json, as_toml)
         fb, sb = case.geometry.fluid, case.geometry.structure
         est = case_mod.estimate(case)
         the_plan = plan(case)
@@ -765,6 +784,37 @@ def check(ctx, case_file, assignments, as_json, as_toml):
             click.echo(f"fsi: warning: {w}", err=True)
 
     _guard(ctx, body, as_json=as_json)
+
+
+def _check_3d(case, as_json: bool, as_toml: bool) -> None:
+    """fsi check of a 3D case: the dimension, the estimated tetrahedra, memory and time of its fluid step."""
+    from . import case as case_mod
+
+    est = case_mod.estimate(case)
+    try:
+        case_mod.check_size(case)
+        size_note = None
+    except CaseError as exc:
+        size_note = f"{exc} (fsi run refuses it without --force)"
+    if as_json:
+        from .results import SCHEMA_VERSION
+
+        click.echo(json.dumps({"schema_version": SCHEMA_VERSION, "status": "valid", "dimension": 3,
+                               "case": case.model_dump(mode="json"), "estimate": est,
+                               "warnings": [size_note] if size_note else []}, indent=2))
+        return
+    if as_toml:
+        click.echo(case_mod.to_toml(case), nl=False)
+        return
+    effects = [e for e in ("inflow", "convection") if getattr(case.effects, e)]
+    click.echo(f"case {case.name}: valid, 3D" + (f" ({case.case.title})" if case.case.title else ""))
+    click.echo(f"fluid mesh: a box with {len(case.geometry.holes)} hole(s), about {est['fluid_tetrahedra']:,} tetrahedra, "
+               f"{est['fluid_unknowns']:,} unknowns ({case.fluid.element}/P1)")
+    click.echo("effects: " + (", ".join(effects) or "none") + "; steps: mesh (gmsh), fluid"
+               + (" (Newton)" if case.effects.convection else ""))
+    click.echo(f"memory: about {est['memory_mb']:,} MB, time: about {est['seconds']:,.0f} s for the FreeFem++ fluid step")
+    if size_note:
+        click.echo(f"fsi: warning: {size_note}", err=True)
 
 
 @main.command("sweep-eps", epilog=EXIT_CODES_HELP)

@@ -114,6 +114,11 @@ class FreeFemError(FsiError):
         super().__init__(text)
 
 
+class MesherError(FreeFemError):
+    """gmsh, which meshes a 3D scene in a child process, is missing or failed (exit code 4 like
+    FreeFem++: a tool fsi drives)."""
+
+
 class FieldFileError(FreeFemError):
     """A field file written by FreeFem++ is missing, truncated or malformed."""
 

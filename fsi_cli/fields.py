@@ -9,7 +9,10 @@ Formats (all text, written by FreeFEM's ``<<`` or by :func:`write_array`):
   then ``n`` float64 values; used for the large vectors (the fluid solution, chi);
 * scalars file: one ``name value`` pair per line;
 * FreeFEM mesh (``savemesh``): ``nv nt nbe``, then ``nv`` lines ``x y label``,
-  ``nt`` lines ``i j k label`` (1-based), ``nbe`` lines ``i j label``.
+  ``nt`` lines ``i j k label`` (1-based), ``nbe`` lines ``i j label``;
+* FreeFEM 3D mesh (``savemesh`` of a mesh3 to ``.mesh``, medit's format): the keywords
+  ``Vertices``, ``Tetrahedra``, ``Triangles``, each followed by its count and its rows
+  (``x y z label``, ``i j k l label``, ``i j k label``, 1-based), ``End``.
 
 Every reader checks counts and finiteness and raises FieldFileError naming
 the file, so a truncated or garbled file never passes as data.
@@ -46,6 +49,26 @@ class TriMesh:
     def areas(self) -> np.ndarray:
         a, b, c = (self.points[self.triangles[:, i]] for i in range(3))
         return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+
+
+@dataclass(frozen=True)
+class TetMesh:
+    points: np.ndarray               # (nv, 3)
+    tetrahedra: np.ndarray           # (nt, 4), 0-based
+    triangles: np.ndarray            # (nbe, 3), 0-based boundary triangles
+    triangle_labels: np.ndarray      # (nbe,)
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.points)
+
+    @property
+    def n_tetrahedra(self) -> int:
+        return len(self.tetrahedra)
+
+    def volumes(self) -> np.ndarray:
+        a, b, c, d = (self.points[self.tetrahedra[:, i]] for i in range(4))
+        return np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a) / 6.0
 
 
 def _read_bytes(path: Path) -> bytes:
@@ -265,3 +288,55 @@ def split_vector(interleaved: np.ndarray) -> np.ndarray:
     if interleaved.size % 2:
         raise FieldFileError(f"a 2-component P1 field has an odd length {interleaved.size}")
     return interleaved.reshape(-1, 2)
+
+
+MESH3_SECTIONS = {"Vertices": 4, "Tetrahedra": 5, "Triangles": 4}  # numbers per row
+
+
+def read_mesh3(path: Path) -> TetMesh:
+    """A 3D mesh FreeFEM saved in medit's format; every section counted, every index checked."""
+    path = Path(path)
+    tokens = _read_text(path).split()
+    sections: dict[str, np.ndarray] = {}
+    i = 0
+    while i < len(tokens):
+        word = tokens[i]
+        if word in ("MeshVersionFormatted", "Dimension"):
+            i += 2
+            continue
+        if word == "End":
+            break
+        if word not in MESH3_SECTIONS or word in sections or i + 1 >= len(tokens):
+            raise FieldFileError(f"mesh file {path}: unexpected {word[:40]!r}")
+        n, width = _count(tokens[i + 1], path), MESH3_SECTIONS[word]
+        rows = tokens[i + 2 : i + 2 + n * width]
+        if len(rows) != n * width:
+            raise FieldFileError(f"mesh file {path}: {word} says {n} rows, the file ends first (truncated?)")
+        sections[word] = _numbers(rows, path).reshape(n, width)
+        i += 2 + n * width
+    else:
+        raise FieldFileError(f"mesh file {path}: no End (truncated?)")
+    missing = [w for w in MESH3_SECTIONS if w not in sections]
+    if missing:
+        raise FieldFileError(f"mesh file {path}: no {', '.join(missing)}")
+    nv = len(sections["Vertices"])
+    tets = sections["Tetrahedra"][:, :4].astype(np.int64) - 1
+    tris = sections["Triangles"][:, :3].astype(np.int64) - 1
+    for name, idx in (("a tetrahedron", tets), ("a boundary triangle", tris)):
+        if idx.size and (idx.min() < 0 or idx.max() >= nv):
+            raise FieldFileError(f"mesh file {path}: {name} refers to a vertex that does not exist")
+    return TetMesh(points=sections["Vertices"][:, :3].copy(), tetrahedra=tets, triangles=tris,
+                   triangle_labels=sections["Triangles"][:, 3].astype(np.int64))
+
+
+def read_flow3(path: Path, n_vertices: int) -> dict[str, np.ndarray]:
+    """The 3D flow at the mesh's vertices (named arrays vx, vy, vz, p, each of n_vertices): the
+    velocity as an (n, 3) array and the pressure."""
+    arrays = read_named_arrays(path)
+    missing = [k for k in ("vx", "vy", "vz", "p") if k not in arrays]
+    if missing:
+        raise FieldFileError(f"flow file {path}: no {', '.join(missing)}")
+    for k in ("vx", "vy", "vz", "p"):
+        if len(arrays[k]) != n_vertices:
+            raise FieldFileError(f"flow file {path}: {k} has {len(arrays[k])} values, the mesh {n_vertices} vertices")
+    return {"velocity": np.column_stack([arrays["vx"], arrays["vy"], arrays["vz"]]), "pressure": arrays["p"]}

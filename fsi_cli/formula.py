@@ -11,6 +11,8 @@ back out as FreeFEM code. Grammar::
     power  := atom ("^" unary)?            (right-associative, -x^2 = -(x^2))
     atom   := number | "x" | "y" | constant | func "(" expr ("," expr)* ")"
               | "(" expr ")"
+
+A 3D case parses with VARIABLES_3D, where "z" is a variable too; in 2D "z" stays an unknown name.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ FUNCTIONS: dict[str, int] = {
     "tanh": 1, "pow": 2, "min": 2, "max": 2, "atan2": 2,
 }
 VARIABLES = ("x", "y")
+VARIABLES_3D = ("x", "y", "z")
 MAX_LENGTH = 2000
 # Bigger or deeper trees are refused, not parsed: parsing, emitting and evaluating are recursive,
 # and no boundary condition needs more (700 nested parentheses or a 999-term sum is an attack).
@@ -88,8 +91,9 @@ def _tokenize(text: str) -> list[tuple[str, str, int]]:
 
 
 class _Parser:
-    def __init__(self, text: str, constants: dict[str, float]):
+    def __init__(self, text: str, constants: dict[str, float], variables: tuple[str, ...] = VARIABLES):
         self.tokens = _tokenize(text)
+        self.variables = variables
         self.i = 0
         self.depth = 0
         self.operations = 0
@@ -186,13 +190,13 @@ class _Parser:
                 if len(args) != FUNCTIONS[tok]:
                     raise FormulaError(f"{tok}() takes {FUNCTIONS[tok]} argument(s), got {len(args)}")
                 return Call(tok, tuple(args))
-            if tok in VARIABLES:
+            if tok in self.variables:
                 return Var(tok)
             if tok in self.constants:
                 return Num(_checked(float(self.constants[tok]), f"constant {tok!r}"))
             if tok in FUNCTIONS:
                 raise FormulaError(f"function {tok!r} at column {col} needs parentheses")
-            known = ", ".join(list(VARIABLES) + sorted(self.constants))
+            known = ", ".join(list(self.variables) + sorted(self.constants))
             raise FormulaError(f"unknown name {tok!r} at column {col} (known: {known})")
         raise FormulaError(f"unexpected {tok!r} at column {col}")
 
@@ -221,10 +225,10 @@ class Formula:
                 return float(x), float(y)
         return None
 
-    def value_at(self, x: float, y: float) -> float | None:
-        """The formula's value at (x, y), or None where it is not a finite real number."""
+    def value_at(self, x: float, y: float, z: float = 0.0) -> float | None:
+        """The formula's value at (x, y) (and z in 3D), or None where it is not a finite real number."""
         try:
-            value = _scalar(self.tree, x, y)
+            value = _scalar(self.tree, x, y, z)
         except (ArithmeticError, ValueError):
             return None
         if isinstance(value, complex) or not math.isfinite(value):
@@ -239,8 +243,9 @@ class Formula:
         return self.source
 
 
-def parse(text, constants: dict[str, float] | None = None) -> Formula:
-    """Parse a formula (str, or a bare number) into a Formula, or raise FormulaError."""
+def parse(text, constants: dict[str, float] | None = None, variables: tuple[str, ...] = VARIABLES) -> Formula:
+    """Parse a formula (str, or a bare number) into a Formula, or raise FormulaError; `variables`
+    are the coordinates it may name (VARIABLES_3D in a 3D case)."""
     if isinstance(text, bool):
         raise FormulaError("expected a formula or a number, got a boolean")
     if isinstance(text, (int, float)):
@@ -259,7 +264,7 @@ def parse(text, constants: dict[str, float] | None = None) -> Formula:
             raise FormulaError(
                 f"unknown function {m.group(1)!r} at column {m.start(1) + 1} (allowed: {', '.join(sorted(FUNCTIONS))})"
             )
-    return Formula(text, _Parser(text, constants or {}).parse())
+    return Formula(text, _Parser(text, constants or {}, variables).parse())
 
 
 def _checked(value: float, what: str) -> float:
@@ -299,17 +304,17 @@ _SCALAR_FUNCTIONS = {
 }
 
 
-def _scalar(node, x: float, y: float):
+def _scalar(node, x: float, y: float, z: float = 0.0):
     # pow of a negative base gives a complex number, as FreeFEM gives NaN: both are refused
     if isinstance(node, Num):
         return node.value
     if isinstance(node, Var):
-        return x if node.name == "x" else y
+        return x if node.name == "x" else y if node.name == "y" else z
     if isinstance(node, Unary):
-        value = _scalar(node.arg, x, y)
+        value = _scalar(node.arg, x, y, z)
         return -value if node.op == "-" else value
     if isinstance(node, Binary):
-        a, b = _scalar(node.left, x, y), _scalar(node.right, x, y)
+        a, b = _scalar(node.left, x, y, z), _scalar(node.right, x, y, z)
         if node.op == "+":
             return a + b
         if node.op == "-":
@@ -320,7 +325,7 @@ def _scalar(node, x: float, y: float):
             return a / b
         return a ** b
     if isinstance(node, Call):
-        return _SCALAR_FUNCTIONS[node.func](*(_scalar(a, x, y) for a in node.args))
+        return _SCALAR_FUNCTIONS[node.func](*(_scalar(a, x, y, z) for a in node.args))
     raise TypeError(node)
 
 

@@ -24,7 +24,7 @@ from pathlib import Path
 from . import files
 from .errors import FreeFemError, IOFailure
 
-PLUGINS = ("iovtk", "gmsh", "medit", "MUMPS_seq", "bfstream")
+PLUGINS = ("iovtk", "gmsh", "medit", "MUMPS_seq", "bfstream", "msh3")
 _PLUGIN_GLOBS = (
     "/usr/lib/freefem++",
     "/usr/lib/*/freefem++",

@@ -639,3 +639,53 @@ def load(path: Path) -> NamedMesh:
     if key not in _CACHE:
         _CACHE[key] = read_gmsh(path)
     return _CACHE[key]
+
+
+@dataclass(frozen=True)
+class TetraSummary:
+    """What a 3D fluid mesh gmsh wrote holds: its tetrahedra and vertices, and the boundary
+    triangles of each label."""
+
+    tetrahedra: int
+    vertices: int
+    triangles_by_label: dict[int, int]
+
+
+def read_tetra_msh(path: Path, labels: list[int]) -> TetraSummary:
+    """The 3D fluid mesh fsi's gmsh child wrote, read with meshio and checked: tetrahedra of
+    positive volume, every boundary triangle labelled with one of `labels`, and every label there
+    (a face or a hole the booleans lost would take no condition)."""
+    import meshio
+
+    path = Path(path)
+    label = _label(path)
+    try:
+        m = meshio.read(str(path), file_format="gmsh")
+    except Exception as exc:  # meshio raises many kinds for a bad file
+        raise MeshFileError(f"{label}: meshio cannot read it: {_one_line(str(exc))}") from None
+    tets, tris, tri_tags = [], [], []
+    for block, tags in zip(m.cells, m.cell_data.get("gmsh:physical", [None] * len(m.cells))):
+        if block.type == "tetra":
+            tets.append(block.data)
+        elif block.type == "triangle":
+            tris.append(block.data)
+            tri_tags.append(np.zeros(len(block.data), dtype=np.int64) if tags is None else np.asarray(tags))
+    if not tets:
+        raise MeshFileError(f"{label}: no tetrahedra")
+    tet = np.concatenate(tets)
+    p = np.asarray(m.points, dtype=float)
+    if not np.all(np.isfinite(p)) or tet.min() < 0 or tet.max() >= len(p):
+        raise MeshFileError(f"{label}: a tetrahedron refers to a vertex that does not exist, or a vertex is not finite")
+    a, b, c, d = (p[tet[:, i]] for i in range(4))
+    volumes = np.abs(np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a)) / 6.0
+    if volumes.min() <= 0:
+        raise MeshFileError(f"{label}: {int(np.count_nonzero(volumes <= 0))} tetrahedra of zero volume")
+    tags = np.concatenate(tri_tags) if tri_tags else np.zeros(0, dtype=np.int64)
+    stray = sorted(set(tags.tolist()) - set(labels))
+    if stray:
+        raise MeshFileError(f"{label}: boundary triangles labelled {stray[:5]}, none of the faces' and holes' labels")
+    counts = {int(t): int(np.count_nonzero(tags == t)) for t in labels}
+    lost = [t for t, n in counts.items() if n == 0]
+    if lost:
+        raise MeshFileError(f"{label}: no boundary triangle labelled {lost} (a face or a hole the geometry lost)")
+    return TetraSummary(tetrahedra=len(tet), vertices=len(p), triangles_by_label=counts)

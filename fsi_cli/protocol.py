@@ -23,6 +23,11 @@ def hole_force(index: int) -> tuple[str, str]:
     return f"force_hole{index}_x", f"force_hole{index}_y"
 
 
+def hole_force3(index: int) -> tuple[str, str, str]:
+    """Scalar keys of the fluid's force on the hole at `index` of a 3D case's geometry.holes."""
+    return f"force_hole{index}_x", f"force_hole{index}_y", f"force_hole{index}_z"
+
+
 def probe(index: int) -> str:
     """Scalar key of the fluid probe at `index` (in the case's order)."""
     return f"probe{index}"
@@ -114,13 +119,29 @@ def resident_answer(name: str, k: int) -> str:
 CHECKPOINT_FILES = ("checkpoint.json", "checkpoint.npz")
 
 
+# ------------------------------------------------------------------ the 3D fluid step's files (fsi_cli/run3d.py)
+MESH3D_SPEC = "fluid3d_spec.json"  # the numbers gmsh is handed (fsi_cli/mesh3d.py)
+MESH3D_REPORT = "fluid3d_mesh.json"  # what gmsh made: tetrahedra, labels
+MESH3D = "fluid3d.msh"  # gmsh's tetrahedra, format 2.2
+MESH3D_SAVED = "fluid3d.mesh"  # the mesh as FreeFEM numbers its vertices (medit's format)
+FLOW3D = "flow3d.txt"  # the flow at those vertices: named arrays vx, vy, vz, p
+FLUID3D_SCALARS = "fluid3d.scalars"
+FLUID3D_SCRIPT = "fluid3d.edp"
+TETRAHEDRA = "tetrahedra"
+FLUX_IN, FLUX_OUT = "flux_in", "flux_out"  # int v.n over the velocity faces and the outflow faces
+
+
+def mesh3d_files() -> tuple[str, ...]:
+    return (MESH3D_SPEC, MESH3D_REPORT, MESH3D, MESH3D_SAVED, FLOW3D, FLUID3D_SCALARS)
+
+
 def mesh_step_files() -> tuple[str, ...]:
     return (FLUID_MESH, STRUCTURE_MESH, FLUID_VERTEX_DOFS, STRUCTURE_VERTICES, MASS, DOFS, displacement(0))
 
 
 def work_file(name: str) -> bool:
     """Is `name` one of the files above, or fsi's temporary on its way to one?"""
-    fixed = mesh_step_files() + (FLUID_INPUT_MESH, STRUCTURE_INPUT_MESH) + CHECKPOINT_FILES
+    fixed = mesh_step_files() + (FLUID_INPUT_MESH, STRUCTURE_INPUT_MESH) + CHECKPOINT_FILES + mesh3d_files()
     iterates = "|".join(f"{re.escape(a)}\\d{{1,9}}{re.escape(b)}" for a, b in ITERATE_FILES.values())
     temporary = r"\.[A-Za-z0-9_]{1,64}\.tmp\d{1,10}(-[0-9a-f]{8})?\.(txt|msh|scalars|bin|json|npz)"  # files.replacing's
     return re.fullmatch("|".join([*map(re.escape, fixed), iterates, temporary]), name) is not None

@@ -7,7 +7,7 @@ import os
 
 from .. import physics
 from ..errors import CaseError
-from . import grading
+from . import estimates3d, grading
 from .schema import Case
 
 
@@ -132,6 +132,8 @@ def _borders(case: Case) -> list[tuple[str, int]]:
 
 def estimate(case: Case) -> dict:
     """Expected mesh sizes and memory of a case, before anything runs."""
+    if getattr(case, "dimension", 2) == 3:
+        return estimates3d.estimate(case)
     split = 4**case.geometry.splits  # each split: every triangle in four
     fluid_t = math.ceil(_fluid_triangles(case)) * split
     structure_t = case.geometry.structure.estimated_triangles() * split if case.has_structure else 0
@@ -170,6 +172,8 @@ def available_memory_mb() -> float:
 def check_size(case: Case, force: bool = False) -> None:
     """Refuse meshes too fine for this machine unless forced, and meshes no machine could run
     (more boundary points than FreeFEM's mesher takes, more memory than this machine has) even so."""
+    if getattr(case, "dimension", 2) == 3:
+        return estimates3d.check_size(case, force, _machine_memory_mb())
     for key, segments in _borders(case):
         if segments > MAX_BORDER_SEGMENTS:
             raise CaseError(key, f"{segments:,} boundary segments on one border (limit {MAX_BORDER_SEGMENTS:,})")

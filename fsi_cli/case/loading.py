@@ -14,8 +14,10 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
+from .. import formula as formula_mod
 from ..errors import CaseError
-from . import paths
+from . import paths, schema3d
+from .geometry3d import HOLE_SHAPES
 from .checks import check_case
 from .schema import BoundaryCondition, Case
 from .types import HUGE, SIDES, UNION_TAGS
@@ -25,8 +27,8 @@ MAX_PROBLEMS = 20  # the problems of a case listed at most, the last line saying
 
 
 # ---------------------------------------------------------------------- errors
-def _known_fields(loc: tuple) -> list[str]:
-    model: Any = Case
+def _known_fields(loc: tuple, root: Any = Case) -> list[str]:
+    model: Any = root
     for part in loc[:-1]:
         if isinstance(part, int):  # an entry of an array of tables (geometry.holes.0): its table's keys
             continue
@@ -49,12 +51,14 @@ def _known_fields(loc: tuple) -> list[str]:
     return []
 
 
-def _describe(error: dict) -> tuple[str, str]:
+def _describe(error: dict, root: Any = Case) -> tuple[str, str]:
     loc = tuple(p for p in error["loc"] if p not in ("function-wrap[_to_formula()]", "[key]", *UNION_TAGS))
+    # a 3D hole's shape tags its union branch (geometry.holes.0.cylinder.radius): the key has none
+    loc = tuple(p for i, p in enumerate(loc) if not (p in HOLE_SHAPES and i and isinstance(loc[i - 1], int)))
     key = ".".join(str(p) for p in loc)
     kind = error["type"]
     if kind == "extra_forbidden":
-        known = _known_fields(loc)
+        known = _known_fields(loc, root)
         close = difflib.get_close_matches(str(loc[-1]), known, n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else (f" (known keys: {', '.join(known)})" if known else "")
         return key, f"unknown key{hint}"
@@ -93,31 +97,39 @@ def _bound_message(kind: str, ctx: dict, value) -> str | None:
 
 
 def validate(data: dict, source: str | None = None, base_dir: Path | None = None) -> Case:
-    """Validate a parsed TOML document (a dict) into a Case."""
+    """Validate a parsed TOML document (a dict) into a Case, or a Case3D when its box has three
+    components (case/schema3d.py)."""
     constants = data.get("constants", {}) if isinstance(data, dict) else {}
     if not isinstance(constants, dict):
         constants = {}
     # the schema reports bad constants; formulas only see the good ones
     constants = {k: v for k, v in constants.items()
                  if isinstance(v, (int, float)) and not isinstance(v, bool) and abs(v) <= HUGE and v == v}
+    three_d = schema3d.is_3d(data)
+    if three_d:
+        schema3d.refuse_unbuilt(data, source)
+    model = schema3d.Case3D if three_d else Case
+    context = {"constants": constants, "base_dir": base_dir}
+    if three_d:
+        context["variables"] = formula_mod.VARIABLES_3D
     try:
-        case = Case.model_validate(data, context={"constants": constants, "base_dir": base_dir})
+        case = model.model_validate(data, context=context)
     except (RecursionError, OverflowError):
         raise CaseError("", "a value is nested too deeply or too large to be a case", source) from None
     except ValidationError as exc:
-        raise _every_problem(exc.errors(), source) from None
+        raise _every_problem(exc.errors(), source, model) from None
     try:
-        check_case(case)
+        (schema3d.check if three_d else check_case)(case)
     except CaseError as exc:
         raise exc.with_source(source) from None
     return case
 
 
-def _every_problem(errors: list[dict], source: str | None) -> CaseError:
+def _every_problem(errors: list[dict], source: str | None, root: Any = Case) -> CaseError:
     """One CaseError listing every problem pydantic found, unknown keys first: a misspelt key is
     usually also the cause of a 'required key is missing', and its did-you-mean is the fix."""
-    unknown = [_describe(e) for e in errors if e["type"] == "extra_forbidden"]
-    others = [_describe(e) for e in errors if e["type"] != "extra_forbidden"]
+    unknown = [_describe(e, root) for e in errors if e["type"] == "extra_forbidden"]
+    others = [_describe(e, root) for e in errors if e["type"] != "extra_forbidden"]
     (key, reason), *more = dict.fromkeys(unknown + others)
     if len(more) >= MAX_PROBLEMS:  # a generated file can hold thousands: the screen shows the first
         more = more[: MAX_PROBLEMS - 1] + [("", f"and {len(more) - MAX_PROBLEMS + 1} more problems")]
@@ -176,7 +188,7 @@ def revalidate(case: Case, source: str = "case") -> Case:
     """The case validated again as the file would be: a Case changed through the API
     (case.structure.poisson_ratio = 0.7) is checked with the schema and the cross-checks before
     it runs, and refused with a CaseError naming the key."""
-    if not isinstance(case, Case):
+    if not isinstance(case, (Case, schema3d.Case3D)):
         raise CaseError("", f"not a case but {type(case).__name__}: make one with fsi_cli.load_case", source)
     try:
         data = case.model_dump(mode="json", warnings=False)

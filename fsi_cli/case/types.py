@@ -38,8 +38,9 @@ def _to_formula(value: Any, handler, info: ValidationInfo) -> formula_mod.Formul
     if isinstance(value, formula_mod.Formula):
         return value
     constants = (info.context or {}).get("constants", {})
+    variables = (info.context or {}).get("variables", formula_mod.VARIABLES)  # a 3D case adds z
     try:
-        return formula_mod.parse(value, constants)
+        return formula_mod.parse(value, constants, variables)
     except formula_mod.FormulaError as exc:
         shown = repr(value) if len(repr(value)) <= 60 else repr(value)[:57] + "..."
         raise ValueError(f"invalid formula {shown}: {exc}") from None

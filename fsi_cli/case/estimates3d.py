@@ -1,0 +1,87 @@
+"""What a 3D fluid scene will cost before it runs: tetrahedra, unknowns, memory and time of its
+fluid step, and the limits. The constants are fitted to what gmsh and FreeFem++ made and took on
+this machine (docs/3d.md gives the commands and the figures)."""
+
+from __future__ import annotations
+
+import math
+
+from ..errors import CaseError
+
+# tetrahedra per unit of the integral of 1 / h^3 over the fluid (gmsh's Delaunay at a target edge h)
+TETRA_PER_H3 = 5.0
+# the mesh size grows away from a hole at this rate (dh / dd): a hole's refined shell of area A
+# adds about TETRA_PER_H3 * A / (2 GRADING) * (1 / h_hole^2 - 1 / h^2) tetrahedra
+GRADING = 0.5
+# vertices per tetrahedron, and edges per vertex, of such meshes
+VERTICES_PER_TETRA = 0.18
+EDGES_PER_VERTEX = 6.6
+# peak memory of the fluid step (MUMPS's 3D fill-in grows faster than the unknowns): a base and a
+# power of the unknowns
+MEMORY_BASE_MB = 60.0
+MEMORY_COEFFICIENT_MB = {"P1b": 1.0e-3, "P2": 1.0e-3}
+MEMORY_EXPONENT = 1.3
+# wall time of one linear solve (assembly and factorization), a power of the unknowns
+SECONDS_COEFFICIENT = 1.0e-6
+SECONDS_EXPONENT = 1.5
+NEWTON_SOLVES = 5  # the Stokes solve and the Newton steps of a flow at moderate Reynolds numbers
+MAX_TETRAHEDRA = 2_000_000
+
+
+def tetrahedra(case) -> int:
+    box = case.geometry.fluid
+    h = box.mesh_size
+    volume = box.volume - sum(_inside_volume(hole, box) for hole in case.geometry.holes)
+    n = volume / h**3
+    for hole in case.geometry.holes:
+        if hole.mesh_size < h:
+            n += hole_area(hole, box) / (2 * GRADING) * (1 / hole.mesh_size**2 - 1 / h**2)
+    return int(math.ceil(TETRA_PER_H3 * n))
+
+
+def _inside_volume(hole, box) -> float:
+    return hole.volume() if hole.shape != "cylinder" else math.pi * hole.radius**2 * min(hole.length, _span(hole, box))
+
+
+def _span(hole, box) -> float:
+    along = hole.along
+    return hole.length if along is None else box.size[along]
+
+
+def hole_area(hole, box) -> float:
+    """The area of a hole's surface inside D (a spanning cylinder's ends are on the walls)."""
+    if hole.shape == "cylinder":
+        from .geometry3d import spans
+
+        if spans(hole, box) is not None:
+            return 2 * math.pi * hole.radius * box.size[hole.along]
+    return hole.area()
+
+
+def estimate(case) -> dict:
+    tets = tetrahedra(case)
+    vertices = VERTICES_PER_TETRA * tets
+    if case.fluid.element == "P2":
+        velocity_nodes = vertices * (1 + EDGES_PER_VERTEX)
+    else:  # P1b: a bubble per tetrahedron
+        velocity_nodes = vertices + tets
+    unknowns = int(3 * velocity_nodes + vertices)
+    solves = NEWTON_SOLVES if case.effects.convection else 1
+    return {
+        "dimension": 3,
+        "fluid_tetrahedra": tets,
+        "fluid_unknowns": unknowns,
+        "memory_mb": round(MEMORY_BASE_MB + MEMORY_COEFFICIENT_MB[case.fluid.element] * unknowns**MEMORY_EXPONENT),
+        "seconds": solves * SECONDS_COEFFICIENT * unknowns**SECONDS_EXPONENT,
+    }
+
+
+def check_size(case, force: bool, machine_mb: float) -> None:
+    est = estimate(case)
+    n = est["fluid_tetrahedra"]
+    if n > MAX_TETRAHEDRA and not force:
+        raise CaseError("geometry.fluid.mesh_size", f"about {n:,} tetrahedra, about {est['memory_mb'] / 1024:.0f} GB "
+                                                    f"(limit {MAX_TETRAHEDRA:,} tetrahedra); use --force to run it anyway")
+    if est["memory_mb"] > machine_mb:
+        raise CaseError("geometry.fluid.mesh_size", f"about {n:,} tetrahedra need about {est['memory_mb'] / 1024:,.1f} GB, "
+                                                    f"more than this machine's {machine_mb / 1024:.0f} GB")

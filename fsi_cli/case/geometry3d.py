@@ -1,0 +1,190 @@
+"""The [geometry] tables of a 3D case: the fluid box D in R^3 and the holes cut out of it
+(boxes, cylinders, spheres), each hole with its own mesh size; and where each lies."""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal, Union
+
+from pydantic import Field, model_validator
+
+from .types import Finite, Positive, SafeName, Strict
+
+# the faces of the box, name -> the coordinate it is normal to and which end (0: the low one);
+# the 2D sides keep their names (left/right along x, bottom/top along y), front/back are z- and z+
+FACES = {"left": (0, 0), "right": (0, 1), "bottom": (1, 0), "top": (1, 1), "front": (2, 0), "back": (2, 1)}
+# FreeFEM labels of the faces: the 2D sides' labels (bottom 1, right 2, top 3, left 4), then front
+# 5 and back 6; hole i is labelled FIRST_HOLE_LABEL + i
+FACE_LABELS = {"bottom": 1, "right": 2, "top": 3, "left": 4, "front": 5, "back": 6}
+FIRST_HOLE_LABEL = 7
+AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
+# how close to 1 a unit vector's length must be, and a component to 0 for an axis along x, y or z
+UNIT_TOLERANCE = 1e-9
+
+Vector = tuple[Finite, Finite, Finite]
+
+
+class Box3(Strict):
+    """The fluid box D: an axis-aligned box with a target edge length."""
+
+    origin: Vector
+    size: tuple[Positive, Positive, Positive]
+    mesh_size: Positive = Field(description="target edge length (m)")
+
+    @property
+    def bounds(self) -> tuple[tuple[float, float], ...]:
+        return tuple((o, o + s) for o, s in zip(self.origin, self.size))
+
+    @property
+    def volume(self) -> float:
+        return math.prod(self.size)
+
+
+class _HoleBase(Strict):
+    name: SafeName
+    mesh_size: Positive
+    condition: Literal["no_slip"] = "no_slip"
+
+
+class BoxHole(_HoleBase):
+    shape: Literal["box"]
+    origin: Vector
+    size: tuple[Positive, Positive, Positive]
+
+    def extent(self) -> tuple[tuple[float, float], ...]:
+        return tuple((o, o + s) for o, s in zip(self.origin, self.size))
+
+    def smallest(self) -> float:
+        return min(self.size)
+
+    def volume(self) -> float:
+        return math.prod(self.size)
+
+    def area(self) -> float:
+        a, b, c = self.size
+        return 2 * (a * b + b * c + a * c)
+
+
+class SphereHole(_HoleBase):
+    shape: Literal["sphere"]
+    center: Vector
+    radius: Positive
+
+    def extent(self) -> tuple[tuple[float, float], ...]:
+        return tuple((c - self.radius, c + self.radius) for c in self.center)
+
+    def smallest(self) -> float:
+        return self.radius
+
+    def volume(self) -> float:
+        return 4 / 3 * math.pi * self.radius**3
+
+    def area(self) -> float:
+        return 4 * math.pi * self.radius**2
+
+
+class CylinderHole(_HoleBase):
+    """A circular cylinder: its center (the middle of its axis), the axis as a unit vector or
+    "x", "y", "z", its radius and its length along the axis."""
+
+    shape: Literal["cylinder"]
+    center: Vector
+    axis: Union[Literal["x", "y", "z"], Vector]
+    radius: Positive
+    length: Positive
+
+    @model_validator(mode="after")
+    def _unit_axis(self):
+        if isinstance(self.axis, tuple):
+            norm = math.sqrt(sum(a * a for a in self.axis))
+            if norm == 0:
+                raise ValueError("axis: (0, 0, 0) has no direction (give a unit vector or \"x\", \"y\", \"z\")")
+            if abs(norm - 1) > 1e-6:
+                raise ValueError(f"axis: not a unit vector (its length is {norm:g})")
+        return self
+
+    @property
+    def direction(self) -> tuple[float, float, float]:
+        if isinstance(self.axis, str):
+            return AXES[self.axis]
+        norm = math.sqrt(sum(a * a for a in self.axis))
+        return tuple(a / norm for a in self.axis)
+
+    @property
+    def along(self) -> int | None:
+        """The coordinate the axis runs along, when it is x, y or z."""
+        d = self.direction
+        for i in range(3):
+            if abs(abs(d[i]) - 1) < UNIT_TOLERANCE:
+                return i
+        return None
+
+    def ends(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        d, h = self.direction, self.length / 2
+        return (tuple(c - h * a for c, a in zip(self.center, d)), tuple(c + h * a for c, a in zip(self.center, d)))
+
+    def extent(self) -> tuple[tuple[float, float], ...]:
+        # a disc of radius r normal to d reaches r sqrt(1 - d_i^2) along coordinate i
+        (p, q), d = self.ends(), self.direction
+        out = []
+        for i in range(3):
+            r = self.radius * math.sqrt(max(0.0, 1 - d[i] ** 2))
+            out.append((min(p[i], q[i]) - r, max(p[i], q[i]) + r))
+        return tuple(out)
+
+    def smallest(self) -> float:
+        return min(self.radius, self.length / 2)
+
+    def volume(self) -> float:
+        return math.pi * self.radius**2 * self.length
+
+    def area(self) -> float:
+        return 2 * math.pi * self.radius * self.length + 2 * math.pi * self.radius**2
+
+
+# a hole by its shape: an error names the keys of that shape alone, not of every union branch
+Hole3 = Annotated[Union[BoxHole, SphereHole, CylinderHole], Field(discriminator="shape")]
+HOLE_SHAPES = ("box", "sphere", "cylinder")
+
+
+class Geometry3(Strict):
+    fluid: Box3
+    holes: list[Hole3] = Field(default_factory=list, max_length=100)  # labels 7.., force scalars numbered
+
+
+def hole_label(index: int) -> int:
+    return FIRST_HOLE_LABEL + index
+
+
+def spans(hole, box: Box3) -> int | None:
+    """The coordinate along which a cylinder runs from one wall of D to the opposite one (its
+    ends on or beyond both), else None: such a cylinder cuts those two walls, and that is meant."""
+    if not isinstance(hole, CylinderHole) or hole.along is None:
+        return None
+    i = hole.along
+    (lo, hi), (p, q) = box.bounds[i], hole.ends()
+    a, b = min(p[i], q[i]), max(p[i], q[i])
+    tol = 1e-9 * max(1.0, box.size[i])
+    return i if a <= lo + tol and b >= hi - tol else None
+
+
+def placement_problem(hole, box: Box3) -> str | None:
+    """Why a hole does not fit in D (outside it, or cutting a wall), or None."""
+    ext, bounds = hole.extent(), box.bounds
+    along = spans(hole, box)
+    for i, ((a, b), (lo, hi)) in enumerate(zip(ext, bounds)):
+        axis = "xyz"[i]
+        if b <= lo or a >= hi:
+            return f"lies outside the fluid box ({axis} from {a:g} to {b:g}, the box from {lo:g} to {hi:g})"
+        if i == along:
+            continue
+        if a <= lo or b >= hi:
+            return (f"cuts the box's wall ({axis} from {a:g} to {b:g}, the box from {lo:g} to {hi:g}); a hole lies "
+                    "strictly inside D, but for a cylinder along x, y or z that spans D from wall to wall")
+    return None
+
+
+def overlap(a, b) -> bool:
+    """Whether two holes' bounding boxes meet: holes are kept apart, so that every surface of the
+    mesh belongs to one of them."""
+    return all(x0 < y1 and y0 < x1 for (x0, x1), (y0, y1) in zip(a.extent(), b.extent()))

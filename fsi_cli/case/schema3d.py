@@ -1,0 +1,231 @@
+"""A 3D case: the same case file, the fluid box with three components. This slice builds fluid
+scenes with holes (Stokes and Navier-Stokes); what it does not build yet in 3D is refused with
+one line naming the key, before the schema, so that nothing is run wrongly.
+
+The dimension follows geometry.fluid.origin and size: three components make the case 3D
+(`is_3d`), and every formula may name z."""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+from typing import Annotated, ClassVar, Literal
+
+from pydantic import Field, PrivateAttr, field_validator, model_validator
+
+from .. import formula as formula_mod
+from ..errors import CaseError
+from .geometry3d import FACES, HOLE_SHAPES, CylinderHole, Geometry3, SphereHole, overlap, placement_problem
+from .schema import CaseInfo, Output, Run
+from .types import Finite, Flag, FormulaField, Positive, Strict, is_name
+
+NOT_BUILT = "not built in 3D yet"
+STRUCTURE_NOT_BUILT = "3D structures are not built yet"
+# the tables and keys a 2D case may hold that this slice does not build in 3D, with the reason
+REFUSED = {
+    ("geometry", "structure"): STRUCTURE_NOT_BUILT,
+    ("structure",): STRUCTURE_NOT_BUILT + " (a 3D scene is fluid-only)",
+    ("penalization",): "the penalization holds a structure, and " + STRUCTURE_NOT_BUILT,
+    ("coupling",): "the coupling iterates with a structure, and " + STRUCTURE_NOT_BUILT,
+    ("geometry", "splits"): "nested splits are " + NOT_BUILT,
+    ("geometry", "fluid", "mesh_file"): "mesh files are " + NOT_BUILT + " (the box and its holes are meshed by gmsh)",
+    ("geometry", "fluid", "refinement"): "a refinement band surrounds a structure, and " + STRUCTURE_NOT_BUILT,
+    ("probes",): "probes are " + NOT_BUILT,
+    ("fluid", "newton_continuation"): "the inflow continuation is " + NOT_BUILT,
+    ("fluid", "warm_start"): "a warm start follows a structure's iterations, and " + STRUCTURE_NOT_BUILT,
+    ("fluid", "hydrostatic_reference_y"): "the fluid's weight is " + NOT_BUILT,
+}
+EFFECTS_3D = ("inflow", "convection")
+
+
+def is_3d(data) -> bool:
+    """Whether a parsed case file describes a box in R^3 (three components of its origin or size)."""
+    try:
+        fluid = data["geometry"]["fluid"]
+        return any(isinstance(fluid.get(k), list) and len(fluid[k]) == 3 for k in ("origin", "size"))
+    except (KeyError, TypeError, AttributeError):
+        return False
+
+
+def refuse_unbuilt(data: dict, source: str | None) -> None:
+    """A CaseError for the first key this slice does not build in 3D."""
+    for path, reason in REFUSED.items():
+        node = data
+        for part in path:
+            node = node.get(part) if isinstance(node, dict) else None
+        if node is not None and node != {} and node is not False:
+            raise CaseError(".".join(path), reason, source)
+    effects = data.get("effects")
+    if isinstance(effects, dict):
+        for name, value in effects.items():
+            if name not in EFFECTS_3D and value not in (False, None, "off", "none"):
+                what = "the conforming indicator" if name == "indicator" and value == "conforming" else f"effect {name!r}"
+                raise CaseError(f"effects.{name}", f"{what} is {NOT_BUILT} (3D has: {', '.join(EFFECTS_3D)})", source)
+    run = data.get("run")
+    if isinstance(run, dict) and run.get("resident"):
+        raise CaseError("run.resident", "the resident process is " + NOT_BUILT + " (a 3D fluid scene is one step)", source)
+    holes = (data.get("geometry") or {}).get("holes") if isinstance(data.get("geometry"), dict) else None
+    if isinstance(holes, list):
+        for i, h in enumerate(holes):
+            if isinstance(h, dict) and h.get("shape") not in HOLE_SHAPES:
+                raise CaseError(f"geometry.holes.{i}.shape", f"must be one of {', '.join(HOLE_SHAPES)} in 3D "
+                                f"(got {h.get('shape')!r}; circles and polygons are 2D holes)", source)
+            if isinstance(h, dict) and h.get("condition", "no_slip") != "no_slip":
+                raise CaseError(f"geometry.holes.{i}.condition", "a hole's velocity condition is " + NOT_BUILT, source)
+
+
+class BoundaryCondition3(Strict):
+    type: Literal["velocity", "no_slip", "outflow"]
+    x: FormulaField | None = None
+    y: FormulaField | None = None
+    z: FormulaField | None = None
+
+    @model_validator(mode="after")
+    def _components(self):
+        if self.type == "velocity":
+            missing = [c for c in "xyz" if getattr(self, c) is None]
+            if missing:
+                raise ValueError("a velocity condition in 3D needs the components x, y and z "
+                                 f"(missing: {', '.join(missing)})")
+        elif any(getattr(self, c) is not None for c in "xyz"):
+            raise ValueError(f"a {self.type!r} condition takes no x, y or z")
+        return self
+
+
+class Fluid3(Strict):
+    viscosity: Positive  # dynamic, rho nu
+    density: Positive
+    element: Literal["P1b", "P2"] = "P2"  # on tetrahedra: P1b3d/P1 or Taylor-Hood P2/P1 (docs/3d.md)
+    newton_tolerance: Positive = 1e-10
+    newton_max_iterations: Annotated[int, Field(strict=True, ge=1, le=100)] = 20
+    reference_length: Positive | None = None  # for the Reynolds number (default: the first hole's diameter)
+    boundary: dict[str, BoundaryCondition3]
+
+    @field_validator("boundary")
+    @classmethod
+    def _faces(cls, value):
+        bad = [k for k in value if k not in FACES]
+        if bad:
+            raise ValueError(f"{bad[0]!r} is not a face of the box (faces: left x-, right x+, bottom y-, top y+, "
+                             "front z-, back z+)")
+        missing = [k for k in FACES if k not in value]
+        if missing:
+            raise ValueError(f"no condition for the face(s) {', '.join(missing)} (every face needs one)")
+        return value
+
+
+class Effects3(Strict):
+    """The physics a 3D fluid scene calls for: the given velocities, and convection (Navier-Stokes)."""
+
+    inflow: Flag = False
+    convection: Flag = False
+
+
+class Case3D(Strict):
+    case: CaseInfo
+    constants: dict[str, Finite] = Field(default_factory=dict, max_length=1000)
+    gravity: tuple[Finite, Finite, Finite] = (0.0, 0.0, -9.81)
+    effects: Effects3 = Field(default_factory=Effects3)
+    geometry: Geometry3
+    fluid: Fluid3
+    output: Output = Field(default_factory=Output)
+    run: Run = Field(default_factory=Run)
+    _choices: list = PrivateAttr(default_factory=list)
+
+    dimension: ClassVar[int] = 3  # what the run and the commands ask a case, 2D or 3D
+    has_structure: ClassVar[bool] = False
+
+    @field_validator("constants")
+    @classmethod
+    def _constant_names(cls, value):
+        for name in value:
+            if not is_name(name) or name in formula_mod.VARIABLES_3D or name in formula_mod.FUNCTIONS:
+                raise ValueError(f"constant name {name!r} must be an identifier other than x, y, z and function names")
+        return value
+
+    @property
+    def name(self) -> str:
+        return self.case.name
+
+    @property
+    def choices(self) -> list:
+        return []
+
+    @property
+    def elastic(self) -> bool:
+        return False
+
+    def output_folder(self) -> Path:
+        return Path(self.output.folder or f"fsi-results/{self.name}")
+
+    def warnings(self) -> list[str]:
+        return []
+
+    def velocity_faces(self) -> list[str]:
+        return [f for f, bc in self.fluid.boundary.items() if bc.type == "velocity"]
+
+    def reference_length(self) -> tuple[float, str]:
+        """The length of the Reynolds number: fluid.reference_length, else the first hole's
+        diameter (a box's smallest side), else the box's height."""
+        if self.fluid.reference_length:
+            return self.fluid.reference_length, "fluid.reference_length"
+        if self.geometry.holes:
+            h = self.geometry.holes[0]
+            if isinstance(h, (CylinderHole, SphereHole)):
+                return 2 * h.radius, f"diameter of hole {h.name!r}"
+            return min(h.size), f"smallest side of hole {h.name!r}"
+        return self.geometry.fluid.size[1], "the height of the fluid box"
+
+
+def check(case: Case3D) -> None:
+    """What concerns several keys: each hole inside D and apart from the others, resolved by its
+    mesh size; the face conditions as the effects say; every formula finite on its face."""
+    g = case.geometry
+    box = g.fluid
+    if box.mesh_size > min(box.size):
+        raise CaseError("geometry.fluid.mesh_size", f"{box.mesh_size:g} is larger than the box's smallest side "
+                                                    f"{min(box.size):g}")
+    names = set()
+    for i, hole in enumerate(g.holes):
+        key = f"geometry.holes.{i}"
+        if hole.name in names:
+            raise CaseError(f"{key}.name", f"{hole.name!r} names another hole too")
+        names.add(hole.name)
+        problem = placement_problem(hole, box)
+        if problem:
+            raise CaseError(key, f"hole {hole.name!r} {problem}")
+        if hole.mesh_size > hole.smallest():
+            raise CaseError(f"{key}.mesh_size", f"{hole.mesh_size:g} is larger than hole {hole.name!r}'s "
+                                                f"{'radius' if hole.shape != 'box' else 'smallest side'} "
+                                                f"{hole.smallest():g}: its surface would not be resolved")
+        for j, other in enumerate(g.holes[:i]):
+            if overlap(hole, other):
+                raise CaseError(key, f"hole {hole.name!r} meets hole {other.name!r} (their bounding boxes overlap; "
+                                     "holes are kept apart)")
+    if not any(bc.type == "outflow" for bc in case.fluid.boundary.values()):
+        raise CaseError("fluid.boundary", "a 3D scene needs an outflow face (type = \"outflow\"): with velocities "
+                                          "on every face the pressure is fixed only up to a constant")
+    velocity = case.velocity_faces()
+    if velocity and not case.effects.inflow:
+        raise CaseError("effects.inflow", f"the face(s) {', '.join(velocity)} give velocities: set effects.inflow = true")
+    if case.effects.inflow and not velocity:
+        raise CaseError("effects.inflow", "no face gives a velocity (type = \"velocity\")")
+    for face in velocity:
+        bc = case.fluid.boundary[face]
+        for c in "xyz":
+            bad = _first_bad_point(getattr(bc, c), face, box)
+            if bad:
+                raise CaseError(f"fluid.boundary.{face}.{c}", "not a finite number at "
+                                                             f"({bad[0]:g}, {bad[1]:g}, {bad[2]:g}) on the face")
+
+
+def _first_bad_point(f: formula_mod.Formula, face: str, box) -> tuple[float, float, float] | None:
+    """A point of a 9 x 9 grid on the face (its edges included) where the formula is not finite."""
+    axis, end = FACES[face]
+    grids = [[lo + (hi - lo) * t / 8 for t in range(9)] for lo, hi in box.bounds]
+    grids[axis] = [box.bounds[axis][end]]
+    for x, y, z in itertools.product(*grids):
+        value = f.value_at(x, y, z)
+        if value is None or abs(value) > formula_mod.MAX_MAGNITUDE:
+            return x, y, z
+    return None

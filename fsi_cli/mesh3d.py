@@ -1,0 +1,135 @@
+"""The 3D fluid mesh: the box minus its holes, tetrahedra from gmsh (OpenCASCADE booleans), a
+label per face of the box and per hole, a mesh size per hole.
+
+gmsh's API is one global state per process and starts threads of its own, so fsi never imports
+it: it runs this module as `python -m fsi_cli.mesh3d SPEC OUT LOG` in a child process, inside the
+run folder. SPEC is a JSON file of numbers alone (written by fsi from the validated case: no text
+of the case file reaches gmsh), OUT the .msh (format 2.2, which FreeFEM's gmshload3 and meshio
+read), LOG gmsh's own messages. Exit 0: written; exit 3: the geometry is not what was asked (a
+surface that belongs to no face and no hole, no volume left); anything else: gmsh failed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+# a surface lies on a face of the box when its bounding box is this flat there (relative to the box)
+FLAT = 1e-6
+
+
+class GeometryError(Exception):
+    """The booleans gave something other than the box minus its holes."""
+
+
+def _solid(occ, hole: dict) -> int:
+    if hole["shape"] == "box":
+        return occ.addBox(*hole["origin"], *hole["size"])
+    if hole["shape"] == "sphere":
+        return occ.addSphere(*hole["center"], hole["radius"])
+    d, length = hole["direction"], hole["length"]
+    base = [c - 0.5 * length * a for c, a in zip(hole["center"], d)]
+    return occ.addCylinder(*base, *(length * a for a in d), hole["radius"])
+
+
+def _classify(bbox, spec) -> int:
+    """The label of a surface by where its bounding box lies: on a face of the box, else inside one
+    hole's extent (holes are apart, so at most one holds it)."""
+    box = spec["box"]
+    scale = max(box["size"])
+    for axis in range(3):
+        for end in range(2):
+            wall = box["origin"][axis] + end * box["size"][axis]
+            if abs(bbox[axis] - wall) < FLAT * scale and abs(bbox[axis + 3] - wall) < FLAT * scale:
+                return spec["face_labels"][axis][end]
+    for hole in spec["holes"]:
+        lo, hi = zip(*hole["extent"])
+        pad = FLAT * scale + 1e-3 * hole["mesh_size"]
+        if all(lo[i] - pad <= bbox[i] and bbox[i + 3] <= hi[i] + pad for i in range(3)):
+            return hole["label"]
+    raise GeometryError(f"a surface with bounding box {tuple(round(b, 9) for b in bbox)} is on no face and no hole")
+
+
+def build(spec: dict, out: str) -> dict:
+    import gmsh
+
+    gmsh.initialize(["-noenv"], readConfigFiles=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 1)
+        gmsh.option.setNumber("General.NumThreads", int(spec.get("threads", 1)))
+        gmsh.model.add("fluid")
+        occ = gmsh.model.occ
+        box = spec["box"]
+        body = occ.addBox(*box["origin"], *box["size"])
+        holes = [_solid(occ, h) for h in spec["holes"]]
+        if holes:
+            occ.cut([(3, body)], [(3, t) for t in holes])
+        occ.synchronize()
+        volumes = gmsh.model.getEntities(3)
+        if not volumes:
+            raise GeometryError("the holes leave no fluid volume")
+        labelled: dict[int, list[int]] = {}
+        for _, tag in gmsh.model.getBoundary(volumes, combined=False, oriented=False):
+            labelled.setdefault(_classify(occ.getBoundingBox(2, tag), spec), []).append(tag)
+        for label, tags in sorted(labelled.items()):
+            gmsh.model.addPhysicalGroup(2, tags, label)
+        gmsh.model.addPhysicalGroup(3, [t for _, t in volumes], 1)
+        # the box's size everywhere, each hole's on the points of its surfaces; gmsh grades between
+        gmsh.model.mesh.setSize(gmsh.model.getEntities(0), box["mesh_size"])
+        for hole in spec["holes"]:
+            surfaces = [(2, t) for t in labelled.get(hole["label"], [])]
+            if surfaces:
+                points = gmsh.model.getBoundary(surfaces, combined=False, oriented=False, recursive=True)
+                gmsh.model.mesh.setSize(points, hole["mesh_size"])
+        gmsh.option.setNumber("Mesh.MeshSizeMax", box["mesh_size"])
+        gmsh.option.setNumber("Mesh.MeshSizeMin", min([box["mesh_size"]] + [h["mesh_size"] for h in spec["holes"]]))
+        gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
+        gmsh.option.setNumber("Mesh.Algorithm3D", 1)  # Delaunay: robust, and what the estimates were fitted to
+        gmsh.option.setNumber("Mesh.Optimize", 1)
+        gmsh.option.setNumber("Mesh.MshFileVersion", 2.2)
+        gmsh.option.setNumber("Mesh.Binary", 0)
+        gmsh.model.mesh.generate(3)
+        _, tags, _ = gmsh.model.mesh.getElements(3)
+        tetrahedra = sum(len(t) for t in tags)
+        if tetrahedra == 0:
+            raise GeometryError("gmsh made no tetrahedra")
+        gmsh.write(out)
+        return {"tetrahedra": tetrahedra, "labels": sorted(labelled)}
+    finally:
+        gmsh.finalize()
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) != 3:
+        print("usage: python -m fsi_cli.mesh3d SPEC.json OUT.msh REPORT.json", file=sys.stderr)
+        return 2
+    with open(argv[0], encoding="utf-8") as f:
+        spec = json.load(f)
+    for value in _numbers(spec):
+        if not math.isfinite(value):
+            print("the spec holds a number that is not finite", file=sys.stderr)
+            return 3
+    try:
+        report = build(spec, argv[1])
+    except GeometryError as exc:
+        print(f"geometry: {exc}", file=sys.stderr)
+        return 3
+    with open(argv[2], "w", encoding="utf-8") as f:
+        json.dump(report, f)
+    return 0
+
+
+def _numbers(node):
+    if isinstance(node, dict):
+        for v in node.values():
+            yield from _numbers(v)
+    elif isinstance(node, list):
+        for v in node:
+            yield from _numbers(v)
+    elif isinstance(node, (int, float)) and not isinstance(node, bool):
+        yield float(node)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

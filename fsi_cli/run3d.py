@@ -1,0 +1,257 @@
+"""One run of a 3D fluid scene: gmsh meshes the box minus its holes in a child process, one
+FreeFem++ step solves the flow (Stokes, or Navier-Stokes by Newton), and fsi writes summary.json,
+the VTK of tetrahedra and the mid-plane picture. The folder is the 2D run's (runner/folder.py):
+run.json first, the lock, scripts/, logs/, work/, vtk/, figures/.
+
+A 3D fluid scene is one step: --resume runs it again from the start."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from . import freefem, protocol, templates3d
+from .case.geometry3d import FACE_LABELS, hole_label
+from .case.schema3d import Case3D
+from .errors import CaseError, FsiError, IOFailure, MesherError
+from .files import atomic_write_text, write_json
+from .freefem import tail
+from .results import SCHEMA_VERSION
+from .runner.folder import RESULT_FOLDERS, inspect_folder, locked, make_folder, prepare_folder, refuse_strangers, write_marker
+from .version import __version__
+
+MESHER_MODULE = "fsi_cli.mesh3d"
+PICTURE = "velocity_midplane"
+FILES = {"fluid_vtk": "vtk/fluid_final.vtu", "mesh_log": "logs/mesh3d.log", "fluid_log": "logs/fluid3d.log"}
+
+
+def gmsh_available() -> bool:
+    return importlib.util.find_spec("gmsh") is not None
+
+
+def run(case: Case3D, folder: Path | None = None, *, force: bool = False, progress=None,
+        ff: freefem.FreeFem | None = None, threads: int | None = None) -> tuple[Path, dict]:
+    """Mesh and solve a 3D fluid scene, and write its results: (folder, summary). FreeFEM's and
+    gmsh's failures are raised after a summary with the status ``freefem_failed``
+    (``mesh_failed``) is written."""
+    folder = Path(folder) if folder is not None else case.output_folder()
+    ff = ff or freefem.locate()
+    inspect_folder(folder)
+    make_folder(folder)
+    with locked(folder, "output.folder"):
+        prepare_folder(folder, force)
+        write_marker(folder, case)
+        return folder, _execute(case, folder, ff, progress or (lambda event: None), threads)
+
+
+def _execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads: int | None) -> dict:
+    start = time.perf_counter()
+    timings: dict[str, float] = {}
+    state: dict = {"status": "running"}
+    progress({"event": "start", "case": case.name, "folder": str(folder)})
+    try:
+        for name in RESULT_FOLDERS:
+            make_folder(folder / name)
+        work = folder / "work"
+        scripts = templates3d.render(case, ff.plugin_dir or "")
+        for name, text in scripts.items():
+            atomic_write_text(folder / "scripts" / f"{name}.edp", text)
+        write_json(work / protocol.MESH3D_SPEC, templates3d.mesh_spec(case, threads=1))
+        t = time.perf_counter()
+        state["mesh"] = _mesh(case, folder)
+        timings["mesh"] = time.perf_counter() - t
+        progress({"event": "meshes", "fluid_tetrahedra": state["mesh"]["tetrahedra"]})
+        t = time.perf_counter()
+        refuse_strangers(work, "output.folder")
+        freefem.run_script(ff, folder / "scripts" / f"{protocol.FLUID3D_SCRIPT}", work, folder / "logs" / "fluid3d.log",
+                           timeout=case.run.step_timeout, step="3D fluid step", threads=threads)
+        timings["fluid"] = time.perf_counter() - t
+        from . import fields
+
+        scalars = fields.read_scalars(work / protocol.FLUID3D_SCALARS)
+        state["scalars"] = scalars
+        t = time.perf_counter()
+        _write_outputs(case, folder, state)
+        timings["outputs"] = time.perf_counter() - t
+        state["status"] = _status(case, scalars)
+    except MesherError as exc:
+        _failed(case, folder, state, "mesh_failed", exc, timings, start)
+        raise
+    except CaseError as exc:
+        _failed(case, folder, state, "freefem_failed", exc, timings, start)
+        raise
+    except FsiError as exc:
+        _failed(case, folder, state, "io_failed" if isinstance(exc, IOFailure) else "freefem_failed", exc, timings,
+                start)
+        raise
+    except KeyboardInterrupt:
+        state["status"] = "interrupted"
+        _write_summary(case, folder, state, timings, start)
+        raise
+    return _write_summary(case, folder, state, timings, start)
+
+
+def _failed(case, folder, state, status, exc, timings, start) -> None:
+    state["status"], state["error"] = status, str(exc).splitlines()[0]
+    try:
+        _write_summary(case, folder, state, timings, start)
+    except IOFailure:
+        pass
+
+
+def _status(case: Case3D, scalars: dict) -> str:
+    if case.effects.convection and not scalars.get(protocol.NEWTON_CHANGE, 1.0) < case.fluid.newton_tolerance:
+        return "not_converged"
+    return "converged"
+
+
+def _mesh(case: Case3D, folder: Path) -> dict:
+    """gmsh in a child process, in work/, its messages in logs/mesh3d.log; the mesh checked."""
+    if not gmsh_available():
+        raise MesherError("a 3D scene is meshed by gmsh, which is not installed: pip install gmsh "
+                          "(on Debian it needs libglu1-mesa, libxcursor1, libxft2, libxinerama1: ./dev.sh installs them)")
+    work, log_file = folder / "work", folder / "logs" / "mesh3d.log"
+    argv = [sys.executable, "-m", MESHER_MODULE, protocol.MESH3D_SPEC, protocol.MESH3D, protocol.MESH3D_REPORT]
+    env = dict(os.environ)
+    # the child imports this very fsi_cli, from where this process has it (a checkout or site-packages)
+    env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).resolve().parent.parent)]
+                                        + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    env["OMP_NUM_THREADS"] = "1"
+    log_file.unlink(missing_ok=True)
+    for name in (protocol.MESH3D, protocol.MESH3D_REPORT):
+        (work / name).unlink(missing_ok=True)
+    with open(os.open(log_file, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644), "wb") as log:
+        log.write(("$ " + " ".join(argv) + "\n").encode())
+        log.flush()
+        proc = subprocess.Popen(argv, cwd=work, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                                start_new_session=True, preexec_fn=freefem.die_with_parent(os.getpid()))
+    freefem.register_child(proc)
+    try:
+        timeout = case.run.step_timeout
+        try:
+            code = proc.wait(timeout=timeout if timeout <= freefem.MAX_TIMER_SECONDS else None)
+        except subprocess.TimeoutExpired:
+            freefem.kill_child(proc)
+            raise MesherError(f"gmsh did not mesh the 3D scene within run.step_timeout = {timeout:g} s", log_file,
+                              tail(log_file)) from None
+        except BaseException:
+            freefem.kill_child(proc)
+            raise
+    finally:
+        freefem.unregister_child(proc)
+    if code != 0:
+        raise MesherError(f"gmsh failed to mesh the 3D scene (exit {code})", log_file, tail(log_file))
+    from .meshfiles import MeshFileError, read_tetra_msh
+
+    labels = sorted(FACE_LABELS.values()) + [hole_label(i) for i in range(len(case.geometry.holes))]
+    try:
+        got = read_tetra_msh(work / protocol.MESH3D, labels)
+    except MeshFileError as exc:
+        raise MesherError(f"the 3D mesh gmsh wrote is not the scene: {exc}", log_file) from None
+    return {"tetrahedra": got.tetrahedra, "vertices": got.vertices,
+            "boundary_triangles": {_label_name(case, k): v for k, v in got.triangles_by_label.items()}}
+
+
+def _label_name(case: Case3D, label: int) -> str:
+    for face, value in FACE_LABELS.items():
+        if value == label:
+            return face
+    return case.geometry.holes[label - hole_label(0)].name
+
+
+def _write_outputs(case: Case3D, folder: Path, state: dict) -> None:
+    from . import fields
+
+    work = folder / "work"
+    mesh = fields.read_mesh3(work / protocol.MESH3D_SAVED)
+    flow = fields.read_flow3(work / protocol.FLOW3D, mesh.n_vertices)
+    state["vertices"] = mesh.n_vertices
+    _write_vtu(folder / FILES["fluid_vtk"], mesh, flow)
+    if case.output.pictures:
+        from . import pictures3d
+
+        fmt = case.output.picture_format
+        state["picture"] = pictures3d.midplane(
+            mesh, flow, case.geometry.fluid, folder / "figures" / f"{PICTURE}.{fmt}", dpi=case.output.dpi)
+
+
+def _write_vtu(path: Path, mesh, flow: dict) -> None:
+    import meshio
+
+    from .files import replacing
+
+    m = meshio.Mesh(mesh.points, [("tetra", mesh.tetrahedra)],
+                    point_data={"velocity": flow["velocity"], "pressure": flow["pressure"]})
+    try:
+        with replacing(path) as tmp:
+            meshio.write(str(tmp), m, file_format="vtu")
+    except OSError as exc:
+        raise IOFailure.from_os(exc, path) from None
+
+
+def _forces(case: Case3D, scalars: dict) -> dict:
+    out = {}
+    for i, hole in enumerate(case.geometry.holes):
+        kx, ky, kz = protocol.hole_force3(i)
+        if kx in scalars:
+            out[hole.name] = {"drag": scalars[kx], "lift": scalars[ky], "side": scalars[kz],
+                              "method": "stress on the hole (volume form of the momentum residual)"}
+    return out
+
+
+def _reynolds(case: Case3D, scalars: dict) -> dict | None:
+    if protocol.INFLOW_MEAN_SPEED not in scalars:
+        return None
+    length, what = case.reference_length()
+    speed = scalars[protocol.INFLOW_MEAN_SPEED]
+    return {"value": case.fluid.density * speed * length / case.fluid.viscosity, "speed": speed,
+            "speed_is": "mean normal inflow speed", "length": length, "length_is": what}
+
+
+def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start: float) -> dict:
+    scalars = state.get("scalars", {})
+    mesh = state.get("mesh")
+    seconds = {k: v for k, v in scalars.items() if k.startswith(protocol.SECONDS)}
+    summary = {
+        "schema_version": SCHEMA_VERSION,
+        "status": state["status"],
+        "converged": state["status"] == "converged",
+        "dimension": 3,
+        "iterations": 1 if scalars else 0,
+        "scene": {"effects": [e for e in ("inflow", "convection") if getattr(case.effects, e)],
+                  "steps": {"mesh": "run", "fluid": "run", "structure": "skipped", "coupling": "skipped"}},
+        "forces": _forces(case, scalars),
+        "reynolds": _reynolds(case, scalars),
+        "newton_iterations": int(scalars[protocol.NEWTON_ITERATIONS]) if case.effects.convection and scalars else None,
+        "newton_change": scalars.get(protocol.NEWTON_CHANGE) if case.effects.convection else None,
+        "flux": {"in": scalars.get(protocol.FLUX_IN), "out": scalars.get(protocol.FLUX_OUT)},
+        "max_linear_residual": {"fluid": scalars.get(protocol.RESIDUAL)},
+        "mesh": None if mesh is None else {**mesh, "tetrahedra": int(scalars.get(protocol.TETRAHEDRA, mesh["tetrahedra"])),
+                                             "element": case.fluid.element,
+                                             "unknowns": int(scalars[protocol.UNKNOWNS]) if protocol.UNKNOWNS in scalars else None},
+        "seconds": time.perf_counter() - start,
+        "timings": {**{k: round(v, 3) for k, v in timings.items()},
+                    **{f"freefem_{k.removeprefix(protocol.SECONDS)}": v for k, v in seconds.items()}},
+        "warnings": [],
+        "error": state.get("error"),
+        "files": {**FILES, **({f"{PICTURE}_{case.output.picture_format}": str(state["picture"].relative_to(folder))}
+                              if state.get("picture") else {})},
+        "fsi_version": __version__,
+        "case": case.model_dump(mode="json"),
+    }
+    write_json(folder / protocol.SUMMARY, summary)
+    return summary
+
+
+def resume(folder: Path, case: Case3D, *, progress=None, ff: freefem.FreeFem | None = None,
+           threads: int | None = None) -> tuple[Path, dict]:
+    """A 3D fluid scene is one step: its resume runs it again in the same folder (whose lock the
+    caller holds)."""
+    ff = ff or freefem.locate()
+    prepare_folder(folder, force=True, key="--resume")
+    write_marker(folder, case)
+    return folder, _execute(case, folder, ff, progress or (lambda event: None), threads)
