@@ -19,6 +19,11 @@ dpkg -s libfreefem++ >/dev/null 2>&1 || need_apt+=(libfreefem++)
 # reference BLAS freefem++ pulls in (benchmarks/overhead.py). Single-threaded, so that `--jobs N`
 # runs N solves on N cores without oversubscribing them; Debian's alternatives switch to it.
 dpkg -s libopenblas0-serial >/dev/null 2>&1 || need_apt+=(libopenblas0-serial)
+# gmsh's wheel (the 3D scenes' mesher, fsi_cli/mesh3d.py) links the GL and X libraries of its
+# GUI even when it meshes headless: without them `import gmsh` fails
+for lib in libglu1-mesa libgl1 libgomp1 libxcursor1 libxft2 libxinerama1; do
+    dpkg -s "$lib" >/dev/null 2>&1 || need_apt+=("$lib")
+done
 # the tests run `--executor slurm` on a single-node Slurm (.ci/slurm-single-node starts and stops it
 # for the session; tests/test_executors.py fails, never skips, when it cannot)
 if [[ "${1:-run}" == test ]]; then

@@ -27,7 +27,15 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-CASES = sorted((ROOT / "cases").rglob("*.toml"))
+def _is_3d(path: Path) -> bool:
+    import tomllib
+
+    fluid = tomllib.loads(path.read_text()).get("geometry", {}).get("fluid", {})
+    return len(fluid.get("origin", ())) == 3
+
+
+# the 2D cases: their numbers must not change; a 3D case's are in docs/3d.md
+CASES = sorted(p for p in (ROOT / "cases").rglob("*.toml") if not _is_3d(p))
 TALL = ROOT / "cases" / "tall_building.toml"
 COARSE = ["geometry.fluid.mesh_size=20", "geometry.structure.mesh_size=10"]
 VARIANTS = {

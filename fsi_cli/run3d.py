@@ -113,7 +113,7 @@ def _mesh(case: Case3D, folder: Path) -> dict:
     """gmsh in a child process, in work/, its messages in logs/mesh3d.log; the mesh checked."""
     if not gmsh_available():
         raise MesherError("a 3D scene is meshed by gmsh, which is not installed: pip install gmsh "
-                          "(on Debian it needs libglu1-mesa, libxcursor1, libxft2, libxinerama1: ./dev.sh installs them)")
+                          "(on Debian it needs libglu1-mesa, libgl1, libgomp1, libxcursor1, libxft2, libxinerama1: ./dev.sh installs them)")
     work, log_file = folder / "work", folder / "logs" / "mesh3d.log"
     argv = [sys.executable, "-m", MESHER_MODULE, protocol.MESH3D_SPEC, protocol.MESH3D, protocol.MESH3D_REPORT]
     env = dict(os.environ)

@@ -12,7 +12,7 @@ from ..errors import CaseError
 TETRA_PER_H3 = 5.0
 # the mesh size grows away from a hole at this rate (dh / dd): a hole's refined shell of area A
 # adds about TETRA_PER_H3 * A / (2 GRADING) * (1 / h_hole^2 - 1 / h^2) tetrahedra
-GRADING = 0.5
+GRADING = 1 / 6
 # vertices per tetrahedron, and edges per vertex, of such meshes
 VERTICES_PER_TETRA = 0.18
 EDGES_PER_VERTEX = 6.6

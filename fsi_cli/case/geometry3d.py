@@ -6,9 +6,9 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal, Union
 
-from pydantic import Field, model_validator
+from pydantic import Discriminator, Field, Tag, model_validator
 
-from .types import Finite, Positive, SafeName, Strict
+from .types import Finite, Positive, SafeName, Strict, _number_or_word
 
 # the faces of the box, name -> the coordinate it is normal to and which end (0: the low one);
 # the 2D sides keep their names (left/right along x, bottom/top along y), front/back are z- and z+
@@ -89,7 +89,9 @@ class CylinderHole(_HoleBase):
 
     shape: Literal["cylinder"]
     center: Vector
-    axis: Union[Literal["x", "y", "z"], Vector]
+    # "x", "y", "z" or a unit vector: one error naming the key whichever was meant
+    axis: Annotated[Union[Annotated[Literal["x", "y", "z"], Tag("(word)")], Annotated[Vector, Tag("(number)")]],
+                    Discriminator(_number_or_word)]
     radius: Positive
     length: Positive
 

@@ -49,6 +49,12 @@ def is_3d(data) -> bool:
 
 def refuse_unbuilt(data: dict, source: str | None) -> None:
     """A CaseError for the first key this slice does not build in 3D."""
+    fluid = data["geometry"]["fluid"]
+    lengths = {k: len(fluid[k]) for k in ("origin", "size") if isinstance(fluid.get(k), list)}
+    if len(set(lengths.values())) > 1:
+        short = min(lengths, key=lengths.get)
+        raise CaseError(f"geometry.fluid.{short}", f"has {lengths[short]} components and the other 3: a box in R^3 "
+                                                   "gives three of each", source)
     for path, reason in REFUSED.items():
         node = data
         for part in path:
