@@ -52,9 +52,10 @@ def refuse_unbuilt(data: dict, source: str | None) -> None:
     fluid = data["geometry"]["fluid"]
     lengths = {k: len(fluid[k]) for k in ("origin", "size") if isinstance(fluid.get(k), list)}
     if len(set(lengths.values())) > 1:
-        short = min(lengths, key=lengths.get)
-        raise CaseError(f"geometry.fluid.{short}", f"has {lengths[short]} components and the other 3: a box in R^3 "
-                                                   "gives three of each", source)
+        odd, other = sorted(lengths, key=lengths.get, reverse=True)
+        raise CaseError(f"geometry.fluid.{odd}", f"has {lengths[odd]} components and geometry.fluid.{other} "
+                                                 f"{lengths[other]}: give 2 of each (a box in R^2) or 3 of each (in R^3)",
+                        source)
     for path, reason in REFUSED.items():
         node = data
         for part in path:
