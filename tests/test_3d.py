@@ -191,6 +191,18 @@ def test_fsi_check_says_the_dimension_and_the_estimates():
     assert "valid, 3D" in out.stdout and "tetrahedra" in out.stdout and "MB" in out.stdout and " s for" in out.stdout
 
 
+def test_a_3d_scene_too_large_for_the_machine_is_refused_before_it_runs():
+    case = case_mod.validate(_set(_set(st3d(), "geometry.fluid.mesh_size", 0.004), "geometry.holes.0.mesh_size", 0.002))
+    est = case_mod.estimate(case)
+    assert est["fluid_tetrahedra"] > 1_000_000 and est["memory_mb"] > 100_000
+    with pytest.raises(CaseError) as info:
+        case_mod.check_size(case, force=True)  # no --force lifts what no machine here could hold
+    assert info.value.key == "geometry.fluid.mesh_size" and "more than this machine's" in info.value.reason
+    small = case_mod.validate(st3d())
+    case_mod.check_size(small)
+    assert case_mod.estimate(small)["seconds"] > 0
+
+
 # ---------------------------------------------------------------------- files read back
 def test_a_truncated_3d_mesh_file_is_refused(tmp_path):
     path = tmp_path / "m.mesh"

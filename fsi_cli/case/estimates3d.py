@@ -13,18 +13,16 @@ TETRA_PER_H3 = 5.0
 # the mesh size grows away from a hole at this rate (dh / dd): a hole's refined shell of area A
 # adds about TETRA_PER_H3 * A / (2 GRADING) * (1 / h_hole^2 - 1 / h^2) tetrahedra
 GRADING = 1 / 6
-# vertices per tetrahedron, and edges per vertex, of such meshes
-VERTICES_PER_TETRA = 0.18
-EDGES_PER_VERTEX = 6.6
-# peak memory of the fluid step (MUMPS's 3D fill-in grows faster than the unknowns): a base and a
-# power of the unknowns
-MEMORY_BASE_MB = 60.0
-MEMORY_COEFFICIENT_MB = {"P1b": 1.0e-3, "P2": 1.0e-3}
-MEMORY_EXPONENT = 1.3
-# wall time of one linear solve (assembly and factorization), a power of the unknowns
-SECONDS_COEFFICIENT = 1.0e-6
-SECONDS_EXPONENT = 1.5
-NEWTON_SOLVES = 5  # the Stokes solve and the Newton steps of a flow at moderate Reynolds numbers
+# vertices per tetrahedron, and edges per vertex, of the meshes gmsh made of 3D-1Z
+VERTICES_PER_TETRA = 0.24
+EDGES_PER_VERTEX = 5.8
+# peak memory of the fluid step, a power of the unknowns per element (MUMPS's fill-in grows faster
+# than the unknowns in 3D, and P2's rows are denser than P1b's): MB = coefficient * unknowns^exponent
+MEMORY_MB = {"P1b": (6.92e-3, 1.06), "P2": (2.32e-3, 1.25)}
+# wall time of one linear solve of the fluid step (assembly and factorization): the same form
+SOLVE_SECONDS = {"P1b": (1.37e-7, 1.59), "P2": (2.19e-6, 1.42)}
+# the solves of a Navier-Stokes step: the Stokes solve and Newton's steps to 1e-10 at Re = 20
+NEWTON_SOLVES = 7
 MAX_TETRAHEDRA = 2_000_000
 
 
@@ -61,18 +59,19 @@ def hole_area(hole, box) -> float:
 def estimate(case) -> dict:
     tets = tetrahedra(case)
     vertices = VERTICES_PER_TETRA * tets
-    if case.fluid.element == "P2":
+    if case.fluid.element == "P2":  # a node per vertex and per edge
         velocity_nodes = vertices * (1 + EDGES_PER_VERTEX)
     else:  # P1b: a bubble per tetrahedron
         velocity_nodes = vertices + tets
     unknowns = int(3 * velocity_nodes + vertices)
     solves = NEWTON_SOLVES if case.effects.convection else 1
+    (mc, me), (sc, se) = MEMORY_MB[case.fluid.element], SOLVE_SECONDS[case.fluid.element]
     return {
         "dimension": 3,
         "fluid_tetrahedra": tets,
         "fluid_unknowns": unknowns,
-        "memory_mb": round(MEMORY_BASE_MB + MEMORY_COEFFICIENT_MB[case.fluid.element] * unknowns**MEMORY_EXPONENT),
-        "seconds": solves * SECONDS_COEFFICIENT * unknowns**SECONDS_EXPONENT,
+        "memory_mb": round(mc * unknowns**me),
+        "seconds": solves * sc * unknowns**se,
     }
 
 
