@@ -115,7 +115,10 @@ def _mesh(case: Case3D, folder: Path) -> dict:
         raise MesherError("a 3D scene is meshed by gmsh, which is not installed: pip install gmsh "
                           "(on Debian it needs libglu1-mesa, libgl1, libgomp1, libxcursor1, libxft2, libxinerama1: ./dev.sh installs them)")
     work, log_file = folder / "work", folder / "logs" / "mesh3d.log"
-    argv = [sys.executable, "-m", MESHER_MODULE, protocol.MESH3D_SPEC, protocol.MESH3D, protocol.MESH3D_REPORT]
+    # -P: the working directory (work/) is not put on the child's import path, so no file there
+    # could stand in for gmsh or fsi_cli; work/ is checked to hold only fsi's files besides
+    argv = [sys.executable, "-P", "-m", MESHER_MODULE, protocol.MESH3D_SPEC, protocol.MESH3D, protocol.MESH3D_REPORT]
+    refuse_strangers(work, "output.folder")
     env = dict(os.environ)
     # the child imports this very fsi_cli, from where this process has it (a checkout or site-packages)
     env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).resolve().parent.parent)]
