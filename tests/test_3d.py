@@ -310,3 +310,24 @@ def test_a_3d_run_resumes_by_running_again(tmp_path):
     again = pipeline.resume(tmp_path / "run").summary
     assert again["status"] == "converged"
     assert again["forces"]["ball"]["drag"] == pytest.approx(first["forces"]["ball"]["drag"], rel=1e-9)
+
+
+@pytest.mark.freefem
+def test_fsi_run_of_a_3d_case_prints_its_mesh_and_forces(tmp_path):
+    import tomli_w
+    from click.testing import CliRunner
+
+    from fsi_cli.cli import main
+
+    path = tmp_path / "box3d.toml"
+    path.write_text(tomli_w.dumps(box_with_hole("sphere")))
+    res = CliRunner().invoke(main, ["run", str(path), "--out", str(tmp_path / "run")])
+    assert res.exit_code == 0, res.output
+    assert "tetrahedra (gmsh)" in res.stderr
+    assert "done in a single pass (mesh, fluid)" in res.stdout and "force on ball (" in res.stdout
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["dimension"] == 3 and summary["case"]["geometry"]["fluid"]["size"] == [1.0, 0.4, 0.4]
+    # the other commands are 2D only yet: refused naming the key, before any folder is made
+    res = CliRunner().invoke(main, ["sweep", str(path), "--vary", "fluid.viscosity=1,2", "--out", str(tmp_path / "sw")])
+    assert res.exit_code == 2 and "geometry.fluid.origin: a 3D case runs with fsi run and fsi check" in res.stderr
+    assert not (tmp_path / "sw").exists()
