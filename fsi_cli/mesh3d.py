@@ -15,8 +15,10 @@ import json
 import math
 import sys
 
-# a surface lies on a face of the box when its bounding box is this flat there (relative to the box)
+# a surface lies on a face of the box when its bounding box is this flat there (relative to the
+# box), and at least OCC_PAD: OpenCASCADE widens every bounding box by its tolerance, 1e-7
 FLAT = 1e-6
+OCC_PAD = 2e-7
 
 
 class GeometryError(Exception):
@@ -37,15 +39,15 @@ def _classify(bbox, spec) -> int:
     """The label of a surface by where its bounding box lies: on a face of the box, else inside one
     hole's extent (holes are apart, so at most one holds it)."""
     box = spec["box"]
-    scale = max(box["size"])
+    flat = max(FLAT * max(box["size"]), OCC_PAD)
     for axis in range(3):
         for end in range(2):
             wall = box["origin"][axis] + end * box["size"][axis]
-            if abs(bbox[axis] - wall) < FLAT * scale and abs(bbox[axis + 3] - wall) < FLAT * scale:
+            if abs(bbox[axis] - wall) < flat and abs(bbox[axis + 3] - wall) < flat:
                 return spec["face_labels"][axis][end]
     for hole in spec["holes"]:
         lo, hi = zip(*hole["extent"])
-        pad = FLAT * scale + 1e-3 * hole["mesh_size"]
+        pad = flat + 1e-3 * hole["mesh_size"]
         if all(lo[i] - pad <= bbox[i] and bbox[i + 3] <= hi[i] + pad for i in range(3)):
             return hole["label"]
     raise GeometryError(f"a surface with bounding box {tuple(round(b, 9) for b in bbox)} is on no face and no hole")

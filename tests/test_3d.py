@@ -11,7 +11,6 @@ import sys
 import tomllib
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from fsi_cli import case as case_mod
@@ -331,3 +330,15 @@ def test_fsi_run_of_a_3d_case_prints_its_mesh_and_forces(tmp_path):
     res = CliRunner().invoke(main, ["sweep", str(path), "--vary", "fluid.viscosity=1,2", "--out", str(tmp_path / "sw")])
     assert res.exit_code == 2 and "geometry.fluid.origin: a 3D case runs with fsi run and fsi check" in res.stderr
     assert not (tmp_path / "sw").exists()
+
+
+def test_a_missing_gmsh_is_exit_4_with_a_summary(tmp_path, monkeypatch):
+    from fsi_cli import pipeline, run3d
+    from fsi_cli.errors import EXIT_FREEFEM, MesherError
+
+    monkeypatch.setattr(run3d, "gmsh_available", lambda: False)
+    with pytest.raises(MesherError) as info:
+        pipeline.run(case_mod.validate(box_with_hole()), tmp_path / "run")
+    assert info.value.exit_code == EXIT_FREEFEM and "pip install gmsh" in str(info.value)
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["status"] == "mesh_failed" and "gmsh" in summary["error"] and not summary["converged"]
