@@ -36,8 +36,9 @@ def gmsh_available() -> bool:
 def run(case: Case3D, folder: Path | None = None, *, force: bool = False, progress=None,
         ff: freefem.FreeFem | None = None, threads: int | None = None) -> tuple[Path, dict]:
     """Mesh and solve a 3D fluid scene, and write its results: (folder, summary). FreeFEM's and
-    gmsh's failures are raised after a summary with the status ``freefem_failed``
-    (``mesh_failed``) is written."""
+    gmsh's failures are raised after a summary with the status ``freefem_failed`` (the status of
+    a failed external step, which --resume takes and the exit codes know; its `error` names
+    gmsh or FreeFem++) is written."""
     folder = Path(folder) if folder is not None else case.output_folder()
     ff = ff or freefem.locate()
     inspect_folder(folder)
@@ -78,9 +79,6 @@ def _execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads:
         _write_outputs(case, folder, state)
         timings["outputs"] = time.perf_counter() - t
         state["status"] = _status(case, scalars)
-    except MesherError as exc:
-        _failed(case, folder, state, "mesh_failed", exc, timings, start)
-        raise
     except CaseError as exc:
         _failed(case, folder, state, "freefem_failed", exc, timings, start)
         raise

@@ -341,4 +341,4 @@ def test_a_missing_gmsh_is_exit_4_with_a_summary(tmp_path, monkeypatch):
         pipeline.run(case_mod.validate(box_with_hole()), tmp_path / "run")
     assert info.value.exit_code == EXIT_FREEFEM and "pip install gmsh" in str(info.value)
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert summary["status"] == "mesh_failed" and "gmsh" in summary["error"] and not summary["converged"]
+    assert summary["status"] == "freefem_failed" and "gmsh" in summary["error"] and not summary["converged"]
