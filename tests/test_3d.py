@@ -263,7 +263,7 @@ def test_stokes_in_a_box_with_a_hole(tmp_path, shape):
     assert s["status"] == "converged" and s["dimension"] == 3
     (name, force), = s["forces"].items()
     # Stokes flow pushes the hole downstream; a symmetric hole in a symmetric inflow feels no net
-    # lift but for the unstructured coarse mesh's asymmetry (4 % of the drag for the box)
+    # lift but for the unstructured coarse mesh's asymmetry
     assert math.isfinite(force["drag"]) and force["drag"] > 0
     assert abs(force["lift"]) < 0.1 * force["drag"] and abs(force["side"]) < 0.1 * force["drag"]
     # what flows in flows out: the discrete velocity is divergence-free to the solver's residual in P1b/P1's weak sense
@@ -278,10 +278,10 @@ def test_stokes_in_a_box_with_a_hole(tmp_path, shape):
 
 @pytest.mark.freefem
 def test_schaefer_turek_3d1z_on_a_coarse_mesh(tmp_path):
-    """Navier-Stokes around the spanning cylinder at about 5 000 tetrahedra (P2/P1). c_D is 6.10
-    there, 6.15 at 35 000 (docs/3d.md), the reference 6.185: the band 5.9-6.4 holds the coarse
-    mesh's error (1.3 %) twice over, and misses Stokes flow (c_D about 4 on such meshes), a lost
-    density or a force off by a factor."""
+    """Navier-Stokes around the spanning cylinder at about 5 000 tetrahedra (P2/P1), against the
+    reference 6.185: the band 5.9-6.4 holds twice over the error docs/3d.md measured at this mesh,
+    and misses Stokes flow (c_D far lower on such meshes, docs/3d.md), a lost density or a force
+    off by a factor."""
     from fsi_cli import pipeline
 
     data = _set(_set(st3d(), "geometry.fluid.mesh_size", 0.1), "geometry.holes.0.mesh_size", 0.025)
@@ -294,7 +294,7 @@ def test_schaefer_turek_3d1z_on_a_coarse_mesh(tmp_path):
     u, d, h = 0.2, 0.1, 0.41
     c_d, c_l = 2 * f["drag"] / (u**2 * d * h), 2 * f["lift"] / (u**2 * d * h)
     assert 5.9 < c_d < 6.4, c_d
-    assert abs(c_l) < 0.05, c_l  # the reference's 0.0094 is below what 5 000 tetrahedra resolve (0.025 here)
+    assert abs(c_l) < 0.05, c_l  # the reference's 0.0094 is below what 5 000 tetrahedra resolve (docs/3d.md)
     assert s["reynolds"]["value"] == pytest.approx(20, rel=1e-2)
     assert s["mesh"]["tetrahedra"] < 8000
 
