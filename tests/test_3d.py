@@ -156,6 +156,15 @@ def test_hostile_3d_input_is_one_line_naming_the_key(key, value, named, reason):
     assert "\n" not in str(exc).split("\n")[0] and len(str(exc).splitlines()) <= 2
 
 
+def test_a_box_held_by_nothing_is_refused():
+    data = st3d()
+    data["effects"]["inflow"] = False
+    data["geometry"]["holes"] = []
+    data["fluid"]["boundary"] = {face: {"type": "outflow"} for face in data["fluid"]["boundary"]}
+    exc = _error(data)
+    assert exc.key == "fluid.boundary" and "nothing holds the flow" in exc.reason
+
+
 def test_a_missing_face_and_overlapping_holes_are_refused():
     data = st3d()
     del data["fluid"]["boundary"]["back"]

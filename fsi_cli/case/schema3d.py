@@ -212,6 +212,9 @@ def check(case: Case3D) -> None:
     if not any(bc.type == "outflow" for bc in case.fluid.boundary.values()):
         raise CaseError("fluid.boundary", "a 3D scene needs an outflow face (type = \"outflow\"): with velocities "
                                           "on every face the pressure is fixed only up to a constant")
+    if all(bc.type == "outflow" for bc in case.fluid.boundary.values()) and not g.holes:
+        raise CaseError("fluid.boundary", "every face is an outflow and there is no hole: nothing holds the flow "
+                                          "(give a face no_slip or a velocity)")
     velocity = case.velocity_faces()
     if velocity and not case.effects.inflow:
         raise CaseError("effects.inflow", f"the face(s) {', '.join(velocity)} give velocities: set effects.inflow = true")
