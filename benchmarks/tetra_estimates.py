@@ -26,7 +26,7 @@ ST = tomllib.loads((ROOT / "cases" / "validation" / "schaefer_turek_3d1z.toml").
 SPHERE = copy.deepcopy(ST)
 SPHERE["geometry"]["holes"] = [{"name": "ball", "shape": "sphere", "center": [0.5, 0.2, 0.205], "radius": 0.05,
                                 "mesh_size": 0.01}]
-POINTS = [("3d1z", ST, h, hc) for h, hc in ((0.1, 0.025), (0.08, 0.02), (0.06, 0.012), (0.05, 0.01), (0.04, 0.008),
+POINTS = [("3d1z", ST, h, hc) for h, hc in ((0.1, 0.025), (0.08, 0.02), (0.06, 0.012), (0.05, 0.01), (0.04, 0.008), (0.1, 0.006),
                                             (0.08, 0.008), (0.04, 0.004))]
 POINTS += [("sphere", SPHERE, h, hc) for h, hc in ((0.08, 0.02), (0.05, 0.01), (0.04, 0.006))]
 POINTS += [("box only", {**ST, "geometry": {"fluid": ST["geometry"]["fluid"]}}, h, None) for h in (0.08, 0.05, 0.04)]

@@ -250,7 +250,7 @@ def test_gmsh_labels_every_face_and_a_tilted_cylinder(tmp_path):
     assert got.tetrahedra == report["tetrahedra"] and all(n > 0 for n in got.triangles_by_label.values())
 
 
-@pytest.mark.parametrize("h,hc", [(0.08, 0.02), (0.06, 0.012)])
+@pytest.mark.parametrize("h,hc", [(0.08, 0.02), (0.06, 0.012), (0.1, 0.006)])
 def test_the_estimated_tetrahedra_are_within_a_quarter_of_gmsh(tmp_path, h, hc):
     data = _set(_set(st3d(), "geometry.fluid.mesh_size", h), "geometry.holes.0.mesh_size", hc)
     case = case_mod.validate(data)

@@ -10,9 +10,12 @@ from ..errors import CaseError
 
 # tetrahedra per unit of the integral of 1 / h^3 over the fluid (gmsh's Delaunay at a target edge h)
 TETRA_PER_H3 = 5.0
-# the mesh size grows away from a hole at this rate (dh / dd): a hole's refined shell of area A
-# adds about TETRA_PER_H3 * A / (2 GRADING) * (1 / h_hole^2 - 1 / h^2) tetrahedra
-GRADING = 1 / 6
+# a hole of area A in D, meshed at h_hole < h, adds the shell where gmsh grades from its size to
+# the box's: HOLE_TETRA * A / h_hole^2 * (h_hole / h)^HOLE_EXPONENT * (1 - (h_hole / h)^2) tetrahedra
+# (no grading rate fits both a fine hole in a coarse box and a gently graded one: this form
+# does, fitted over size ratios 4 to 17; docs/3d.md)
+HOLE_TETRA = 31.1
+HOLE_EXPONENT = 0.46
 # vertices per tetrahedron, and edges per vertex, of the meshes gmsh made of 3D-1Z
 VERTICES_PER_TETRA = 0.24
 EDGES_PER_VERTEX = 5.8
@@ -30,11 +33,12 @@ def tetrahedra(case) -> int:
     box = case.geometry.fluid
     h = box.mesh_size
     volume = box.volume - sum(_inside_volume(hole, box) for hole in case.geometry.holes)
-    n = volume / h**3
+    n = TETRA_PER_H3 * volume / h**3
     for hole in case.geometry.holes:
-        if hole.mesh_size < h:
-            n += hole_area(hole, box) / (2 * GRADING) * (1 / hole.mesh_size**2 - 1 / h**2)
-    return int(math.ceil(TETRA_PER_H3 * n))
+        ratio = hole.mesh_size / h
+        if ratio < 1:
+            n += HOLE_TETRA * hole_area(hole, box) / hole.mesh_size**2 * ratio**HOLE_EXPONENT * (1 - ratio**2)
+    return int(math.ceil(n))
 
 
 def _inside_volume(hole, box) -> float:
