@@ -19,11 +19,11 @@ HOLE_EXPONENT = 0.46
 # vertices per tetrahedron, and edges per vertex, of the meshes gmsh made of 3D-1Z
 VERTICES_PER_TETRA = 0.24
 EDGES_PER_VERTEX = 5.8
-# peak memory of the fluid step, a power of the unknowns per element (MUMPS's fill-in grows faster
+# peak memory (MiB) of the fluid step, a power of the unknowns per element (MUMPS's fill-in grows faster
 # than the unknowns in 3D, and P2's rows are denser than P1b's): MB = coefficient * unknowns^exponent
-MEMORY_MB = {"P1b": (6.92e-3, 1.06), "P2": (2.32e-3, 1.25)}
+MEMORY_MB = {"P1b": (4.45e-3, 1.10), "P2": (4.69e-3, 1.18)}
 # wall time of one linear solve of the fluid step (assembly and factorization): the same form
-SOLVE_SECONDS = {"P1b": (1.37e-7, 1.59), "P2": (2.19e-6, 1.42)}
+SOLVE_SECONDS = {"P1b": (1.30e-7, 1.58), "P2": (1.50e-6, 1.45)}
 # the solves of a Navier-Stokes step: the Stokes solve and Newton's steps to 1e-10 at Re = 20
 NEWTON_SOLVES = 7
 MAX_TETRAHEDRA = 2_000_000
