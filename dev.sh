@@ -33,6 +33,11 @@ if ((${#need_build[@]})); then
         say "not root: fsi's MUMPS plugin needs ${need_build[*]} (sudo apt-get install -y ${need_build[*]}); fsi uses MUMPS_seq"
     fi
 fi
+# gmsh's wheel (the 3D scenes' mesher, fsi_cli/mesh3d.py) links the GL and X libraries of its
+# GUI even when it meshes headless: without them `import gmsh` fails
+for lib in libglu1-mesa libgl1 libgomp1 libxcursor1 libxft2 libxinerama1; do
+    dpkg -s "$lib" >/dev/null 2>&1 || need_apt+=("$lib")
+done
 # the tests run `--executor slurm` on a single-node Slurm (.ci/slurm-single-node starts and stops it
 # for the session; tests/test_executors.py fails, never skips, when it cannot)
 if [[ "${1:-run}" == test ]]; then
