@@ -22,7 +22,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import files
+from . import files, resources
 from .errors import FreeFemError, IOFailure
 
 PLUGINS = ("iovtk", "gmsh", "medit", "MUMPS_seq", "bfstream")
@@ -33,10 +33,8 @@ _PLUGIN_GLOBS = (
     "/usr/lib/ff++/*/lib",
 )
 # fsi's own plugin (fsi_cli/plugins/fsi_mumps.cpp): MUMPS with the AMD ordering, which MUMPS_seq
-# cannot be asked for. ./dev.sh builds it into the installation, FSI_PLUGIN_DIR names another
-# folder (empty: none, so MUMPS_seq).
-FSI_MUMPS = "fsi_mumps"
-FSI_PLUGIN_DIR = "FSI_PLUGIN_DIR"
+# cannot be asked for; where it is, and its name, are resources' (the case's defaults read them)
+FSI_MUMPS, FSI_PLUGIN_DIR, fsi_plugin_dir = resources.FSI_MUMPS, resources.FSI_PLUGIN_DIR, resources.fsi_plugin_dir
 TAIL_LINES = 15
 # threading.Timer cannot wait longer than the C clock allows (1e300 s raises OverflowError in the
 # timer thread, leaving the step unguarded): a timeout beyond 1e7 s (four months) means none
@@ -159,21 +157,12 @@ def trusted_plugin_dir(folder: str | None) -> str:
     return real
 
 
-def fsi_plugin_dir() -> str:
-    """Where fsi's own plugins are: FSI_PLUGIN_DIR if set (empty: nowhere), else the folder of
-    this installation ./dev.sh builds them into (its prefix, the virtual environment)."""
-    explicit = os.environ.get(FSI_PLUGIN_DIR)
-    if explicit is not None:
-        return explicit
-    return os.path.join(sys.prefix, "lib", "fsi", "plugins")
-
-
 def fsi_mumps() -> str | None:
     """fsi's MUMPS plugin as a script's `load` names it (absolute, without `.so`), or None where
     it was not built. Its folder and the plugin are checked as FreeFEM's plugin folder is."""
-    folder = fsi_plugin_dir()
-    if not folder or not os.path.isfile(os.path.join(folder, f"{FSI_MUMPS}.so")):
+    if not resources.fsi_mumps_built():
         return None
+    folder = fsi_plugin_dir()
     real = _plain_folder(folder, "fsi's plugin folder")
     _refuse_strangers_code([real, os.path.join(real, f"{FSI_MUMPS}.so")], "fsi's plugin folder")
     return f"{real}/{FSI_MUMPS}"

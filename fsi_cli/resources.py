@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import sys
 from importlib import resources
 from pathlib import Path
 
@@ -25,3 +27,25 @@ def cases_dir() -> Path:
 
 def default_case_path() -> Path:
     return cases_dir() / "tall_building.toml"
+
+
+# fsi's own FreeFEM plugins (fsi_cli/plugins/): ./dev.sh builds them into the installation;
+# FSI_PLUGIN_DIR names another folder (empty: none). freefem.py checks the folder before any
+# script loads from it.
+FSI_MUMPS = "fsi_mumps"
+FSI_PLUGIN_DIR = "FSI_PLUGIN_DIR"
+
+
+def fsi_plugin_dir() -> str:
+    """Where fsi's own plugins are: FSI_PLUGIN_DIR if set (empty: nowhere), else the folder of
+    this installation ./dev.sh builds them into (its prefix, the virtual environment)."""
+    explicit = os.environ.get(FSI_PLUGIN_DIR)
+    if explicit is not None:
+        return explicit
+    return os.path.join(sys.prefix, "lib", "fsi", "plugins")
+
+
+def fsi_mumps_built() -> bool:
+    """Whether fsi's MUMPS plugin is there (not whether it may be loaded: freefem.fsi_mumps checks)."""
+    folder = fsi_plugin_dir()
+    return bool(folder) and os.path.isfile(os.path.join(folder, f"{FSI_MUMPS}.so"))

@@ -63,12 +63,27 @@ def coupling() -> Choice:
                                        "error; Aitken's relaxation")
 
 
+def resident(case) -> Choice:
+    """One FreeFem++ process for the run where it gives the per-step numbers to the bit: its
+    linear solver must keep no state from one factorization to the next (MUMPS_seq's Scotch
+    ordering does, so a resumed run would differ in its last digits: docs/runs.md). How a run is
+    run, not what it answers: not listed among the choices (summary.json's `freefem` says it)."""
+    from .. import resources
+
+    deterministic = case.run.solver == "umfpack" or resources.fsi_mumps_built()
+    return Choice("run.resident", deterministic,
+                  "one FreeFem++ process for the run" if deterministic else "a FreeFem++ process per step", shown=False)
+
+
 def choose(case) -> list[Choice]:
     """Choose every numerics key the case left out (None after validation) and set it on the case.
     Called by the Case's validation before anything reads these keys."""
     from .. import physics
 
     out: list[Choice] = []
+    if case.run.resident is None:
+        out.append(resident(case))
+        case.run.resident = out[-1].value
     if case.fluid.element is None:
         if physics.forcing(case):
             out.append(fluid_element())

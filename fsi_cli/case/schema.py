@@ -149,7 +149,9 @@ class Run(Strict):
     # solvers agree to every digit there): a warning is for a residual that costs digits of the answer
     residual_warning: Positive = 1e-6
     reuse_fluid: Flag = True  # skip the fluid solve when chi is the same as at the previous iteration
-    resident: Flag = False  # one FreeFem++ process for every step, the mesh step first (fsi_cli/resident.py)
+    # one FreeFem++ process for every step, the mesh step first (fsi_cli/resident.py); left out,
+    # chosen by case/defaults.py: true where that process gives the per-step numbers
+    resident: Flag | None = None
     slurm: Slurm | None = None  # where --executor slurm runs the points (fsi_cli/case/slurm.py)
 
 

@@ -129,7 +129,9 @@ def build(case: Case, plan: scene.Plan, st: RunState, history: list[dict], *, st
         files={k: v for k, v in result_files(case).items() if (folder / v).exists()},
         fsi_version=__version__,
         freefem={"executable": ff.executable, "plugin_dir": ff.plugin_dir,
-                 "sparse_solver": freefem.sparse_solver(case.run.solver)},
+                 "sparse_solver": freefem.sparse_solver(case.run.solver),
+                 # one process for the whole run (run.resident), or a process per step
+                 "resident": bool(case.run.resident)},
         case=case.model_dump(mode="json"),
     )
 
