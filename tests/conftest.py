@@ -12,6 +12,10 @@ import tomli_w
 from fsi_cli.resources import default_case_path
 
 # Coarse tall building: a few thousand fluid triangles, 2 x 12 structure squares.
+# a process per step: what the fault-injection stand-in (make_fake_freefem) wraps, where a run
+# would otherwise choose its resident process (tests/test_resident.py has the resident stand-in)
+PER_STEP = {"run.resident": False}
+
 COARSE = {
     ("geometry", "fluid", "mesh_size"): 15.0,  # two triangles across the building: resolved (validity)
     ("geometry", "structure", "mesh_size"): 15.0,

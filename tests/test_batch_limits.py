@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from conftest import make_case, make_fake_freefem, processes_running
+from conftest import make_case, make_fake_freefem, processes_running, PER_STEP
 from fsi_cli import batch, executors
 from fsi_cli.case import estimate, estimates, load
 from fsi_cli.cli import main
@@ -88,7 +88,7 @@ def test_points_at_once_beyond_the_available_memory_are_refused_naming_jobs(tmp_
 def test_a_resident_run_is_estimated_with_what_its_process_keeps(tmp_path):
     """run.resident keeps matrices beside each step's own: the estimate a batch budgets and
     `fsi check` prints is larger by the factor measured (docs/performance.md)."""
-    per_step = estimate(load(make_case(tmp_path, name="a.toml")))["memory_mb"]
+    per_step = estimate(load(make_case(tmp_path, name="a.toml", **PER_STEP)))["memory_mb"]
     resident = estimate(load(make_case(tmp_path, name="b.toml", **{"run.resident": True})))["memory_mb"]
     assert resident == pytest.approx(per_step * estimates.RESIDENT_MEMORY_FACTOR, abs=1)
     assert resident > per_step
@@ -168,7 +168,7 @@ HANG_UNLESS_FIRST = (
 
 def test_a_second_sweep_into_a_busy_folder_is_refused_naming_the_holder_and_leaves_the_index_alone(tmp_path):
     fake = make_fake_freefem(tmp_path, "fluid", 0, HANG_UNLESS_FIRST)
-    case = make_case(tmp_path)
+    case = make_case(tmp_path, **PER_STEP)
     out = tmp_path / "out"
     args = ["sweep", str(case), "--vary", "penalization.epsilon=1e-3,1e-4", "--out", str(out), "--jobs", "2", *LEAN]
     first = _start(args, {"FREEFEM": fake})
@@ -282,7 +282,7 @@ def test_doctor_names_a_scheduler_port_that_never_answers():
 def test_a_second_signal_hurries_the_shutdown_and_the_index_is_still_written(tmp_path, signals):
     fake = make_fake_freefem(tmp_path, "fluid", 0, HANG_UNLESS_FIRST)
     out = tmp_path / "out"
-    proc = _start(["sweep", str(make_case(tmp_path)), "--vary", "penalization.epsilon=1e-3,1e-4,1e-5",
+    proc = _start(["sweep", str(make_case(tmp_path, **PER_STEP)), "--vary", "penalization.epsilon=1e-3,1e-4,1e-5",
                    "--out", str(out), "--jobs", "2", *LEAN], {"FREEFEM": fake})
     try:
         _until(lambda: len(processes_running(fake, "fluid.edp -k 0")) >= 2

@@ -13,7 +13,7 @@ import pytest
 import tomli_w
 from click.testing import CliRunner
 
-from conftest import same_result, processes_running, make_fake_freefem, relative_folder
+from conftest import same_result, processes_running, make_fake_freefem, relative_folder, PER_STEP
 from fsi_cli import case as case_mod
 from fsi_cli import pipeline
 from fsi_cli.cli import main
@@ -27,7 +27,7 @@ COARSE = {"geometry.fluid.mesh_size": 15.0, "geometry.structure.mesh_size": 15.0
 def soft_case(tmp_path: Path, **changes) -> Path:
     """The soft building at a coarse size: six Aitken iterations, enough to stop midway."""
     c = case_mod.with_overrides(case_mod.load(cases_dir() / "hard" / "soft_building.toml"),
-                                **{**COARSE, "output.folder": relative_folder(tmp_path / "run"), **changes})
+                                **{**COARSE, **PER_STEP, "output.folder": relative_folder(tmp_path / "run"), **changes})
     path = tmp_path / "soft.toml"
     path.write_text(tomli_w.dumps(c.model_dump(mode="json", exclude_none=True)))
     return path

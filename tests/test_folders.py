@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from conftest import make_case, make_fake_freefem, relative_folder
+from conftest import make_case, make_fake_freefem, relative_folder, PER_STEP
 from fsi_cli import case as case_mod
 from fsi_cli import fields, files, output, pipeline, sweep
 from fsi_cli.runner import folder as run_folder
@@ -87,7 +87,7 @@ def test_force_on_a_run_folder_clears_only_fsis_entries(tmp_path):
 
 def test_the_mark_is_written_before_any_step(tmp_path, monkeypatch):
     monkeypatch.setenv("FREEFEM", make_fake_freefem(tmp_path, "mesh", None, "sys.exit(9)"))
-    path = make_case(tmp_path, **TINY)
+    path = make_case(tmp_path, **PER_STEP, **TINY)
     res = cli("run", path)
     assert res.exit_code == 4, res.output
     assert run_folder.read_marker(tmp_path / "run") is not None  # so a --force after a failed mesh step may clear it

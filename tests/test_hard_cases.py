@@ -12,7 +12,7 @@ from fsi_cli import fields, norms, pipeline, sweep
 from fsi_cli.cli import main
 from fsi_cli.errors import CaseError
 from fsi_cli.resources import cases_dir
-from conftest import relative_folder
+from conftest import relative_folder, PER_STEP
 
 COARSE = {"geometry.fluid.mesh_size": 15.0, "geometry.structure.mesh_size": 15.0,
           "output.pictures": False, "output.vtk_every_iteration": False}
@@ -142,7 +142,7 @@ def test_nan_in_a_field_stops_the_run_and_keeps_the_last_good_iterate(tmp_path, 
     import tomli_w
 
     path.write_text(tomli_w.dumps(hard("second_guess", **{"coupling.initial_displacement.x": "0",
-                                                           "output.folder": relative_folder(tmp_path / "run")}).model_dump(mode="json", exclude_none=True)))
+                                                           "output.folder": relative_folder(tmp_path / "run"), **PER_STEP}).model_dump(mode="json", exclude_none=True)))
     res = CliRunner().invoke(main, ["run", str(path), "--quiet"])
     assert res.exit_code == 3, res.output
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
@@ -168,7 +168,7 @@ def test_a_growing_change_is_diagnosed(tmp_path, monkeypatch):
                                    "p.write_text(t[0] + '\\n' + '\\n'.join(repr(a) for a in v) + '\\n')\n")
     monkeypatch.setenv("FREEFEM", fake)
     c = hard("second_guess", **{"coupling.initial_displacement.x": "0", "coupling.divergence_window": 3,
-                                "coupling.tolerance": 1e-12})
+                                "coupling.tolerance": 1e-12, **PER_STEP})
     result = pipeline.run(c, tmp_path / "run")
     assert result.status == "diverged_growing", result.summary["diagnosis"]
     assert "grew at each of the last 3 iterations" in result.summary["diagnosis"]

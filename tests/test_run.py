@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from conftest import make_case, run_probe
+from conftest import make_case, run_probe, PER_STEP
 from fsi_cli import case as case_mod
 from fsi_cli import fields, freefem, pipeline
 from fsi_cli.cli import main
@@ -147,7 +147,7 @@ def test_a_failing_step_is_exit_4_and_keeps_a_summary(tmp_path, monkeypatch):
     fake.write_text(f'#!/bin/sh\ncase "$*" in *fluid.edp*) echo "boom: singular matrix" >&2; exit 7;; esac\nexec {real} "$@"\n')
     fake.chmod(0o755)
     monkeypatch.setenv("FREEFEM", str(fake))
-    path = make_case(tmp_path, output__pictures=False)
+    path = make_case(tmp_path, output__pictures=False, **PER_STEP)
     res = CliRunner().invoke(main, ["run", str(path)])
     assert res.exit_code == 4
     assert "fluid step, iteration 1" in res.stderr and "fluid_0001.log" in res.stderr
@@ -323,7 +323,7 @@ def test_freefem_mass_matrix_is_the_p1_mass_matrix(coarse_run):
 def test_the_mesh_step_starts_before_the_numerical_modules_load(tmp_path):
     """pipeline.run starts FreeFem++ on the mesh script, then imports numpy and the run's modules
     while it meshes: in a fresh interpreter, numpy is not loaded when the mesh step starts."""
-    case_file = make_case(tmp_path)
+    case_file = make_case(tmp_path, **PER_STEP)
     probe = f"""
 import sys
 from fsi_cli import case, freefem, pipeline

@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from conftest import make_case
+from conftest import make_case, PER_STEP
 from fsi_cli import freefem, mesh_cache, templates
 from fsi_cli import case as case_mod
 from fsi_cli.cli import main
@@ -148,7 +148,7 @@ def test_a_file_planted_in_work_between_two_steps_stops_the_run(tmp_path, monkey
     from conftest import make_fake_freefem
 
     fake = make_fake_freefem(tmp_path, "fluid", 0, after=plant)  # planted after the first fluid step
-    path = make_case(tmp_path, **TINY)
+    path = make_case(tmp_path, **PER_STEP, **TINY)
     monkeypatch.setenv("FREEFEM", fake)
     res = cli("run", path, "--out", tmp_path / "run", "--quiet")
     assert res.exit_code == 2, res.output

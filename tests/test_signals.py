@@ -16,7 +16,7 @@ import pytest
 import tomli_w
 from click.testing import CliRunner
 
-from conftest import processes_running, make_case, make_fake_freefem, relative_folder
+from conftest import processes_running, make_case, make_fake_freefem, relative_folder, PER_STEP
 from fsi_cli import batch, freefem
 from fsi_cli import case as case_mod
 from fsi_cli.cli import main
@@ -99,7 +99,7 @@ def _index(command: str, out: Path) -> dict[float, tuple[str, object]]:
 def test_an_interrupted_batch_ends_its_children_and_indexes_the_finished_points(tmp_path, command, sig):
     fake = make_fake_freefem(tmp_path, "fluid", 0, SLEEP_UNLESS_FIRST_EPS)
     out = tmp_path / "out"
-    case = make_case(tmp_path, **{"output.pictures": False})
+    case = make_case(tmp_path, **{"output.pictures": False, **PER_STEP})
     proc = _fsi([*COMMANDS[command], str(case), "--out", str(out), "--jobs", "2"], fake)
     try:
         # one point finished, and both workers are blocked in a hanging fluid step
@@ -135,7 +135,7 @@ def test_a_point_caught_mid_step_keeps_its_interrupted_summary(tmp_path):
     next sweep (which skips only finished points) runs them again."""
     fake = make_fake_freefem(tmp_path, "fluid", 0, SLEEP_UNLESS_FIRST_EPS)
     out = tmp_path / "out"
-    proc = _fsi(["sweep", "--vary", "penalization.epsilon=1e-3,5e-4", str(make_case(tmp_path)), "--out", str(out),
+    proc = _fsi(["sweep", "--vary", "penalization.epsilon=1e-3,5e-4", str(make_case(tmp_path, **PER_STEP)), "--out", str(out),
                  "--jobs", "2", "--quiet", "--set", "output.pictures=false"], fake)
     try:
         _until(lambda: _finished_summaries(out) and _processes_running(fake, "fluid.edp -k 0"), proc, "a point hanging")
@@ -193,7 +193,7 @@ def test_stop_children_kills_the_live_steps_and_refuses_new_ones_until_allowed(t
 
 def test_a_sigkilled_fsi_takes_its_freefem_child_with_it(tmp_path):
     fake = make_fake_freefem(tmp_path, "fluid", 0, "time.sleep(120)")
-    proc = _fsi(["run", str(make_case(tmp_path, **{"output.pictures": False})), "--quiet"], fake)
+    proc = _fsi(["run", str(make_case(tmp_path, **{"output.pictures": False, **PER_STEP})), "--quiet"], fake)
     try:
         _until(lambda: _processes_running(fake, "fluid.edp -k 0"), proc, "the fluid step hanging")
         os.kill(proc.pid, signal.SIGKILL)  # the fsi process alone: its child is in another session

@@ -63,16 +63,15 @@ def coupling() -> Choice:
                                        "error; Aitken's relaxation")
 
 
-def resident(case) -> Choice:
+def resident(case) -> bool:
     """One FreeFem++ process for the run where it gives the per-step numbers to the bit: its
     linear solver must keep no state from one factorization to the next (MUMPS_seq's Scotch
     ordering does, so a resumed run would differ in its last digits: docs/runs.md). How a run is
-    run, not what it answers: not listed among the choices (summary.json's `freefem` says it)."""
+    run, not what it answers: set, not listed among the choices, and written back as set, so
+    that a resumed run runs as it started (summary.json's `freefem` says which)."""
     from .. import resources
 
-    deterministic = case.run.solver == "umfpack" or resources.fsi_mumps_built()
-    return Choice("run.resident", deterministic,
-                  "one FreeFem++ process for the run" if deterministic else "a FreeFem++ process per step", shown=False)
+    return case.run.solver == "umfpack" or resources.fsi_mumps_built()
 
 
 def choose(case) -> list[Choice]:
@@ -82,8 +81,7 @@ def choose(case) -> list[Choice]:
 
     out: list[Choice] = []
     if case.run.resident is None:
-        out.append(resident(case))
-        case.run.resident = out[-1].value
+        case.run.resident = resident(case)
     if case.fluid.element is None:
         if physics.forcing(case):
             out.append(fluid_element())
