@@ -97,7 +97,7 @@ def test_the_mark_is_written_before_any_step(tmp_path, monkeypatch):
 # ------------------------------------------------------------------ 2. one process per run folder
 def test_a_second_run_on_a_busy_folder_exits_2_naming_the_holder(tmp_path):
     fake = make_fake_freefem(tmp_path, "fluid", 0, "time.sleep(120)")
-    path = make_case(tmp_path, **TINY)
+    path = make_case(tmp_path, **PER_STEP, **TINY)
     env = {**os.environ, "FREEFEM": fake, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen([sys.executable, "-m", "fsi_cli", "run", str(path), "--quiet"], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)

@@ -15,7 +15,7 @@ import pytest
 import tomli_w
 from click.testing import CliRunner
 
-from conftest import same_result, relative_folder, make_fake_freefem, processes_running
+from conftest import same_result, relative_folder, make_fake_freefem, processes_running, PER_STEP
 from fsi_cli import case as case_mod
 from fsi_cli import pipeline, report
 from fsi_cli.cli import main
@@ -80,7 +80,7 @@ def test_a_kill_at_a_checkpoint_write_resumes_to_the_uninterrupted_result(tmp_pa
 def test_sighup_ends_a_run_like_sigterm_and_it_resumes(tmp_path, uninterrupted):
     fake = make_fake_freefem(tmp_path, "fluid", 2, "time.sleep(120)")
     env = {**os.environ, "FREEFEM": fake}
-    proc = subprocess.Popen([sys.executable, "-m", "fsi_cli", "run", str(soft_case(tmp_path)), "--quiet"], env=env,
+    proc = subprocess.Popen([sys.executable, "-m", "fsi_cli", "run", str(soft_case(tmp_path, **PER_STEP)), "--quiet"], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     try:
         end = time.monotonic() + ENDED
