@@ -63,12 +63,25 @@ def coupling() -> Choice:
                                        "error; Aitken's relaxation")
 
 
+def resident(case) -> bool:
+    """One FreeFem++ process for the run where it gives the per-step numbers to the bit: its
+    linear solver must keep no state from one factorization to the next (MUMPS_seq's Scotch
+    ordering does, so a resumed run would differ in its last digits: docs/runs.md). How a run is
+    run, not what it answers: set, not listed among the choices, and written back as set, so
+    that a resumed run runs as it started (summary.json's `freefem` says which)."""
+    from .. import resources
+
+    return case.run.solver == "umfpack" or resources.fsi_mumps_built()
+
+
 def choose(case) -> list[Choice]:
     """Choose every numerics key the case left out (None after validation) and set it on the case.
     Called by the Case's validation before anything reads these keys."""
     from .. import physics
 
     out: list[Choice] = []
+    if case.run.resident is None:
+        case.run.resident = resident(case)
     if case.fluid.element is None:
         if physics.forcing(case):
             out.append(fluid_element())
