@@ -32,13 +32,15 @@ sys.path.insert(0, str(ROOT))
 
 from fsi_cli import freefem  # noqa: E402
 
+PER_STEP = ["run.resident=false"]
 CONFIGS = {
-    # name: --set assignments
-    "fsi, defaults (VTK per iteration, pictures)": [],
-    "fsi, no pictures, final VTK only": ["output.pictures=false", "output.vtk_every_iteration=false"],
-    "fsi, as above, no reuse of an unchanged fluid": ["output.pictures=false", "output.vtk_every_iteration=false",
-                                                      "run.reuse_fluid=false"],
-    # run.resident: the fluid and structure steps in one FreeFem++ process for the run
+    # name: --set assignments. A run's mode is chosen when left out (resident where fsi's MUMPS
+    # plugin is built): each configuration says its own
+    "fsi per-step, defaults (VTK per iteration, pictures)": PER_STEP,
+    "fsi per-step, no pictures, final VTK only": PER_STEP + ["output.pictures=false", "output.vtk_every_iteration=false"],
+    "fsi per-step, as above, no reuse of an unchanged fluid": PER_STEP + [
+        "output.pictures=false", "output.vtk_every_iteration=false", "run.reuse_fluid=false"],
+    # run.resident: every step in one FreeFem++ process for the run
     "fsi resident, defaults": ["run.resident=true"],
     "fsi resident, no pictures, final VTK only": ["run.resident=true", "output.pictures=false",
                                                   "output.vtk_every_iteration=false"],
@@ -46,7 +48,7 @@ CONFIGS = {
     "fsi resident, as above, no reuse of an unchanged fluid": ["run.resident=true", "output.pictures=false",
                                                                "output.vtk_every_iteration=false", "run.reuse_fluid=false"],
 }
-LEAN = "fsi, no pictures, final VTK only"
+LEAN = "fsi resident, no pictures, final VTK only"
 
 
 def fsi_command() -> list[str]:
@@ -149,7 +151,7 @@ def main() -> None:
 
 
 FSI1_MODES = {
-    "per-step, no pictures, final VTK only": ["output.pictures=false", "output.vtk_every_iteration=false"],
+    "per-step, no pictures, final VTK only": PER_STEP + ["output.pictures=false", "output.vtk_every_iteration=false"],
     "resident, no pictures, final VTK only": ["run.resident=true", "output.pictures=false",
                                               "output.vtk_every_iteration=false"],
     "resident, defaults": ["run.resident=true"],
