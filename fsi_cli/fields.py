@@ -154,6 +154,27 @@ def read_binary_array(path: Path, expected: int | None = None) -> np.ndarray:
     return _finite(np.frombuffer(data, dtype="<f8", offset=8).copy(), path)
 
 
+def read_named_arrays(path: Path) -> dict[str, np.ndarray]:
+    """Text arrays, each as its name, its length, then its values (a 3D fluid step's flow3d.txt)."""
+    path = Path(path)
+    tokens = _read_text(path).split()
+    out: dict[str, np.ndarray] = {}
+    i = 0
+    while i < len(tokens):
+        name = tokens[i]
+        if _is_number(name) or i + 1 >= len(tokens):
+            raise FieldFileError(f"field file {path}: expected a field name at token {i + 1}, found {name!r}")
+        n = _count(tokens[i + 1], path)
+        block = tokens[i + 2 : i + 2 + n]
+        if len(block) != n:
+            raise FieldFileError(f"field file {path}: field {name!r} has {len(block)} of {n} values (truncated?)")
+        out[name] = _numbers(block, path)
+        i += 2 + n
+    if not out:
+        raise FieldFileError(f"field file {path}: empty")
+    return out
+
+
 def read_scalars(path: Path) -> dict[str, float]:
     path = Path(path)
     out = {}

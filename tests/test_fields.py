@@ -188,3 +188,13 @@ def test_binary_arrays_round_trip_and_refuse_truncation_and_nan(tmp_path):
         fields.read_binary_array(f)
     with pytest.raises(FieldFileError, match="missing"):
         fields.read_binary_array(tmp_path / "none.bin")
+
+
+def test_named_arrays_and_truncation(tmp_path):
+    # the 3D fluid step's flow3d.txt
+    (tmp_path / "f.txt").write_text("vx\n3\n1 2 3\np\n2\n0 1\n")
+    got = fields.read_named_arrays(tmp_path / "f.txt")
+    assert list(got) == ["vx", "p"] and got["p"].tolist() == [0, 1]
+    (tmp_path / "g.txt").write_text("vx\n3\n1 2 3\np\n2\n0\n")
+    with pytest.raises(FieldFileError, match="truncated"):
+        fields.read_named_arrays(tmp_path / "g.txt")
