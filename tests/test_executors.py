@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from conftest import make_case, make_fake_freefem, processes_running
+from conftest import make_case, make_fake_freefem, processes_running, PER_STEP
 from fsi_cli import batch, executors
 from fsi_cli.case import load
 from fsi_cli.cli import main
@@ -251,7 +251,7 @@ KILL_WORKER = (
 
 def test_a_worker_lost_mid_point_leaves_it_failed_and_a_rerun_finishes_it(tmp_path):
     fake = make_fake_freefem(tmp_path, "fluid", 0, KILL_WORKER)
-    case = make_case(tmp_path, **{"output.pictures": False})
+    case = make_case(tmp_path, **{"output.pictures": False, **PER_STEP})
     out = tmp_path / "out"
     args = ["sweep", str(case), "--vary", "penalization.epsilon=1e-3,1e-4", "--out", str(out), "--jobs", "2"]
     # no retry on another worker, so that the loss is what the index shows
@@ -281,7 +281,7 @@ SLEEP_UNLESS_FIRST = (
 
 def test_ctrl_c_on_a_dask_driver_stops_the_points_on_the_workers_and_indexes_the_finished_ones(tmp_path):
     fake = make_fake_freefem(tmp_path, "fluid", 0, SLEEP_UNLESS_FIRST)
-    case = make_case(tmp_path, **{"output.pictures": False})
+    case = make_case(tmp_path, **{"output.pictures": False, **PER_STEP})
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "fsi_cli", "sweep-eps", str(case), "--eps", "1e-3,1e-4,5e-5",
                              "--out", str(out), "--jobs", "2", "--executor", "dask"], cwd=ROOT,

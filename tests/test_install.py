@@ -17,8 +17,12 @@ def test_installed_console_script_renders_the_default_case(tmp_path):
     proc = subprocess.run([FSI, "render", "--out", str(out)], cwd=tmp_path, capture_output=True, text=True,
                           env={**os.environ, "PYTHONPATH": ""})
     assert proc.returncode == 0, proc.stderr
-    assert sorted(p.name for p in out.iterdir()) == [".fsi-render", "fluid.edp", "mesh.edp", "run.sh", "stop.edp",
-                                                       "structure.edp"]
+    # and the resident process's script where the run would take it (fsi's MUMPS plugin built)
+    from fsi_cli import resources
+
+    resident = ["resident.edp"] if resources.fsi_mumps_built() else []
+    assert sorted(p.name for p in out.iterdir()) == sorted([".fsi-render", "fluid.edp", "mesh.edp", "run.sh", "stop.edp",
+                                                            "structure.edp", *resident])
     mesh = (out / "mesh.edp").read_text()
     assert "real fx0 = 0.0, fy0 = 0.0, flx = 750.0, fly = 540.0;" in mesh  # the tall building's box
     assert "macro stokes(" in (out / "fluid.edp").read_text()  # templates/_forms.edp.j2 was installed
