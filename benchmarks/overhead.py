@@ -143,7 +143,8 @@ def main() -> None:
     for load in loads:
         if load not in ("quiet", "busy"):
             raise SystemExit(f"--load: {load!r} is neither quiet nor busy")
-        with one_core_taken(load == "busy"):
+        args.loaded = load == "busy"  # what measure() says of the machine
+        with one_core_taken(args.loaded):
             print(f"\n## {'one core kept busy' if load == 'busy' else 'both cores free'}\n", flush=True)
             measure(args)
             if args.fsi1:
