@@ -749,11 +749,7 @@ def check(ctx, case_file, assignments, as_json, as_toml):
         est["scene"] = the_plan.as_dict()
         # what can be judged before the run (the mesh against the structure, epsilon); the rest after it
         before = [c for c in evaluate(Outcome(case, the_plan, {})) if c.verdict != "pass"]
-        try:
-            case_mod.check_size(case)
-            size_note = None
-        except CaseError as exc:
-            size_note = f"{exc} (fsi run refuses it without --force)"
+        size_note = _size_note(case)
         if as_json:
             from .results import SCHEMA_VERSION
 
@@ -786,16 +782,23 @@ def check(ctx, case_file, assignments, as_json, as_toml):
     _guard(ctx, body, as_json=as_json)
 
 
+def _size_note(case) -> str | None:
+    """What `fsi check` says of a scene larger than the size rule lets run without --force."""
+    from . import case as case_mod
+
+    try:
+        case_mod.check_size(case)
+    except CaseError as exc:
+        return f"{exc} (fsi run refuses it without --force)"
+    return None
+
+
 def _check_3d(case, as_json: bool, as_toml: bool) -> None:
     """fsi check of a 3D case: the dimension, the estimated tetrahedra, memory and time of its fluid step."""
     from . import case as case_mod
 
     est = case_mod.estimate(case)
-    try:
-        case_mod.check_size(case)
-        size_note = None
-    except CaseError as exc:
-        size_note = f"{exc} (fsi run refuses it without --force)"
+    size_note = _size_note(case)
     if as_json:
         from .results import SCHEMA_VERSION
 

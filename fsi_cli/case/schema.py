@@ -188,6 +188,15 @@ def _still_chosen(value, chosen) -> bool:
     return value == chosen
 
 
+
+def constant_names(value: dict, variables: tuple[str, ...]) -> dict:
+    """A case's [constants] names: identifiers other than the formulas' variables and functions."""
+    for name in value:
+        if not is_name(name) or name in variables or name in formula_mod.FUNCTIONS:
+            raise ValueError(f"constant name {name!r} must be an identifier other than {', '.join(variables)} "
+                             "and function names")
+    return value
+
 class Case(Strict):
     case: CaseInfo
     constants: dict[str, Finite] = Field(default_factory=dict, max_length=1000)
@@ -284,10 +293,7 @@ class Case(Strict):
     @field_validator("constants")
     @classmethod
     def _constant_names(cls, value):
-        for name in value:
-            if not is_name(name) or name in formula_mod.VARIABLES or name in formula_mod.FUNCTIONS:
-                raise ValueError(f"constant name {name!r} must be an identifier other than x, y and function names")
-        return value
+        return constant_names(value, formula_mod.VARIABLES)
 
     # ------------------------------------------------------------------ derived
     @property

@@ -16,8 +16,8 @@ from pydantic import Field, PrivateAttr, field_validator, model_validator
 from .. import formula as formula_mod
 from ..errors import CaseError
 from .geometry3d import FACES, HOLE_SHAPES, CylinderHole, Geometry3, SphereHole, overlap, placement_problem
-from .schema import CaseInfo, Output, Run
-from .types import Finite, Flag, FormulaField, Positive, Strict, is_name
+from .schema import CaseInfo, Output, Run, constant_names
+from .types import Finite, Flag, FormulaField, Positive, Strict
 
 NOT_BUILT = "not built in 3D yet"
 STRUCTURE_NOT_BUILT = "3D structures are not built yet"
@@ -145,10 +145,7 @@ class Case3D(Strict):
     @field_validator("constants")
     @classmethod
     def _constant_names(cls, value):
-        for name in value:
-            if not is_name(name) or name in formula_mod.VARIABLES_3D or name in formula_mod.FUNCTIONS:
-                raise ValueError(f"constant name {name!r} must be an identifier other than x, y, z and function names")
-        return value
+        return constant_names(value, formula_mod.VARIABLES_3D)
 
     @property
     def name(self) -> str:
