@@ -49,7 +49,6 @@ class _Helper:
         self.ids = itertools.count(1)
         self.write_lock = threading.Lock()
         self.closed = False  # set by the reader when it ends: no job is handed after that
-        self.ended_by: BaseException | None = None
         self.reader = threading.Thread(target=self._read, name="fsi-pictures", daemon=True)
         self.reader.start()
 
@@ -74,8 +73,8 @@ class _Helper:
                     future = self.futures.pop(job, None)
                 if future is not None and not future.done():
                     future.set_result(value) if ok else future.set_exception(value)
-        except BaseException as exc:  # noqa: BLE001  (whatever ends the reader, no picture waits forever)
-            self.ended_by = exc
+        except BaseException:  # noqa: BLE001, S110  (whatever ends the reader, no picture waits forever)
+            pass
         finally:
             # the helper ended, or its answers cannot be read: what it still had is drawn here
             with self.write_lock:
