@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import atexit
 import itertools
+import pickle
+import queue
 import subprocess
 import sys
 import threading
@@ -48,8 +50,14 @@ class _Helper:
         self.futures: dict[int, Future] = {}
         self.ids = itertools.count(1)
         self.write_lock = threading.Lock()
-        self.closed = False  # set by the reader when it ends: no job is handed after that
+        self.closed = False  # set when its pipes fail or its reader ends: no job is handed after that
+        # Jobs are written by a thread of their own: a helper that stops reading (stopped, not
+        # dead) fills the pipe, and only that thread then waits, not the run; the picture's
+        # result() gives up after PATIENCE as for any silent helper.
+        self.outbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        self.writer = threading.Thread(target=self._write, name="fsi-pictures-out", daemon=True)
         self.reader = threading.Thread(target=self._read, name="fsi-pictures", daemon=True)
+        self.writer.start()
         self.reader.start()
 
     def submit(self, name: str, kwargs: dict) -> Future:
@@ -58,9 +66,28 @@ class _Helper:
             if self.closed:
                 raise OSError("the picture helper's answers are no longer read")
             job = next(self.ids)
+            data = wire.encode((job, name, kwargs))  # here: a job that cannot be pickled raises to the caller
             self.futures[job] = future
-            wire.send(self.proc.stdin, (job, name, kwargs))
+            self.outbox.put(data)
         return future
+
+    def _write(self) -> None:
+        try:
+            while (data := self.outbox.get()) is not None:
+                self.proc.stdin.write(data)
+                self.proc.stdin.flush()
+            self.proc.stdin.close()
+        except (OSError, ValueError):
+            self._fail_pending()
+
+    def _fail_pending(self) -> None:
+        """What the helper still had is drawn here, and nothing more is handed to it."""
+        with self.write_lock:
+            pending, self.futures = self.futures, {}
+            self.closed = True
+        for future in pending.values():
+            if not future.done():
+                future.set_exception(HelperGone())
 
     def _read(self) -> None:
         try:
@@ -76,20 +103,13 @@ class _Helper:
         except BaseException:  # noqa: BLE001, S110  (whatever ends the reader, no picture waits forever)
             pass
         finally:
-            # the helper ended, or its answers cannot be read: what it still had is drawn here
-            with self.write_lock:
-                pending, self.futures = self.futures, {}
-                self.closed = True
-            for future in pending.values():
-                if not future.done():
-                    future.set_exception(HelperGone())
+            # the helper ended, or its answers cannot be read
+            self._fail_pending()
 
     def close(self, wait: float = 10.0) -> None:
-        """Its stdin closed: it ends once its pictures are done; killed if it takes over `wait` s."""
-        try:
-            self.proc.stdin.close()
-        except OSError:
-            pass
+        """Its stdin closed once the jobs handed are written: it ends when its pictures are done;
+        killed if it takes over `wait` s (which also ends a write it blocks)."""
+        self.outbox.put(None)
         try:
             self.proc.wait(timeout=wait)
         except subprocess.TimeoutExpired:
@@ -163,7 +183,9 @@ def draw(name: str, **kwargs) -> Picture:
     if helper is not None:
         try:
             return Picture(name, kwargs, helper.submit(name, kwargs))
-        except (OSError, ValueError):  # its stdin is closed: it died
+        except (pickle.PicklingError, TypeError, AttributeError):  # a job that cannot travel: drawn here
+            pass
+        except (OSError, ValueError):  # its pipes failed: it died
             _give_up()
     return Picture(name, kwargs, None)
 

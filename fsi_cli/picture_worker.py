@@ -25,10 +25,9 @@ class RedrawHere(Exception):
     """The helper could not send this picture's answer: fsi draws it itself."""
 
 
-def send(stream, message) -> None:
+def encode(message) -> bytes:
     data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
-    stream.write(_LENGTH.pack(len(data)) + data)
-    stream.flush()
+    return _LENGTH.pack(len(data)) + data
 
 
 def _read_exactly(stream, n: int) -> bytes | None:

@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
@@ -148,3 +149,37 @@ def test_a_helper_that_never_answers_is_not_waited_for_forever(tmp_path, helper,
         if helper.proc.poll() is None:
             os.kill(helper.proc.pid, signal.SIGCONT)
     assert helper.proc.poll() is not None  # given up on: ended, not left stopped
+
+
+def test_a_helper_that_stops_reading_does_not_block_the_run(tmp_path, helper, monkeypatch):
+    # a job larger than a pipe's buffer, to a helper that reads nothing: the run hands it over
+    # at once and draws the picture itself after PATIENCE
+    monkeypatch.setattr(picture_pool, "PATIENCE", 0.5)
+    history = [{"iteration": i, "convergence_measure": 1.0 / i, "relaxation": 1.0} for i in range(1, 4001)]
+    os.kill(helper.proc.pid, signal.SIGSTOP)
+    done = {}
+
+    def hand_over():
+        picture = picture_pool.draw("convergence", path=tmp_path / "c.png", history=history, tolerance=1e-3,
+                                    measure="absolute")
+        done["layout"] = picture.result()
+
+    try:
+        worker = threading.Thread(target=hand_over, daemon=True)
+        worker.start()
+        worker.join(timeout=60)
+        assert not worker.is_alive(), "the run waited on a helper that reads nothing"
+        assert done["layout"]["axes"]
+        assert (tmp_path / "c.png").stat().st_size > 0
+    finally:
+        if helper.proc.poll() is None:
+            os.kill(helper.proc.pid, signal.SIGCONT)
+
+
+def test_a_job_that_cannot_be_pickled_is_drawn_here(tmp_path, helper, monkeypatch):
+    drawn = []
+    monkeypatch.setattr(picture_worker, "draw", lambda name, kwargs: drawn.append(name) or {"axes": 1})
+    picture = picture_pool.draw("convergence", path=tmp_path / "c.png", history=HISTORY, tolerance=1e-3,
+                                measure="absolute", unpicklable=lambda: None)
+    assert picture.result() == {"axes": 1} and drawn == ["convergence"]
+    assert picture_pool.drawn_by_helper()  # not given up for that
