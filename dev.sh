@@ -34,8 +34,9 @@ if ((${#need_build[@]})); then
     fi
 fi
 # gmsh's wheel (the 3D scenes' mesher, fsi_cli/mesh3d.py) links the GL and X libraries of its
-# GUI even when it meshes headless: without them `import gmsh` fails
-for lib in libglu1-mesa libgl1 libgomp1 libxcursor1 libxft2 libxinerama1; do
+# GUI even when it meshes headless: without them `import gmsh` fails. The 3D structure's picture
+# is rendered by VTK on an EGL surface with Mesa's software renderer: no X server needed
+for lib in libglu1-mesa libgl1 libgomp1 libxcursor1 libxft2 libxinerama1 libegl1 libegl-mesa0 libgl1-mesa-dri; do
     dpkg -s "$lib" >/dev/null 2>&1 || need_apt+=("$lib")
 done
 # the tests run `--executor slurm` on a single-node Slurm (.ci/slurm-single-node starts and stops it

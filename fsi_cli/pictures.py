@@ -35,6 +35,11 @@ def magnification_for(mesh: TriMesh, displacement: np.ndarray) -> float:
     (a case that wants it smaller says so in output.magnification)."""
     size = float(np.max(np.ptp(mesh.points, axis=0)))
     largest = float(np.max(np.hypot(displacement[:, 0], displacement[:, 1]))) if len(displacement) else 0.0
+    return magnification_of(size, largest)
+
+
+def magnification_of(size: float, largest: float) -> float:
+    """magnification_for's rule, from the structure's size and its largest displacement."""
     if largest <= 0 or size <= 0:
         return 1.0
     wanted = math.log10(DRAWN_FRACTION * size / largest)

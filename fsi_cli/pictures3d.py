@@ -1,11 +1,19 @@
-"""The picture of a 3D flow: the speed on the mid-plane z = origin_z + size_z / 2, with the
-holes' cuts left blank. VTK's probe filter (through pyvista, no rendering, so no screen)
-interpolates the flow on a grid of points of the plane, with a mask of the points outside the
-mesh; matplotlib (Agg, off screen) draws it. Slicing the tetrahedra instead drew the slivers of
-the cut as dark lines."""
+"""The pictures of a 3D run.
+
+The flow: the speed on the mid-plane z = origin_z + size_z / 2, with the holes' cuts left blank.
+VTK's probe filter (through pyvista, no rendering, so no screen) interpolates the flow on a grid
+of points of the plane, with a mask of the points outside the mesh; matplotlib (Agg, off screen)
+draws it. Slicing the tetrahedra instead drew the slivers of the cut as dark lines.
+
+The structure: its deformed surface coloured by |u|, over the outline of its reference shape, in
+a perspective view. That one is rendered by VTK through pyvista off screen, on an EGL surface
+(Mesa's software renderer where there is no GPU): no X server and no window, which VTK's default
+window type would first look for and warn about.
+"""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -61,3 +69,56 @@ def midplane(mesh, flow: dict, box, path: Path, dpi: int = 120) -> Path:
     finally:
         plt.close(fig)
     return path
+
+
+def _offscreen_pyvista():
+    # chosen before VTK's first window: EGL needs no display; a user's own choice stands
+    os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+    import pyvista as pv
+
+    pv.OFF_SCREEN = True
+    return pv
+
+
+def deformed_structure(points: np.ndarray, tetrahedra: np.ndarray, displacement: np.ndarray, path: Path,
+                       magnification: float | None = None, window: tuple[int, int] = (1000, 750)) -> dict:
+    """The structure's surface moved by `magnification` times its displacement (the rule of the
+    2D picture when None: the largest displacement drawn as a fixed fraction of the structure's
+    size, said in the title), coloured by |u| in metres, over its reference outline. Returns the
+    magnification drawn and the largest |u|."""
+    pv = _offscreen_pyvista()
+    from .pictures import magnification_of
+
+    points = np.asarray(points, dtype=float)
+    displacement = np.asarray(displacement, dtype=float)
+    length = np.linalg.norm(displacement, axis=1) if len(displacement) else np.zeros(0)
+    largest = float(length.max()) if len(length) else 0.0
+    size = float(np.max(np.ptp(points, axis=0))) if len(points) else 0.0
+    auto = magnification is None
+    shown = magnification_of(size, largest) if auto else float(magnification)
+    grid = pv.UnstructuredGrid({pv.CellType.TETRA: np.asarray(tetrahedra)}, points)
+    surface = grid.extract_surface(algorithm="dataset_surface")
+    moved = pv.UnstructuredGrid({pv.CellType.TETRA: np.asarray(tetrahedra)}, points + shown * displacement)
+    moved.point_data["displacement (m)"] = length
+    plotter = pv.Plotter(off_screen=True, window_size=list(window))
+    try:
+        plotter.set_background("white")
+        plotter.add_mesh(surface, style="wireframe", color="grey", opacity=0.5, line_width=1)
+        plotter.add_mesh(moved.extract_surface(algorithm="dataset_surface"), scalars="displacement (m)",
+                         cmap="viridis", show_edges=False, scalar_bar_args={"title": "displacement (m)", "color": "black", "vertical": True,
+                                                            "position_x": 0.86, "position_y": 0.15})
+        factor = f"{shown:g}" + (" (chosen)" if auto and shown != 1 else "")
+        plotter.add_text(f"deformed structure, displacement x {factor}\ngrey: its reference shape; "
+                         f"largest displacement {largest:.4g} m", font_size=11, color="black", position="upper_left")
+        plotter.show_axes()
+        # y is up in fsi's scenes (gravity along -y): seen from the front (+z), above and to the right
+        plotter.view_vector((0.6, 0.45, 1.0), viewup=(0.0, 1.0, 0.0))
+        plotter.camera.zoom(0.8)
+        try:
+            with replacing(path) as tmp:
+                plotter.screenshot(str(tmp))
+        except OSError as exc:
+            raise IOFailure.from_os(exc, path) from None
+    finally:
+        plotter.close()
+    return {"magnification": shown, "largest": largest}
