@@ -1,9 +1,11 @@
 """The 3D fluid mesh: the box minus its holes, tetrahedra from gmsh (OpenCASCADE booleans), a
-label per face of the box and per hole, a mesh size per hole.
+label per face of the box and per hole, a mesh size per hole; and, for a scene with a structure,
+the fluid finer in a box around it (a gmsh Box field) and the structure's own tetrahedra, its
+faces labelled as the box's.
 
 gmsh's API is one global state per process and starts threads of its own, so fsi never imports
-it: it runs this module as `python -m fsi_cli.mesh3d SPEC OUT LOG` in a child process, inside the
-run folder. SPEC is a JSON file of numbers alone (written by fsi from the validated case: no text
+it: it runs this module as `python -m fsi_cli.mesh3d SPEC OUT REPORT [STRUCTURE_OUT]` in a child
+process, inside the run folder. SPEC is a JSON file of numbers alone (written by fsi from the validated case: no text
 of the case file reaches gmsh), OUT the .msh (format 2.2, which FreeFEM's gmshload3 and meshio
 read), LOG gmsh's own messages. Exit 0: written; exit 3: the geometry is not what was asked (a
 surface that belongs to no face and no hole, no volume left); anything else: gmsh failed.
@@ -84,8 +86,12 @@ def build(spec: dict, out: str) -> dict:
             if surfaces:
                 points = gmsh.model.getBoundary(surfaces, combined=False, oriented=False, recursive=True)
                 gmsh.model.mesh.setSize(points, hole["mesh_size"])
+        structure = spec.get("structure")
+        if structure:
+            _refine_around(structure, box["mesh_size"])
         gmsh.option.setNumber("Mesh.MeshSizeMax", box["mesh_size"])
-        gmsh.option.setNumber("Mesh.MeshSizeMin", min([box["mesh_size"]] + [h["mesh_size"] for h in spec["holes"]]))
+        gmsh.option.setNumber("Mesh.MeshSizeMin", min([box["mesh_size"]] + [h["mesh_size"] for h in spec["holes"]]
+                                                      + ([structure["fluid_mesh_size"]] if structure else [])))
         gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
         gmsh.option.setNumber("Mesh.Algorithm3D", 1)  # Delaunay: robust, and what the estimates were fitted to
         gmsh.option.setNumber("Mesh.Optimize", 1)
@@ -102,9 +108,69 @@ def build(spec: dict, out: str) -> dict:
         gmsh.finalize()
 
 
+def _refine_around(structure: dict, coarse: float) -> None:
+    """The fluid at the structure's size in its box widened by a margin (where the deformed
+    structure may go), graded to the box's size over `thickness`: the P0 indicator is only as
+    fine as the fluid's tetrahedra where the structure is."""
+    import gmsh
+
+    field = gmsh.model.mesh.field
+    tag = field.add("Box")
+    lo = [o - structure["margin"] for o in structure["origin"]]
+    hi = [o + s + structure["margin"] for o, s in zip(structure["origin"], structure["size"])]
+    field.setNumber(tag, "VIn", structure["fluid_mesh_size"])
+    field.setNumber(tag, "VOut", coarse)
+    for name, value in zip(("XMin", "YMin", "ZMin", "XMax", "YMax", "ZMax"), lo + hi):
+        field.setNumber(tag, name, value)
+    field.setNumber(tag, "Thickness", structure["thickness"])
+    field.setAsBackgroundMesh(tag)
+
+
+def build_structure(spec: dict, out: str) -> dict:
+    """The structure's box in tetrahedra of its mesh size, each face a physical group labelled as
+    the fluid box's face on the same side."""
+    import gmsh
+
+    structure = spec["structure"]
+    gmsh.initialize(["-noenv"], readConfigFiles=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 1)
+        gmsh.option.setNumber("General.NumThreads", int(spec.get("threads", 1)))
+        gmsh.model.add("structure")
+        occ = gmsh.model.occ
+        body = occ.addBox(*structure["origin"], *structure["size"])
+        occ.synchronize()
+        own = {"box": {"origin": structure["origin"], "size": structure["size"]}, "holes": [],
+               "face_labels": spec["face_labels"]}
+        labelled: dict[int, list[int]] = {}
+        for _, tag in gmsh.model.getBoundary([(3, body)], combined=False, oriented=False):
+            labelled.setdefault(_classify(occ.getBoundingBox(2, tag), own), []).append(tag)
+        if len(labelled) != 6:
+            raise GeometryError(f"the structure's box has {len(labelled)} labelled faces, not 6")
+        for label, tags in sorted(labelled.items()):
+            gmsh.model.addPhysicalGroup(2, tags, label)
+        gmsh.model.addPhysicalGroup(3, [body], 1)
+        gmsh.model.mesh.setSize(gmsh.model.getEntities(0), structure["mesh_size"])
+        gmsh.option.setNumber("Mesh.MeshSizeMax", structure["mesh_size"])
+        gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
+        gmsh.option.setNumber("Mesh.Algorithm3D", 1)
+        gmsh.option.setNumber("Mesh.Optimize", 1)
+        gmsh.option.setNumber("Mesh.MshFileVersion", 2.2)
+        gmsh.option.setNumber("Mesh.Binary", 0)
+        gmsh.model.mesh.generate(3)
+        _, tags, _ = gmsh.model.mesh.getElements(3)
+        tetrahedra = sum(len(t) for t in tags)
+        if tetrahedra == 0:
+            raise GeometryError("gmsh made no tetrahedra of the structure")
+        gmsh.write(out)
+        return {"tetrahedra": tetrahedra, "labels": sorted(labelled)}
+    finally:
+        gmsh.finalize()
+
+
 def main(argv: list[str]) -> int:
-    if len(argv) != 3:
-        print("usage: python -m fsi_cli.mesh3d SPEC.json OUT.msh REPORT.json", file=sys.stderr)
+    if len(argv) not in (3, 4):
+        print("usage: python -m fsi_cli.mesh3d SPEC.json OUT.msh REPORT.json [STRUCTURE.msh]", file=sys.stderr)
         return 2
     with open(argv[0], encoding="utf-8") as f:
         spec = json.load(f)
@@ -114,6 +180,8 @@ def main(argv: list[str]) -> int:
             return 3
     try:
         report = build(spec, argv[1])
+        if len(argv) == 4 and spec.get("structure"):
+            report["structure"] = build_structure(spec, argv[3])
     except GeometryError as exc:
         print(f"geometry: {exc}", file=sys.stderr)
         return 3

@@ -149,9 +149,42 @@ Hole3 = Annotated[Union[BoxHole, SphereHole, CylinderHole], Field(discriminator=
 HOLE_SHAPES = ("box", "sphere", "cylinder")
 
 
+class StructureBox3(Strict):
+    """The structure Omega_S^0: an axis-aligned box meshed in tetrahedra of its own; its faces are
+    named as the fluid box's (left x-, right x+, bottom y-, top y+, front z-, back z+) and the
+    clamped ones are held (u = 0). y is up, as in 2D: a building stands on the bottom face y = y0."""
+
+    shape: Literal["box"] = "box"
+    origin: Vector
+    size: tuple[Positive, Positive, Positive]
+    mesh_size: Positive = Field(description="target edge length of the structure's tetrahedra, and of the fluid's around it (m)")
+    clamped: list[str] = Field(default_factory=lambda: ["bottom"], max_length=6)
+
+    @model_validator(mode="after")
+    def _faces(self):
+        bad = [c for c in self.clamped if c not in FACES]
+        if bad:
+            raise ValueError(f"clamped: {bad[0]!r} is not a face of the structure's box (faces: {', '.join(FACES)})")
+        if not self.clamped:
+            raise ValueError("clamped: an elastic structure needs at least one clamped face (nothing holds it)")
+        if len(set(self.clamped)) != len(self.clamped):
+            raise ValueError("clamped: a face is named twice")
+        return self
+
+    def extent(self) -> tuple[tuple[float, float], ...]:
+        return tuple((o, o + s) for o, s in zip(self.origin, self.size))
+
+    def smallest(self) -> float:
+        return min(self.size)
+
+    def volume(self) -> float:
+        return math.prod(self.size)
+
+
 class Geometry3(Strict):
     fluid: Box3
     holes: list[Hole3] = Field(default_factory=list, max_length=100)  # labels 7.., force scalars numbered
+    structure: StructureBox3 | None = None
 
 
 def hole_label(index: int) -> int:
@@ -190,3 +223,28 @@ def overlap(a, b) -> bool:
     """Whether two holes' bounding boxes meet: holes are kept apart, so that every surface of the
     mesh belongs to one of them."""
     return all(x0 < y1 and y0 < x1 for (x0, x1), (y0, y1) in zip(a.extent(), b.extent()))
+
+
+def structure_placement_problem(sb: StructureBox3, box: Box3) -> str | None:
+    """Why the structure does not fit in D, or None: it lies inside D and may stand on its walls
+    (a building on the ground), but not outside it nor through a wall."""
+    for i, ((a, b), (lo, hi)) in enumerate(zip(sb.extent(), box.bounds)):
+        axis, tol = "xyz"[i], 1e-9 * max(1.0, box.size[i])
+        if b <= lo + tol or a >= hi - tol:
+            return f"lies outside the fluid box ({axis} from {a:g} to {b:g}, the box from {lo:g} to {hi:g})"
+        if a < lo - tol or b > hi + tol:
+            return f"cuts the box's wall ({axis} from {a:g} to {b:g}, the box from {lo:g} to {hi:g})"
+    if all(a <= lo + 1e-9 * max(1.0, s) and b >= hi - 1e-9 * max(1.0, s)
+           for (a, b), (lo, hi), s in zip(sb.extent(), box.bounds, box.size)):
+        return "fills the whole fluid box: there is no fluid left"
+    return None
+
+
+def structure_on_walls(sb: StructureBox3, box: Box3) -> list[str]:
+    """The faces of the structure that lie on a face of D (the ground a building stands on)."""
+    out = []
+    for face, (axis, end) in FACES.items():
+        wall = box.bounds[axis][end]
+        if abs(sb.extent()[axis][end] - wall) <= 1e-9 * max(1.0, box.size[axis]):
+            out.append(face)
+    return out

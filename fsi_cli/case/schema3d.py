@@ -1,6 +1,7 @@
-"""A 3D case: the same case file, the fluid box with three components. This slice builds fluid
-scenes with holes (Stokes and Navier-Stokes); what it does not build yet in 3D is refused with
-one line naming the key, before the schema, so that nothing is run wrongly.
+"""A 3D case: the same case file, the fluid box with three components. Fluid scenes with holes
+(Stokes and Navier-Stokes), and an elastic box structure in the flow coupled by Algorithm 1
+(linear elasticity, the P0 indicator); what is not built yet in 3D is refused with one line
+naming the key, before the schema, so that nothing is run wrongly.
 
 The dimension follows geometry.fluid.origin and size: three components make the case 3D
 (`is_3d`), and every formula may name z."""
@@ -15,27 +16,30 @@ from pydantic import Field, PrivateAttr, field_validator, model_validator
 
 from .. import formula as formula_mod
 from ..errors import CaseError
-from .geometry3d import FACES, HOLE_SHAPES, CylinderHole, Geometry3, SphereHole, overlap, placement_problem
-from .schema import CaseInfo, Output, Run, constant_names
-from .types import Finite, Flag, FormulaField, Positive, Strict
+from . import defaults
+from .geometry3d import (FACES, HOLE_SHAPES, CylinderHole, Geometry3, SphereHole, overlap, placement_problem,
+                         structure_placement_problem)
+from .schema import AUTO_EPSILON, CaseInfo, Coupling, Output, Run, constant_names
+from .types import Finite, Flag, FormulaField, Positive, PositiveOrAuto, Strict
 
 NOT_BUILT = "not built in 3D yet"
-STRUCTURE_NOT_BUILT = "3D structures are not built yet"
-# the tables and keys a 2D case may hold that this slice does not build in 3D, with the reason
+# the tables and keys a 2D case may hold that 3D does not build yet, with the reason
 REFUSED = {
-    ("geometry", "structure"): STRUCTURE_NOT_BUILT,
-    ("structure",): STRUCTURE_NOT_BUILT + " (a 3D scene is fluid-only)",
-    ("penalization",): "the penalization holds a structure, and " + STRUCTURE_NOT_BUILT,
-    ("coupling",): "the coupling iterates with a structure, and " + STRUCTURE_NOT_BUILT,
     ("geometry", "splits"): "nested splits are " + NOT_BUILT,
     ("geometry", "fluid", "mesh_file"): "mesh files are " + NOT_BUILT + " (the box and its holes are meshed by gmsh)",
-    ("geometry", "fluid", "refinement"): "a refinement band surrounds a structure, and " + STRUCTURE_NOT_BUILT,
+    ("geometry", "fluid", "refinement"): "a refinement band is " + NOT_BUILT + " (the fluid is refined in the "
+                                         "structure's box at geometry.structure.mesh_size)",
+    ("geometry", "structure", "mesh_file"): "structure mesh files are " + NOT_BUILT + " (the box is meshed by gmsh)",
+    ("geometry", "structure", "rollers"): "rollers are " + NOT_BUILT,
+    ("structure", "model"): "plane_strain and plane_stress are 2D models: a 3D structure is a solid (leave model out)",
+    ("structure", "rigid"): "a rigid structure is " + NOT_BUILT,
+    ("coupling", "initial_displacement"): "an initial displacement is " + NOT_BUILT + " (u^0 = 0)",
     ("probes",): "probes are " + NOT_BUILT,
     ("fluid", "newton_continuation"): "the inflow continuation is " + NOT_BUILT,
-    ("fluid", "warm_start"): "a warm start follows a structure's iterations, and " + STRUCTURE_NOT_BUILT,
+    ("fluid", "warm_start"): "a warm start is " + NOT_BUILT,
     ("fluid", "hydrostatic_reference_y"): "the fluid's weight is " + NOT_BUILT,
 }
-EFFECTS_3D = ("inflow", "convection")
+EFFECTS_3D = ("inflow", "convection", "gravity")
 
 
 def is_3d(data) -> bool:
@@ -68,6 +72,24 @@ def refuse_unbuilt(data: dict, source: str | None) -> None:
             if name not in EFFECTS_3D and value not in (False, None, "off", "none"):
                 what = "the conforming indicator" if name == "indicator" and value == "conforming" else f"effect {name!r}"
                 raise CaseError(f"effects.{name}", f"{what} is {NOT_BUILT} (3D has: {', '.join(EFFECTS_3D)})", source)
+    structure = data.get("structure")
+    drawn = data["geometry"].get("structure")
+    if (structure is None) != (drawn is None):
+        raise CaseError("structure" if structure is None else "geometry.structure",
+                        "geometry.structure needs [structure] (its material)" if structure is None else
+                        "[structure] needs geometry.structure (its box)", source)
+    if isinstance(structure, dict) and structure.get("law") == "saint_venant_kirchhoff":
+        raise CaseError("structure.law", "St. Venant-Kirchhoff is " + NOT_BUILT + " (law = \"linear\")", source)
+    shape = (data.get("geometry") or {}).get("structure", {}) if isinstance(data.get("geometry"), dict) else {}
+    if isinstance(shape, dict) and shape.get("shape", "box") != "box":
+        raise CaseError("geometry.structure.shape", f"a 3D structure is a box (got {shape.get('shape')!r}; "
+                        "cylinders and other shapes are " + NOT_BUILT + ")", source)
+    penalization = data.get("penalization")
+    if isinstance(penalization, dict):
+        for key in penalization:
+            if key != "epsilon":
+                raise CaseError(f"penalization.{key}", "3D takes penalization.epsilon alone (the power law and "
+                                "the regularized indicator are " + NOT_BUILT + ")", source)
     run = data.get("run")
     if isinstance(run, dict) and run.get("resident"):
         raise CaseError("run.resident", "the resident process is " + NOT_BUILT + " (a 3D fluid scene is one step)", source)
@@ -122,25 +144,79 @@ class Fluid3(Strict):
 
 
 class Effects3(Strict):
-    """The physics a 3D fluid scene calls for: the given velocities, and convection (Navier-Stokes)."""
+    """The physics a 3D scene calls for: the given velocities, convection (Navier-Stokes), and the
+    structure's weight rho_S g (the fluid's weight is not built in 3D)."""
 
     inflow: Flag = False
     convection: Flag = False
+    gravity: Flag = False
+
+
+class Structure3(Strict):
+    """A linear elastic solid on tetrahedra (P1 or P2): lambda and mu from E and nu, no plane model."""
+
+    young_modulus: Positive
+    poisson_ratio: Annotated[float, Field(strict=True, ge=0, lt=0.5, allow_inf_nan=False)]
+    density: Positive
+    element: Literal["P1", "P2"] = "P2"  # P1 tetrahedra lock in bending (docs/3d.md)
+    law: Literal["linear"] = "linear"
+
+    def lame(self) -> tuple[float, float]:
+        e, nu = self.young_modulus, self.poisson_ratio
+        return e * nu / ((1 + nu) * (1 - 2 * nu)), e / (2 * (1 + nu))
+
+
+class Penalization3(Strict):
+    # "auto": AUTO_EPSILON h^2 / mu_F as in 2D, h the fluid's mesh size in the structure's box
+    epsilon: PositiveOrAuto = "auto"
+
+
+class Coupling3(Coupling):
+    initial_displacement: None = None  # u^0 = 0 (refused before the schema when given)
 
 
 class Case3D(Strict):
     case: CaseInfo
     constants: dict[str, Finite] = Field(default_factory=dict, max_length=1000)
-    gravity: tuple[Finite, Finite, Finite] = (0.0, 0.0, -9.81)
+    # y is up, as in 2D (gravity along -y, the ground is the bottom face y = y0)
+    gravity: tuple[Finite, Finite, Finite] = (0.0, -9.81, 0.0)
     effects: Effects3 = Field(default_factory=Effects3)
     geometry: Geometry3
     fluid: Fluid3
+    structure: Structure3 | None = None
+    penalization: Penalization3 | None = None
+    coupling: Coupling3 | None = None
     output: Output = Field(default_factory=Output)
     run: Run = Field(default_factory=Run)
     _choices: list = PrivateAttr(default_factory=list)
 
     dimension: ClassVar[int] = 3  # what the run and the commands ask a case, 2D or 3D
-    has_structure: ClassVar[bool] = False
+
+    @model_validator(mode="after")
+    def _structure_tables(self):
+        if self.structure is None:
+            for name in ("penalization", "coupling"):
+                if getattr(self, name) is not None:
+                    raise ValueError(f"{name}: there is no structure (geometry.structure) to {name[:-5]}e")
+            return self
+        if self.penalization is None:
+            self.penalization = Penalization3()
+        if self.coupling is None:
+            self.coupling = Coupling3(**defaults.coupling().value)
+        return self
+
+    @property
+    def has_structure(self) -> bool:
+        return self.structure is not None
+
+    def mesh_size_at_structure(self) -> float:
+        """The fluid's edge length in the structure's box (gmsh's size field there)."""
+        return min(self.geometry.fluid.mesh_size, self.geometry.structure.mesh_size)
+
+    def epsilon(self) -> float:
+        """penalization.epsilon, "auto" resolved by the 2D rule AUTO_EPSILON h^2 / mu_F."""
+        eps = self.penalization.epsilon
+        return AUTO_EPSILON * self.mesh_size_at_structure() ** 2 / self.fluid.viscosity if eps == "auto" else eps
 
     @field_validator("constants")
     @classmethod
@@ -157,7 +233,7 @@ class Case3D(Strict):
 
     @property
     def elastic(self) -> bool:
-        return False
+        return self.structure is not None
 
     def output_folder(self) -> Path:
         return Path(self.output.folder or f"fsi-results/{self.name}")
@@ -206,7 +282,21 @@ def check(case: Case3D) -> None:
             if overlap(hole, other):
                 raise CaseError(key, f"hole {hole.name!r} meets hole {other.name!r} (their bounding boxes overlap; "
                                      "holes are kept apart)")
-    if not any(bc.type == "outflow" for bc in case.fluid.boundary.values()):
+    sb = g.structure
+    if sb is not None:
+        problem = structure_placement_problem(sb, box)
+        if problem:
+            raise CaseError("geometry.structure", f"the structure {problem}")
+        if sb.mesh_size > sb.smallest():
+            raise CaseError("geometry.structure.mesh_size", f"{sb.mesh_size:g} is larger than the structure's "
+                                                            f"smallest side {sb.smallest():g}")
+        for i, hole in enumerate(g.holes):
+            if overlap(sb, hole):
+                raise CaseError("geometry.structure", f"the structure overlaps hole {hole.name!r} (their bounding "
+                                                      "boxes meet: the structure lies in the fluid)")
+    # a structure in a fluid at rest (no face gives a velocity) is solved alone: no fluid step
+    fluid_at_rest = sb is not None and not case.velocity_faces()
+    if not fluid_at_rest and not any(bc.type == "outflow" for bc in case.fluid.boundary.values()):
         raise CaseError("fluid.boundary", "a 3D scene needs an outflow face (type = \"outflow\"): with velocities "
                                           "on every face the pressure is fixed only up to a constant")
     if all(bc.type == "outflow" for bc in case.fluid.boundary.values()) and not g.holes:
