@@ -133,8 +133,20 @@ TETRAHEDRA = "tetrahedra"
 FLUX_IN, FLUX_OUT = "flux_in", "flux_out"  # int v.n over the velocity faces and the outflow faces
 
 
+# a 3D structure (fsi_cli/coupled3d.py): its gmsh tetrahedra, as FreeFEM numbers them, its set-up's
+# scalars; the iterations use the 2D iterates' names (u_k.txt, utilde_k.txt, load_k.txt, ...)
+STRUCTURE3D_MESH = "structure3d.msh"
+STRUCTURE3D_SAVED = "structure3d.mesh"
+STRUCTURE3D_SCALARS = "structure3d.scalars"
+STRUCTURE3D_SETUP_SCRIPT, STRUCTURE3D_SCRIPT = "structure3d_setup.edp", "structure3d.edp"
+STRUCTURE_VOLUME = "structure_volume"
+DEFORMED_VOLUME, CHI_VOLUME = "deformed_volume", "chi_volume"
+LOAD_Z, FORCE_Z = "load_z", "force_z"
+
+
 def mesh3d_files() -> tuple[str, ...]:
-    return (MESH3D_SPEC, MESH3D_REPORT, MESH3D, MESH3D_SAVED, FLOW3D, FLUID3D_SCALARS)
+    return (MESH3D_SPEC, MESH3D_REPORT, MESH3D, MESH3D_SAVED, FLOW3D, FLUID3D_SCALARS, STRUCTURE3D_MESH,
+            STRUCTURE3D_SAVED, STRUCTURE3D_SCALARS)
 
 
 def mesh_step_files() -> tuple[str, ...]:

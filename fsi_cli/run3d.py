@@ -3,7 +3,8 @@ FreeFem++ step solves the flow (Stokes, or Navier-Stokes by Newton), and fsi wri
 the VTK of tetrahedra and the mid-plane picture. The folder is the 2D run's (runner/folder.py):
 run.json first, the lock, scripts/, logs/, work/, vtk/, figures/.
 
-A 3D fluid scene is one step: --resume runs it again from the start."""
+A 3D fluid scene is one step: --resume runs it again from the start. A scene with a structure is
+Algorithm 1 (fsi_cli/coupled3d.py), resumed after its last checkpointed iteration."""
 
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ from .errors import CaseError, FsiError, IOFailure, MesherError
 from .files import atomic_write_text, write_json
 from .freefem import tail
 from .results import SCHEMA_VERSION
-from .runner.folder import RESULT_FOLDERS, inspect_folder, locked, make_folder, prepare_folder, refuse_strangers, write_marker
+from .runner.folder import CHECKPOINT, RESULT_FOLDERS, inspect_folder, locked, make_folder, prepare_folder, refuse_strangers, write_marker
 from .version import __version__
 
 MESHER_MODULE = "fsi_cli.mesh3d"
@@ -46,6 +47,10 @@ def run(case: Case3D, folder: Path | None = None, *, force: bool = False, progre
     with locked(folder, "output.folder"):
         prepare_folder(folder, force)
         write_marker(folder, case)
+        if case.has_structure:
+            from . import coupled3d
+
+            return folder, coupled3d.execute(case, folder, ff, progress or (lambda event: None), threads, resume=False)
         return folder, _execute(case, folder, ff, progress or (lambda event: None), threads)
 
 
@@ -116,6 +121,8 @@ def _mesh(case: Case3D, folder: Path) -> dict:
     # -P: the working directory (work/) is not put on the child's import path, so no file there
     # could stand in for gmsh or fsi_cli; work/ is checked to hold only fsi's files besides
     argv = [sys.executable, "-P", "-m", MESHER_MODULE, protocol.MESH3D_SPEC, protocol.MESH3D, protocol.MESH3D_REPORT]
+    if case.has_structure:
+        argv.append(protocol.STRUCTURE3D_MESH)
     refuse_strangers(work, "output.folder")
     env = dict(os.environ)
     # the child imports this very fsi_cli, from where this process has it (a checkout or site-packages)
@@ -123,7 +130,7 @@ def _mesh(case: Case3D, folder: Path) -> dict:
                                         + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
     env["OMP_NUM_THREADS"] = "1"
     log_file.unlink(missing_ok=True)
-    for name in (protocol.MESH3D, protocol.MESH3D_REPORT):
+    for name in (protocol.MESH3D, protocol.MESH3D_REPORT, protocol.STRUCTURE3D_MESH):
         (work / name).unlink(missing_ok=True)
     with open(os.open(log_file, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644), "wb") as log:
         log.write(("$ " + " ".join(argv) + "\n").encode())
@@ -153,8 +160,15 @@ def _mesh(case: Case3D, folder: Path) -> dict:
         got = read_tetra_msh(work / protocol.MESH3D, labels)
     except MeshFileError as exc:
         raise MesherError(f"the 3D mesh gmsh wrote is not the scene: {exc}", log_file) from None
-    return {"tetrahedra": got.tetrahedra, "vertices": got.vertices,
-            "boundary_triangles": {_label_name(case, k): v for k, v in got.triangles_by_label.items()}}
+    out = {"tetrahedra": got.tetrahedra, "vertices": got.vertices,
+           "boundary_triangles": {_label_name(case, k): v for k, v in got.triangles_by_label.items()}}
+    if case.has_structure:
+        try:
+            own = read_tetra_msh(work / protocol.STRUCTURE3D_MESH, sorted(FACE_LABELS.values()))
+        except MeshFileError as exc:
+            raise MesherError(f"the structure's 3D mesh gmsh wrote is not its box: {exc}", log_file) from None
+        out["structure"] = {"tetrahedra": own.tetrahedra, "vertices": own.vertices}
+    return out
 
 
 def _label_name(case: Case3D, label: int) -> str:
@@ -253,6 +267,15 @@ def resume(folder: Path, case: Case3D, *, progress=None, ff: freefem.FreeFem | N
     """A 3D fluid scene is one step: its resume runs it again in the same folder (whose lock the
     caller holds)."""
     ff = ff or freefem.locate()
+    if case.has_structure and (folder / "work" / CHECKPOINT).exists():
+        from . import coupled3d
+
+        # the iterations so far are kept: the run goes on after the last checkpointed one
+        return folder, coupled3d.execute(case, folder, ff, progress or (lambda event: None), threads, resume=True)
     prepare_folder(folder, force=True, key="--resume")
     write_marker(folder, case)
+    if case.has_structure:
+        from . import coupled3d
+
+        return folder, coupled3d.execute(case, folder, ff, progress or (lambda event: None), threads, resume=False)
     return folder, _execute(case, folder, ff, progress or (lambda event: None), threads)

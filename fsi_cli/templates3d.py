@@ -31,7 +31,16 @@ def mesh_spec(case: Case3D, threads: int = 1) -> dict:
         labels[axis][end] = FACE_LABELS[face]
     return {"box": {"origin": list(map(float, box.origin)), "size": list(map(float, box.size)),
                     "mesh_size": float(box.mesh_size)},
-            "holes": holes, "face_labels": labels, "threads": int(threads)}
+            "holes": holes, "face_labels": labels, "threads": int(threads),
+            **({"structure": _structure_spec(case)} if case.has_structure else {})}
+
+
+def _structure_spec(case: Case3D) -> dict:
+    """The structure's box; the fluid at the structure's size in that box widened by one fluid
+    cell (room for the deformed structure), graded to the box's size over one box cell."""
+    sb, h = case.geometry.structure, case.mesh_size_at_structure()
+    return {"origin": list(map(float, sb.origin)), "size": list(map(float, sb.size)), "mesh_size": float(sb.mesh_size),
+            "fluid_mesh_size": float(h), "margin": float(h), "thickness": float(case.geometry.fluid.mesh_size)}
 
 
 def context(case: Case3D, plugin_dir: str | None = None) -> dict:
@@ -59,9 +68,46 @@ def context(case: Case3D, plugin_dir: str | None = None) -> dict:
         "dirichlet_labels": sorted([v["label"] for v in velocity] + walls),
         "holes": [{"index": i, "label": hole_label(i), "forces": protocol.hole_force3(i)}
                   for i in range(len(case.geometry.holes))],
+        # a coupled step writes the iteration's scalars (an expression in k), a fluid scene its one file
+        "scalars": protocol.names().at("fluid_scalars") if case.has_structure else f'"{protocol.FLUID3D_SCALARS}"',
+        "structure": {"element": case.structure.element, "epsilon": number(case.epsilon()),
+                      "clamped_labels": clamped_labels(case)} if case.has_structure else None,
     }
 
 
+def clamped_labels(case: Case3D) -> list[int]:
+    return sorted(FACE_LABELS[f] for f in case.geometry.structure.clamped)
+
+
+def structure_context(case: Case3D, plugin_dir: str | None, script: str) -> dict:
+    lam, mu = case.structure.lame()
+    g, rho = case.gravity, case.structure.density if case.effects.gravity else 0.0
+    return {
+        "script": script, "version": __version__, "p": protocol.names(), "plugins": plugins(plugin_dir),
+        "solver": case.run.solver, "element": case.structure.element,
+        "lame_lambda": number(lam), "lame_mu": number(mu),
+        # (37)'s f_S - f_F: the structure's weight; the fluid's weight is not built in 3D
+        "body_force": {"on": rho != 0.0, "x": number(rho * g[0]), "y": number(rho * g[1]), "z": number(rho * g[2]),
+                       "note": "its weight f_S = rho_S g" if rho else "no body force (effects.gravity is off)"},
+        "fluid_flow": fluid_flow(case), "clamped_labels": clamped_labels(case),
+    }
+
+
+def fluid_flow(case: Case3D) -> bool:
+    """Whether a fluid step runs: a fluid given no velocity anywhere stays at rest (no fluid weight
+    in 3D), and the structure is solved alone."""
+    return bool(case.velocity_faces())
+
+
 def render(case: Case3D, plugin_dir: str | None = None) -> dict[str, str]:
-    """The 3D case's scripts, name -> FreeFEM source: its one fluid step."""
-    return {"fluid3d": _environment().get_template("fluid3d.edp.j2").render(**context(case, plugin_dir))}
+    """The 3D case's scripts, name -> FreeFEM source: its fluid step; with a structure, the
+    structure's set-up and its step too (and no fluid step in a fluid at rest)."""
+    env = _environment()
+    out = {}
+    if not case.has_structure or fluid_flow(case):
+        out["fluid3d"] = env.get_template("fluid3d.edp.j2").render(**context(case, plugin_dir))
+    if case.has_structure:
+        for name, script in (("structure3d_setup", protocol.STRUCTURE3D_SETUP_SCRIPT),
+                             ("structure3d", protocol.STRUCTURE3D_SCRIPT)):
+            out[name] = env.get_template(f"{name}.edp.j2").render(**structure_context(case, plugin_dir, script))
+    return out

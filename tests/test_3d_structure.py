@@ -27,7 +27,7 @@ def channel_with_building() -> dict:
         "fluid": {"viscosity": 1.0, "density": 1.0, "element": "P1b",
                   "boundary": {"left": wind, "top": wind, "right": {"type": "outflow"}, "bottom": WALL,
                                "front": WALL, "back": WALL}},
-        "structure": {"young_modulus": 200.0, "poisson_ratio": 0.3, "density": 1.0, "element": "P1"},
+        "structure": {"young_modulus": 2e4, "poisson_ratio": 0.3, "density": 1.0, "element": "P1"},
         "coupling": {"tolerance": 1e-6, "max_iterations": 20, "method": "aitken"},
         "output": {"pictures": False},
     }

@@ -56,16 +56,8 @@ def restore(steps: Steps, g: Geometry, updater: coupling.Update, method: str) ->
     """The checkpoint is input like a case file: any file of it missing or malformed is a
     CaseError under --resume naming the file, never a crash halfway. `updater` gets its state."""
     work = steps.work
-    npz = work / CHECKPOINT
-    arrays = _checkpoint_file(npz)
-    meta = _checkpoint_meta(arrays.pop(META, None), npz)
+    meta = restore_records(work, g.n_u, updater, method)
     n = meta["iteration"]
-    state = _checkpoint_arrays(arrays, npz, g.n_u)
-    try:
-        updater.restore(state)
-    except (KeyError, IndexError, TypeError, ValueError) as exc:
-        raise CaseError("--resume", f"{npz} does not hold the state of coupling method "
-                                    f"{method!r} ({type(exc).__name__}: {exc})") from None
     history = meta["history"]
     vtk_series = {k: [tuple(e) for e in v] for k, v in meta["vtk_series"].items()}
     warnings = meta["warnings"]
@@ -80,6 +72,21 @@ def restore(steps: Steps, g: Geometry, updater: coupling.Update, method: str) ->
     vertices = steps.vertex_fields(g, flow, n - 1)
     return Restored(n, list(meta["changes"]), iterates, history, vtk_series, warnings,
                     FluidResult(flow, vertices, scalars))
+
+
+def restore_records(work: Path, n_u: int, updater: coupling.Update, method: str) -> dict:
+    """The records of work/checkpoint.npz, checked, and `updater` given its state: what a 2D or a
+    3D run (fsi_cli/coupled3d.py) continues from; its iterates are the run's own work files."""
+    npz = work / CHECKPOINT
+    arrays = _checkpoint_file(npz)
+    meta = _checkpoint_meta(arrays.pop(META, None), npz)
+    state = _checkpoint_arrays(arrays, npz, n_u)
+    try:
+        updater.restore(state)
+    except (KeyError, IndexError, TypeError, ValueError) as exc:
+        raise CaseError("--resume", f"{npz} does not hold the state of coupling method "
+                                    f"{method!r} ({type(exc).__name__}: {exc})") from None
+    return meta
 
 
 def _number(value) -> bool:

@@ -1,0 +1,312 @@
+"""Algorithm 1 in 3D: an elastic box structure in the flow of a box D, per-step FreeFem++
+processes. gmsh meshes the fluid (finer in the structure's box) and the structure in one child
+process; the set-up script writes the structure's mass matrix and u^0 = 0; then each iteration
+runs the fluid step on u^k (the flow penalized on the deformed structure, and the load (37)) and
+the structure step (linear elasticity), and runner/loop.fixed_point turns the proposal into
+u^(k+1) with the coupling method of fsi_cli.coupling, the change measured in L2(Omega_S).
+
+After each accepted iteration the checkpoint (runner/checkpoint.save) and u^(k+1) are written;
+--resume continues from them with the same numbers as an uninterrupted run. A structure in a
+fluid at rest (no face gives a velocity) is solved once, without a fluid step.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import coupling, fields, freefem, norms, protocol, templates3d
+from .case.schema3d import Case3D
+from .errors import CaseError, FsiError, IOFailure
+from .files import atomic_write_text, write_json
+from .results import SCHEMA_VERSION
+from .runner import checkpoint
+from .runner.folder import CHECKPOINT, RESULT_FOLDERS, refuse_strangers
+from .runner.loop import DIVERGED, Iterate, Stop, fixed_point
+from .version import __version__
+
+FILES = {"fluid_vtk": "vtk/fluid_final.vtu", "structure_vtk": "vtk/structure_final.vtu", "history": protocol.HISTORY,
+         "mesh_log": "logs/mesh3d.log", "setup_log": "logs/structure3d_setup.log"}
+COLUMNS = ["iteration", "displacement_change", "convergence_measure", "relaxation", "max_displacement",
+           "force_x", "force_y", "force_z", "load_x", "load_y", "load_z", "chi_volume", "v_structure_l2",
+           "fluid_residual", "structure_residual", "fluid_seconds", "structure_seconds", "note"]
+
+
+class Structure:
+    """The structure's mesh and spaces as the set-up wrote them: the mass matrix of the
+    displacement space, each vertex's unknowns (for the VTK), the number of unknowns."""
+
+    def __init__(self, work: Path):
+        self.mass = fields.read_binary_matrix(work / protocol.MASS)
+        self.n_u = self.mass.shape[0]
+        self.mesh = fields.read_mesh3(work / protocol.STRUCTURE3D_SAVED)
+        vertices = fields.read_binary_array(work / protocol.STRUCTURE_VERTICES, expected=3 * self.mesh.n_vertices)
+        nodes = fields.read_binary_array(work / protocol.DOFS, expected=self.n_u)
+        self.vertex_dofs = _vertex_dofs(vertices.reshape(-1, 3), nodes.reshape(-1, 3), work / protocol.DOFS)
+
+    def norm(self, u: np.ndarray) -> float:
+        return norms.dof_norm(u, self.mass)
+
+    def at_vertices(self, u: np.ndarray) -> np.ndarray:
+        return u.reshape(-1, 3)[self.vertex_dofs]
+
+
+def _vertex_dofs(vertices: np.ndarray, nodes: np.ndarray, path: Path) -> np.ndarray:
+    """The node of the displacement space at each vertex. FreeFEM numbers a vector space of equal
+    components node by node, x, y, z together (so u.reshape(-1, 3) is per node): a vertex with no
+    node at its point would mean otherwise, and is refused."""
+    scale = max(float(np.abs(vertices).max()), 1.0)
+    key = lambda a: [tuple(r) for r in np.round(a / scale, 10)]  # noqa: E731
+    where = {k: i for i, k in enumerate(key(nodes))}
+    found = [where.get(k) for k in key(vertices)]
+    if any(f is None for f in found):
+        raise FsiError(f"{path}: a vertex of the structure has no displacement node at its point")
+    return np.asarray(found, dtype=np.int64)
+
+
+def execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads: int | None, resume: bool) -> dict:
+    """The coupled 3D run in a prepared, locked folder; its summary. Failures are raised after a
+    summary with their status is written (as the fluid-only run3d does)."""
+    from . import run3d
+
+    start = time.perf_counter()
+    timings = {"mesh": 0.0, "setup": 0.0, "fluid": 0.0, "structure": 0.0}
+    state: dict = {"status": "running", "history": [], "iterations": 0}
+    work = folder / "work"
+    progress({"event": "start", "case": case.name, "folder": str(folder)})
+    try:
+        for name in RESULT_FOLDERS:
+            (folder / name).mkdir(exist_ok=True)
+        scripts = templates3d.render(case, ff.plugin_dir or "")
+        for name, text in scripts.items():
+            atomic_write_text(folder / "scripts" / f"{name}.edp", text)
+        if not resume:
+            write_json(work / protocol.MESH3D_SPEC, templates3d.mesh_spec(case, threads=1))
+            t = time.perf_counter()
+            state["mesh"] = run3d._mesh(case, folder)
+            timings["mesh"] = time.perf_counter() - t
+            t = time.perf_counter()
+            _step(ff, folder, case, protocol.STRUCTURE3D_SETUP_SCRIPT, "structure3d_setup", None)
+            timings["setup"] = time.perf_counter() - t
+        else:
+            state["mesh"] = _mesh_counts(case, work)
+        progress({"event": "meshes", "fluid_tetrahedra": state["mesh"]["tetrahedra"]})
+        structure = Structure(work)
+        state["structure_mesh"] = {"tetrahedra": structure.mesh.n_tetrahedra, "vertices": structure.mesh.n_vertices,
+                                   "unknowns": structure.n_u, "element": case.structure.element}
+        _iterate(case, folder, ff, structure, state, timings, progress, resume)
+        _write_outputs(case, folder, structure, state)
+    except CaseError as exc:
+        _failed(case, folder, state, "freefem_failed", exc, timings, start)
+        raise
+    except FsiError as exc:
+        _failed(case, folder, state, "io_failed" if isinstance(exc, IOFailure) else "freefem_failed", exc,
+                timings, start)
+        raise
+    except KeyboardInterrupt:
+        state["status"] = "interrupted"
+        _write_summary(case, folder, state, timings, start)
+        raise
+    return _write_summary(case, folder, state, timings, start)
+
+
+def _mesh_counts(case: Case3D, work: Path) -> dict:
+    """The fluid mesh of the run being resumed, read back and checked as after gmsh."""
+    from .case.geometry3d import FACE_LABELS, hole_label
+    from .meshfiles import MeshFileError, read_tetra_msh
+
+    labels = sorted(FACE_LABELS.values()) + [hole_label(i) for i in range(len(case.geometry.holes))]
+    try:
+        got = read_tetra_msh(work / protocol.MESH3D, labels)
+    except MeshFileError as exc:
+        raise CaseError("--resume", f"the run's fluid mesh: {exc}") from None
+    return {"tetrahedra": got.tetrahedra, "vertices": got.vertices}
+
+
+def _step(ff, folder: Path, case: Case3D, script: str, log: str, k: int | None) -> float:
+    work = folder / "work"
+    refuse_strangers(work, "output.folder")
+    return freefem.run_script(ff, folder / "scripts" / script, work, folder / "logs" / f"{log}.log",
+                              args=[] if k is None else ["-k", str(k)], timeout=case.run.step_timeout,
+                              step=log.replace("3d", " 3D").replace("_", " "), threads=None)
+
+
+def _iterate(case, folder, ff, structure: Structure, state, timings, progress, resume: bool) -> None:
+    work = folder / "work"
+    flow = templates3d.fluid_flow(case)
+    settings = case.coupling
+    updater = coupling.make(settings.settings()) if flow else coupling.make("none")
+
+    def propose(iteration: int, u: np.ndarray):
+        k = iteration - 1
+        fscal, fluid_seconds = {}, 0.0
+        if flow:
+            for name in (protocol.load(k), protocol.fluid_scalars(k)):
+                (work / name).unlink(missing_ok=True)
+            fluid_seconds = _step(ff, folder, case, "fluid3d.edp", f"fluid3d_{k}", k)
+            timings["fluid"] += fluid_seconds
+            fscal = fields.read_scalars(work / protocol.fluid_scalars(k))
+        for name in (protocol.proposal(iteration), protocol.structure_scalars(iteration)):
+            (work / name).unlink(missing_ok=True)
+        structure_seconds = _step(ff, folder, case, protocol.STRUCTURE3D_SCRIPT, f"structure3d_{k}", k)
+        timings["structure"] += structure_seconds
+        sscal = fields.read_scalars(work / protocol.structure_scalars(iteration))
+        proposed = fields.read_array(work / protocol.proposal(iteration), expected=structure.n_u)
+        return proposed, {"fluid": fscal, "structure": sscal, "fluid_seconds": fluid_seconds,
+                          "structure_seconds": structure_seconds}
+
+    def accept(it: Iterate) -> None:
+        fields.write_array(work / protocol.displacement(it.iteration), it.next)
+        f, s = it.record["fluid"], it.record["structure"]
+        row = {"iteration": it.iteration, "displacement_change": it.change, "convergence_measure": it.measure,
+               "relaxation": it.info.get("relaxation"), "max_displacement": _max_norm(it.next),
+               **{c: f.get(c) for c in ("force_x", "force_y", "force_z", "chi_volume", "v_structure_l2")},
+               **{c: s.get(c) for c in ("load_x", "load_y", "load_z")},
+               "fluid_residual": f.get(protocol.RESIDUAL), "structure_residual": s.get(protocol.RESIDUAL),
+               "fluid_seconds": it.record["fluid_seconds"], "structure_seconds": it.record["structure_seconds"],
+               "note": ""}
+        state["history"].append(row)
+        state["iterations"] = it.iteration
+        state["u"], state["fluid"] = it.next, f
+        _write_history(folder, state["history"])
+        checkpoint.save(work, it.iteration, list(it.changes), updater, state["history"],
+                        {"fluid": [], "structure": []}, [])
+        progress({"event": "iteration", **row, "measure": settings.measure, "tolerance": settings.tolerance})
+
+    def reject(it: Iterate, stop: Stop) -> None:
+        state["diagnosis"] = stop.diagnosis
+
+    first, changes, u = 1, None, None
+    iterates = None
+    if resume and (work / CHECKPOINT).exists():
+        meta = checkpoint.restore_records(work, structure.n_u, updater, settings.method)
+        n = meta["iteration"]
+        iterates = [fields.read_array(work / protocol.displacement(i), expected=structure.n_u) for i in range(n + 1)]
+        first, changes, u = n + 1, list(meta["changes"]), iterates[-1]
+        state["history"], state["iterations"], state["u"] = meta["history"], n, u
+        last_fluid = work / protocol.fluid_scalars(n - 1)
+        state["fluid"] = fields.read_scalars(last_fluid) if flow else {}
+        progress({"event": "resumed", "iteration": n})
+    else:
+        u = fields.read_array(work / protocol.displacement(0), expected=structure.n_u)
+    if not flow:
+        # no flow: the map is constant, S(u) = S(0), and one structure step is the answer
+        class Once:
+            tolerance, measure, method, min_iterations, max_iterations, divergence_window = (
+                float("inf"), "absolute", "none", 1, 1, 1)
+        settings_loop = Once
+    else:
+        settings_loop = settings
+    try:
+        state["status"] = fixed_point(propose, u, structure.norm, updater, settings_loop, accept=accept,
+                                      reject=reject, first=first, changes=changes, iterates=iterates)
+    except Stop as stop:
+        state["status"], state["diagnosis"] = stop.status, stop.diagnosis
+        state["stopped_at_iteration"] = stop.iteration
+        progress({"event": "stopped", "iteration": stop.iteration, "status": stop.status, "diagnosis": stop.diagnosis})
+    state["single_pass"] = not flow
+
+
+def _max_norm(u: np.ndarray) -> float:
+    return float(np.max(np.linalg.norm(u.reshape(-1, 3), axis=1)))
+
+
+def _write_history(folder: Path, rows: list[dict]) -> None:
+    out = io.StringIO()
+    writer = csv.DictWriter(out, fieldnames=COLUMNS, extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: ("" if v is None else repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+    atomic_write_text(folder / protocol.HISTORY, out.getvalue())
+
+
+def _write_outputs(case: Case3D, folder: Path, structure: Structure, state: dict) -> None:
+    import meshio
+
+    from . import run3d
+    from .files import replacing
+
+    u = state.get("u")
+    if u is None:
+        return
+    m = meshio.Mesh(structure.mesh.points, [("tetra", structure.mesh.tetrahedra)],
+                    point_data={"displacement": structure.at_vertices(u)})
+    path = folder / FILES["structure_vtk"]
+    try:
+        with replacing(path) as tmp:
+            meshio.write(str(tmp), m, file_format="vtu")
+    except OSError as exc:
+        raise IOFailure.from_os(exc, path) from None
+    work = folder / "work"
+    if templates3d.fluid_flow(case):
+        mesh = fields.read_mesh3(work / protocol.MESH3D_SAVED)
+        run3d._write_vtu(folder / FILES["fluid_vtk"], mesh, fields.read_flow3(work / protocol.FLOW3D, mesh.n_vertices))
+
+
+def _failed(case, folder, state, status, exc, timings, start) -> None:
+    state["status"], state["error"] = status, str(exc).splitlines()[0]
+    try:
+        _write_summary(case, folder, state, timings, start)
+    except IOFailure:
+        pass
+
+
+def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start: float) -> dict:
+    history, f = state["history"], state.get("fluid") or {}
+    last = history[-1] if history else {}
+    flow = templates3d.fluid_flow(case)
+    forces = {}
+    if flow and f:
+        forces["structure"] = {"drag": f.get(protocol.FORCE_X), "lift": f.get(protocol.FORCE_Y),
+                               "side": f.get(protocol.FORCE_Z),
+                               "method": "penalization force (1/eps) chi v over D"}
+        from .run3d import _forces
+
+        forces.update(_forces(case, f))
+    status = state["status"]
+    summary = {
+        "schema_version": SCHEMA_VERSION,
+        "status": status,
+        "converged": status == "converged",
+        "dimension": 3,
+        "iterations": state["iterations"],
+        "stopped_at_iteration": state.get("stopped_at_iteration"),
+        "diagnosis": state.get("diagnosis"),
+        "diverged": status in DIVERGED,
+        "max_displacement": last.get("max_displacement"),
+        "displacement_change": last.get("displacement_change"),
+        "convergence_measure": last.get("convergence_measure"),
+        "v_structure_l2": last.get("v_structure_l2"),
+        "scene": {"effects": [e for e in ("inflow", "convection", "gravity") if getattr(case.effects, e)],
+                  "steps": {"mesh": "run", "fluid": "run" if flow else "skipped", "structure": "run",
+                            "coupling": "run" if flow else "skipped"}},
+        "coupling": {"method": case.coupling.method if flow else "none", "measure": case.coupling.measure,
+                     "tolerance": case.coupling.tolerance, "max_iterations": case.coupling.max_iterations,
+                     "norm": "L2(Omega_S), the structure's mass matrix"},
+        "epsilon": case.epsilon() if flow else None,
+        "forces": forces,
+        "loads": {k: last.get(k) for k in ("load_x", "load_y", "load_z")},
+        "indicator": {"chi_volume": f.get(protocol.CHI_VOLUME), "deformed_volume": f.get(protocol.DEFORMED_VOLUME),
+                      "structure_volume": f.get(protocol.STRUCTURE_VOLUME)} if f else None,
+        "newton_iterations": int(f[protocol.NEWTON_ITERATIONS]) if case.effects.convection and f else None,
+        "max_linear_residual": {"fluid": max((r["fluid_residual"] for r in history if r.get("fluid_residual") is not None),
+                                             default=None),
+                                "structure": max((r["structure_residual"] for r in history
+                                                  if r.get("structure_residual") is not None), default=None)},
+        "mesh": None if state.get("mesh") is None else {
+            **state["mesh"], "unknowns": int(f[protocol.UNKNOWNS]) if protocol.UNKNOWNS in f else None,
+            "element": case.fluid.element, "structure": state.get("structure_mesh")},
+        "seconds": time.perf_counter() - start,
+        "timings": {k: round(v, 3) for k, v in timings.items()},
+        "warnings": [],
+        "error": state.get("error"),
+        "files": {**FILES, **({} if flow else {"fluid_vtk": None})},
+        "fsi_version": __version__,
+        "case": case.model_dump(mode="json"),
+    }
+    write_json(folder / protocol.SUMMARY, summary)
+    return summary
