@@ -56,7 +56,7 @@ def test_a_3d_case_with_a_structure_is_coupled_with_y_up():
     assert case.gravity == (0.0, -9.81, 0.0)  # y is up, as in 2D
     # the 2D "auto" rule: 1e-3 h^2 / mu_F with h the fluid's size in the structure's box
     assert case.epsilon() == pytest.approx(1e-3 * 0.05**2 / 1.0)
-    assert case.structure.lame() == pytest.approx((200 * 0.3 / (1.3 * 0.4), 200 / 2.6))
+    assert case.structure.lame() == pytest.approx((2e4 * 0.3 / (1.3 * 0.4), 2e4 / 2.6))
     # written back and read again (run.json, --resume): the same case
     again = case_mod.validate(case.model_dump(mode="json"))
     assert again.epsilon() == case.epsilon() and again.coupling == case.coupling
@@ -109,3 +109,119 @@ def test_a_structure_in_a_fluid_at_rest_needs_no_outflow():
     data["effects"]["inflow"] = False
     data["fluid"]["boundary"] = {face: WALL for face in data["fluid"]["boundary"]}
     assert case_mod.validate(data).has_structure
+
+
+# ---------------------------------------------------------------------- through gmsh and FreeFem++
+def plate(thickness: float = 0.05, element: str = "P2") -> dict:
+    """cases/validation/plate_3d.toml, thicker and coarser: a test's few hundred tetrahedra."""
+    import tomllib
+
+    from fsi_cli.resources import cases_dir
+
+    data = tomllib.loads((cases_dir() / "validation" / "plate_3d.toml").read_text())
+    data["geometry"]["structure"].update(origin=[0.0, -thickness / 2, 0.0], size=[1.0, thickness, 0.2],
+                                         mesh_size=thickness)
+    data["structure"]["element"] = element
+    return data
+
+
+def tip_deflection(folder, length: float = 1.0) -> float:
+    import meshio
+    import numpy as np
+
+    vtu = meshio.read(folder / "vtk" / "structure_final.vtu")
+    tip = np.isclose(vtu.points[:, 0], length)
+    return -float(vtu.point_data["displacement"][tip, 1].mean())
+
+
+@pytest.mark.freefem
+def test_the_structure_step_alone_bends_a_cantilever_plate_as_beam_theory(tmp_path):
+    """The plate under its own weight, the fluid at rest: one structure step. Euler-Bernoulli's
+    tip deflection q L^4 / (8 E I) = 1.5 rho g L^4 / (E t^2) (nu = 0: a plate's cylindrical bending
+    gives the same). Shear adds 2 (t / L)^2 / (3 kappa) = 0.2 % at t / L = 0.05, so P2's band is 1 %;
+    P1 tetrahedra lock in bending (a quarter of it here), which the same band would miss."""
+    from fsi_cli import pipeline
+
+    theory = 1.5 * 7850 * 9.81 / (2e11 * 0.05**2)
+    s = pipeline.run(case_mod.validate(plate()), tmp_path / "p2").summary
+    assert s["status"] == "converged" and s["iterations"] == 1 and s["scene"]["steps"]["fluid"] == "skipped"
+    assert s["mesh"]["structure"]["tetrahedra"] < 2000
+    assert tip_deflection(tmp_path / "p2") == pytest.approx(theory, rel=0.01)
+    assert s["max_displacement"] == pytest.approx(theory, rel=0.02)
+    pipeline.run(case_mod.validate(plate(element="P1")), tmp_path / "p1")
+    assert tip_deflection(tmp_path / "p1") < 0.5 * theory
+
+
+@pytest.mark.freefem
+def test_gmsh_meshes_the_structure_and_refines_the_fluid_around_it(tmp_path):
+    import numpy as np
+
+    from fsi_cli import fields, pipeline, protocol
+
+    data = channel_with_building()
+    data["coupling"]["max_iterations"] = 1
+    s = pipeline.run(case_mod.validate(data), tmp_path / "run").summary
+    work = tmp_path / "run" / "work"
+    mesh = fields.read_mesh3(work / protocol.MESH3D_SAVED)
+    centres = mesh.points[mesh.tetrahedra].mean(axis=1)
+    inside = np.all((centres > [0.3, 0.0, 0.15]) & (centres < [0.4, 0.2, 0.25]), axis=1)
+    volumes = mesh.volumes()
+    # the structure's size (0.05) in its box, the box's (0.1) far from it: an eighth of the volume
+    assert volumes[inside].mean() < 0.35 * volumes[~inside].mean()
+    own = fields.read_mesh3(work / protocol.STRUCTURE3D_SAVED)
+    assert sorted(set(own.triangle_labels.tolist())) == [1, 2, 3, 4, 5, 6]
+    assert own.volumes().sum() == pytest.approx(0.1 * 0.2 * 0.1, rel=1e-9)
+    assert s["mesh"]["structure"]["tetrahedra"] == own.n_tetrahedra
+
+
+@pytest.mark.freefem
+def test_a_small_building_in_a_3d_channel_converges(tmp_path):
+    """Algorithm 1 with Aitken's relaxation to 1e-6 in L2(Omega_S). The wind pushes the building
+    downstream: its top moves along +x by about a cantilever's F L^3 / (8 E I) for the fluid's force F
+    (a short thick block also shears, and the load is not uniform: a factor 3 either way)."""
+    import meshio
+
+    from fsi_cli import pipeline
+
+    s = pipeline.run(case_mod.validate(channel_with_building()), tmp_path / "run").summary
+    assert s["status"] == "converged" and 2 <= s["iterations"] <= 20
+    assert s["convergence_measure"] <= 1e-6 and s["coupling"]["method"] == "aitken"
+    drag = s["forces"]["structure"]["drag"]
+    beam = drag * 0.2**3 / (8 * 2e4 * 0.1**4 / 12)
+    assert drag > 0 and beam / 3 < s["max_displacement"] < 3 * beam
+    assert abs(s["forces"]["structure"]["lift"]) < drag
+    vtu = meshio.read(tmp_path / "run" / "vtk" / "structure_final.vtu")
+    u = vtu.point_data["displacement"]
+    assert u.shape == (len(vtu.points), 3) and u[:, 0].max() > 0.5 * s["max_displacement"]
+    rows = (tmp_path / "run" / "history.csv").read_text().splitlines()
+    assert len(rows) == s["iterations"] + 1 and rows[0].startswith("iteration,displacement_change")
+    assert (tmp_path / "run" / "vtk" / "fluid_final.vtu").stat().st_size > 0
+
+
+@pytest.mark.freefem
+def test_an_interrupted_coupled_3d_run_resumes_to_the_same_numbers(tmp_path):
+    from fsi_cli import pipeline
+
+    case = case_mod.validate(channel_with_building())
+    whole = pipeline.run(case, tmp_path / "whole")
+
+    def interrupt_after_two(event):
+        if event["event"] == "iteration" and event["iteration"] == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        pipeline.run(case, tmp_path / "cut", progress=interrupt_after_two)
+    import json
+
+    assert json.loads((tmp_path / "cut" / "summary.json").read_text())["status"] == "interrupted"
+    events = []
+    resumed = pipeline.resume(tmp_path / "cut", progress=events.append)
+    assert {"event": "resumed", "iteration": 2} in events
+    assert resumed.summary["status"] == "converged"
+    assert resumed.summary["iterations"] == whole.summary["iterations"]
+    assert resumed.summary["max_displacement"] == whole.summary["max_displacement"]
+    cut_rows = (tmp_path / "cut" / "history.csv").read_text().splitlines()
+    whole_rows = (tmp_path / "whole" / "history.csv").read_text().splitlines()
+    # every number but the steps' wall times (the last two columns before the note)
+    strip = lambda rows: [",".join(r.split(",")[:-3]) for r in rows]  # noqa: E731
+    assert strip(cut_rows) == strip(whole_rows)
