@@ -552,6 +552,14 @@ def _final_line(result) -> str:
 
 def _final_line_3d(result) -> str:
     s = result.summary
+    if "max_displacement" in s:  # a structure: Algorithm 1 in 3D (fsi_cli/coupled3d.py)
+        done = ("done in a single pass (the fluid at rest)" if s["scene"]["steps"]["coupling"] == "skipped"
+                else f"converged in {s['iterations']} iterations" if s["converged"]
+                else f"NOT converged after {s['iterations']} iterations" if s["status"] == "not_converged"
+                else f"STOPPED ({s['status']}) after iteration {s['iterations']}")
+        drag = (s["forces"].get("structure") or {}).get("drag")
+        return (f"{done}: max displacement {_fmt(s['max_displacement'], '.4g')} m, force on the structure "
+                f"{_fmt(drag, '.6g')} N along x, {s['seconds']:.1f} s; results in {result.folder}/ (summary.json)")
     state = "done in a single pass (mesh, fluid)" if s["converged"] else f"STOPPED ({s['status']})"
     forces = "; ".join(f"force on {name} ({_fmt(f['drag'], '.6g')}, {_fmt(f['lift'], '.6g')}, {_fmt(f['side'], '.6g')}) N"
                        for name, f in s["forces"].items())
@@ -809,13 +817,27 @@ def _check_3d(case, as_json: bool, as_toml: bool) -> None:
     if as_toml:
         click.echo(case_mod.to_toml(case), nl=False)
         return
-    effects = [e for e in ("inflow", "convection") if getattr(case.effects, e)]
+    effects = [e for e in ("inflow", "convection", "gravity") if getattr(case.effects, e)]
     click.echo(f"case {case.name}: valid, 3D" + (f" ({case.case.title})" if case.case.title else ""))
     click.echo(f"fluid mesh: a box with {len(case.geometry.holes)} hole(s), about {est['fluid_tetrahedra']:,} tetrahedra, "
                f"{est['fluid_unknowns']:,} unknowns ({case.fluid.element}/P1)")
-    click.echo("effects: " + (", ".join(effects) or "none") + "; steps: mesh (gmsh), fluid"
-               + (" (Newton)" if case.effects.convection else ""))
-    click.echo(f"memory: about {est['memory_mb']:,} MB, time: about {est['seconds']:,.0f} s for the FreeFem++ fluid step")
+    from .templates3d import fluid_flow
+
+    if case.has_structure:
+        flow = fluid_flow(case)
+        click.echo(f"structure: a box, about {est['structure_tetrahedra']:,} tetrahedra ({case.structure.element}, "
+                   f"linear), clamped {', '.join(case.geometry.structure.clamped)}"
+                   + (f"; epsilon {case.epsilon():.3g}" if flow else ""))
+        steps = ("mesh (gmsh), structure set-up, then per iteration fluid" + (" (Newton)" if case.effects.convection
+                 else "") + f" and structure (coupling {case.coupling.method}, tolerance {case.coupling.tolerance:g}, "
+                 f"at most {case.coupling.max_iterations})") if flow else "mesh (gmsh), structure set-up, structure (the fluid is at rest)"
+    else:
+        steps = "mesh (gmsh), fluid" + (" (Newton)" if case.effects.convection else "")
+    click.echo("effects: " + (", ".join(effects) or "none") + "; steps: " + steps)
+    if case.has_structure and not fluid_flow(case):
+        click.echo("memory and time: no fluid step (the structure's solve is small beside one)")
+    else:
+        click.echo(f"memory: about {est['memory_mb']:,} MB, time: about {est['seconds']:,.0f} s for the FreeFem++ fluid step")
     if size_note:
         click.echo(f"fsi: warning: {size_note}", err=True)
 

@@ -19,13 +19,14 @@ from pathlib import Path
 
 import numpy as np
 
-from . import coupling, fields, freefem, norms, protocol, templates3d
+from . import coupling, fields, freefem, norms, protocol, run3d, templates3d
 from .case.schema3d import Case3D
 from .errors import CaseError, FsiError, IOFailure
 from .files import atomic_write_text, write_json
 from .results import SCHEMA_VERSION
 from .runner import checkpoint
-from .runner.folder import CHECKPOINT, RESULT_FOLDERS, refuse_strangers
+from .runner.folder import (CHECKPOINT, RESULT_FOLDERS, inspect_folder, locked, make_folder, prepare_folder,
+                            refuse_strangers, write_marker)
 from .runner.loop import DIVERGED, Iterate, Stop, fixed_point
 from .version import __version__
 
@@ -68,11 +69,35 @@ def _vertex_dofs(vertices: np.ndarray, nodes: np.ndarray, path: Path) -> np.ndar
     return np.asarray(found, dtype=np.int64)
 
 
+def run(case: Case3D, folder: Path | None = None, *, force: bool = False, progress=None,
+        ff: freefem.FreeFem | None = None, threads: int | None = None) -> tuple[Path, dict]:
+    """A coupled 3D run from the start in its folder (the 2D run's layout and lock): (folder, summary)."""
+    folder = Path(folder) if folder is not None else case.output_folder()
+    ff = ff or freefem.locate()
+    inspect_folder(folder)
+    make_folder(folder)
+    with locked(folder, "output.folder"):
+        prepare_folder(folder, force)
+        write_marker(folder, case)
+        return folder, execute(case, folder, ff, progress or (lambda event: None), threads, resume=False)
+
+
+def resume(folder: Path, case: Case3D, *, progress=None, ff: freefem.FreeFem | None = None,
+           threads: int | None = None) -> tuple[Path, dict]:
+    """Go on after the last checkpointed iteration (the caller holds the folder's lock), or start
+    again when the run stopped before its first iteration was accepted."""
+    ff = ff or freefem.locate()
+    progress = progress or (lambda event: None)
+    if (folder / "work" / CHECKPOINT).exists():
+        return folder, execute(case, folder, ff, progress, threads, resume=True)
+    prepare_folder(folder, force=True, key="--resume")
+    write_marker(folder, case)
+    return folder, execute(case, folder, ff, progress, threads, resume=False)
+
+
 def execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads: int | None, resume: bool) -> dict:
     """The coupled 3D run in a prepared, locked folder; its summary. Failures are raised after a
     summary with their status is written (as the fluid-only run3d does)."""
-    from . import run3d
-
     start = time.perf_counter()
     timings = {"mesh": 0.0, "setup": 0.0, "fluid": 0.0, "structure": 0.0}
     state: dict = {"status": "running", "history": [], "iterations": 0}
@@ -87,7 +112,7 @@ def execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads: 
         if not resume:
             write_json(work / protocol.MESH3D_SPEC, templates3d.mesh_spec(case, threads=1))
             t = time.perf_counter()
-            state["mesh"] = run3d._mesh(case, folder)
+            state["mesh"] = run3d.mesh(case, folder)
             timings["mesh"] = time.perf_counter() - t
             t = time.perf_counter()
             _step(ff, folder, case, protocol.STRUCTURE3D_SETUP_SCRIPT, "structure3d_setup", None)
@@ -227,7 +252,6 @@ def _write_history(folder: Path, rows: list[dict]) -> None:
 def _write_outputs(case: Case3D, folder: Path, structure: Structure, state: dict) -> None:
     import meshio
 
-    from . import run3d
     from .files import replacing
 
     u = state.get("u")
@@ -244,7 +268,7 @@ def _write_outputs(case: Case3D, folder: Path, structure: Structure, state: dict
     work = folder / "work"
     if templates3d.fluid_flow(case):
         mesh = fields.read_mesh3(work / protocol.MESH3D_SAVED)
-        run3d._write_vtu(folder / FILES["fluid_vtk"], mesh, fields.read_flow3(work / protocol.FLOW3D, mesh.n_vertices))
+        run3d.write_vtu(folder / FILES["fluid_vtk"], mesh, fields.read_flow3(work / protocol.FLOW3D, mesh.n_vertices))
 
 
 def _failed(case, folder, state, status, exc, timings, start) -> None:
@@ -264,9 +288,7 @@ def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start
         forces["structure"] = {"drag": f.get(protocol.FORCE_X), "lift": f.get(protocol.FORCE_Y),
                                "side": f.get(protocol.FORCE_Z),
                                "method": "penalization force (1/eps) chi v over D"}
-        from .run3d import _forces
-
-        forces.update(_forces(case, f))
+        forces.update(run3d.forces(case, f))
     status = state["status"]
     summary = {
         "schema_version": SCHEMA_VERSION,

@@ -55,9 +55,10 @@ def run(case: Case, folder: Path | None = None, *, force: bool = False, progress
     folder is locked for the whole run: a second process gets a CaseError.
     """
     if getattr(case, "dimension", 2) == 3:
-        from . import run3d
+        from . import coupled3d, run3d
 
-        return RunResult(*run3d.run(case, folder, force=force, progress=progress, ff=ff, threads=threads))
+        return RunResult(*(coupled3d if case.has_structure else run3d).run(case, folder, force=force, progress=progress,
+                                                                          ff=ff, threads=threads))
     folder = Path(folder) if folder is not None else case.output_folder()
     ff = ff or freefem.locate()
     inspect_folder(folder)  # before the lock file is made: a folder that is not fsi's gets nothing written
@@ -105,9 +106,10 @@ def resume(folder: Path, *, progress: Progress | None = None, ff: freefem.FreeFe
             raise CaseError("--resume", str(exc)) from None
         ff = ff or freefem.locate()
         if getattr(case, "dimension", 2) == 3:
-            from . import run3d
+            from . import coupled3d, run3d
 
-            return RunResult(*run3d.resume(folder, case, progress=progress, ff=ff, threads=threads))
+            return RunResult(*(coupled3d if case.has_structure else run3d).resume(folder, case, progress=progress, ff=ff,
+                                                                                 threads=threads))
         checkpoint = folder / "work" / CHECKPOINT
         if not (checkpoint.exists() or checkpoint.is_symlink()):  # anything else there is read, and refused
             prepare_folder(folder, force=True, key="--resume")  # stopped before the first iteration ended: start again

@@ -4,7 +4,7 @@ the VTK of tetrahedra and the mid-plane picture. The folder is the 2D run's (run
 run.json first, the lock, scripts/, logs/, work/, vtk/, figures/.
 
 A 3D fluid scene is one step: --resume runs it again from the start. A scene with a structure is
-Algorithm 1 (fsi_cli/coupled3d.py), resumed after its last checkpointed iteration."""
+Algorithm 1 (fsi_cli/coupled3d.py), which meshes with mesh() here."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ from .errors import CaseError, FsiError, IOFailure, MesherError
 from .files import atomic_write_text, write_json
 from .freefem import tail
 from .results import SCHEMA_VERSION
-from .runner.folder import CHECKPOINT, RESULT_FOLDERS, inspect_folder, locked, make_folder, prepare_folder, refuse_strangers, write_marker
+from .runner.folder import RESULT_FOLDERS, inspect_folder, locked, make_folder, prepare_folder, refuse_strangers, write_marker
 from .version import __version__
 
 MESHER_MODULE = "fsi_cli.mesh3d"
@@ -47,10 +47,6 @@ def run(case: Case3D, folder: Path | None = None, *, force: bool = False, progre
     with locked(folder, "output.folder"):
         prepare_folder(folder, force)
         write_marker(folder, case)
-        if case.has_structure:
-            from . import coupled3d
-
-            return folder, coupled3d.execute(case, folder, ff, progress or (lambda event: None), threads, resume=False)
         return folder, _execute(case, folder, ff, progress or (lambda event: None), threads)
 
 
@@ -68,7 +64,7 @@ def _execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads:
             atomic_write_text(folder / "scripts" / f"{name}.edp", text)
         write_json(work / protocol.MESH3D_SPEC, templates3d.mesh_spec(case, threads=1))
         t = time.perf_counter()
-        state["mesh"] = _mesh(case, folder)
+        state["mesh"] = mesh(case, folder)
         timings["mesh"] = time.perf_counter() - t
         progress({"event": "meshes", "fluid_tetrahedra": state["mesh"]["tetrahedra"]})
         t = time.perf_counter()
@@ -112,8 +108,9 @@ def _status(case: Case3D, scalars: dict) -> str:
     return "converged"
 
 
-def _mesh(case: Case3D, folder: Path) -> dict:
-    """gmsh in a child process, in work/, its messages in logs/mesh3d.log; the mesh checked."""
+def mesh(case: Case3D, folder: Path) -> dict:
+    """gmsh in a child process, in work/, its messages in logs/mesh3d.log; the mesh checked (and
+    the structure's, for a scene with one: fsi_cli/coupled3d.py)."""
     if not gmsh_available():
         raise MesherError("a 3D scene is meshed by gmsh, which is not installed: pip install gmsh "
                           "(on Debian it needs libglu1-mesa, libgl1, libgomp1, libxcursor1, libxft2, libxinerama1: ./dev.sh installs them)")
@@ -185,7 +182,7 @@ def _write_outputs(case: Case3D, folder: Path, state: dict) -> None:
     mesh = fields.read_mesh3(work / protocol.MESH3D_SAVED)
     flow = fields.read_flow3(work / protocol.FLOW3D, mesh.n_vertices)
     state["vertices"] = mesh.n_vertices
-    _write_vtu(folder / FILES["fluid_vtk"], mesh, flow)
+    write_vtu(folder / FILES["fluid_vtk"], mesh, flow)
     if case.output.pictures:
         from . import pictures3d
 
@@ -194,7 +191,7 @@ def _write_outputs(case: Case3D, folder: Path, state: dict) -> None:
             mesh, flow, case.geometry.fluid, folder / "figures" / f"{PICTURE}.{fmt}", dpi=case.output.dpi)
 
 
-def _write_vtu(path: Path, mesh, flow: dict) -> None:
+def write_vtu(path: Path, mesh, flow: dict) -> None:
     import meshio
 
     from .files import replacing
@@ -208,7 +205,7 @@ def _write_vtu(path: Path, mesh, flow: dict) -> None:
         raise IOFailure.from_os(exc, path) from None
 
 
-def _forces(case: Case3D, scalars: dict) -> dict:
+def forces(case: Case3D, scalars: dict) -> dict:
     out = {}
     for i, hole in enumerate(case.geometry.holes):
         kx, ky, kz = protocol.hole_force3(i)
@@ -239,7 +236,7 @@ def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start
         "iterations": 1 if scalars else 0,
         "scene": {"effects": [e for e in ("inflow", "convection") if getattr(case.effects, e)],
                   "steps": {"mesh": "run", "fluid": "run", "structure": "skipped", "coupling": "skipped"}},
-        "forces": _forces(case, scalars),
+        "forces": forces(case, scalars),
         "reynolds": _reynolds(case, scalars),
         "newton_iterations": int(scalars[protocol.NEWTON_ITERATIONS]) if case.effects.convection and scalars else None,
         "newton_change": scalars.get(protocol.NEWTON_CHANGE) if case.effects.convection else None,
@@ -267,15 +264,6 @@ def resume(folder: Path, case: Case3D, *, progress=None, ff: freefem.FreeFem | N
     """A 3D fluid scene is one step: its resume runs it again in the same folder (whose lock the
     caller holds)."""
     ff = ff or freefem.locate()
-    if case.has_structure and (folder / "work" / CHECKPOINT).exists():
-        from . import coupled3d
-
-        # the iterations so far are kept: the run goes on after the last checkpointed one
-        return folder, coupled3d.execute(case, folder, ff, progress or (lambda event: None), threads, resume=True)
     prepare_folder(folder, force=True, key="--resume")
     write_marker(folder, case)
-    if case.has_structure:
-        from . import coupled3d
-
-        return folder, coupled3d.execute(case, folder, ff, progress or (lambda event: None), threads, resume=False)
     return folder, _execute(case, folder, ff, progress or (lambda event: None), threads)

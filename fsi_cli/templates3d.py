@@ -38,7 +38,8 @@ def mesh_spec(case: Case3D, threads: int = 1) -> dict:
 def _structure_spec(case: Case3D) -> dict:
     """The structure's box; the fluid at the structure's size in that box widened by one fluid
     cell (room for the deformed structure), graded to the box's size over one box cell."""
-    sb, h = case.geometry.structure, case.mesh_size_at_structure()
+    # a fluid at rest is not solved: nothing to refine
+    sb, h = case.geometry.structure, case.mesh_size_at_structure() if fluid_flow(case) else case.geometry.fluid.mesh_size
     return {"origin": list(map(float, sb.origin)), "size": list(map(float, sb.size)), "mesh_size": float(sb.mesh_size),
             "fluid_mesh_size": float(h), "margin": float(h), "thickness": float(case.geometry.fluid.mesh_size)}
 
@@ -94,9 +95,7 @@ def structure_context(case: Case3D, plugin_dir: str | None, script: str) -> dict
 
 
 def fluid_flow(case: Case3D) -> bool:
-    """Whether a fluid step runs: a fluid given no velocity anywhere stays at rest (no fluid weight
-    in 3D), and the structure is solved alone."""
-    return bool(case.velocity_faces())
+    return case.fluid_flows
 
 
 def render(case: Case3D, plugin_dir: str | None = None) -> dict[str, str]:

@@ -34,11 +34,29 @@ def tetrahedra(case) -> int:
     h = box.mesh_size
     volume = box.volume - sum(_inside_volume(hole, box) for hole in case.geometry.holes)
     n = TETRA_PER_H3 * volume / h**3
+    if getattr(case, "has_structure", False):
+        n += _refined(case)
     for hole in case.geometry.holes:
         ratio = hole.mesh_size / h
         if ratio < 1:
             n += HOLE_TETRA * hole_area(hole, box) / hole.mesh_size**2 * ratio**HOLE_EXPONENT * (1 - ratio**2)
     return int(math.ceil(n))
+
+
+def _refined(case) -> float:
+    """What the fluid's finer size in the structure's box adds (that box widened by one fine
+    cell, inside D): the box at the fine size instead of the coarse one; the grading shell
+    around it is left out (a few per cent on the tall building, docs/3d.md)."""
+    box, hs, h = case.geometry.fluid, case.mesh_size_at_structure(), case.geometry.fluid.mesh_size
+    if hs >= h or not case.fluid_flows:
+        return 0.0
+    sides = [min(b + hs, hi) - max(a - hs, lo) for (a, b), (lo, hi) in zip(case.geometry.structure.extent(), box.bounds)]
+    return TETRA_PER_H3 * math.prod(sides) * (1 / hs**3 - 1 / h**3)
+
+
+def structure_tetrahedra(case) -> int:
+    sb = case.geometry.structure
+    return int(math.ceil(TETRA_PER_H3 * sb.volume() / sb.mesh_size**3))
 
 
 def _inside_volume(hole, box) -> float:
@@ -72,6 +90,7 @@ def estimate(case) -> dict:
     (mc, me), (sc, se) = MEMORY_MB[case.fluid.element], SOLVE_SECONDS[case.fluid.element]
     return {
         "dimension": 3,
+        **({"structure_tetrahedra": structure_tetrahedra(case)} if getattr(case, "has_structure", False) else {}),
         "fluid_tetrahedra": tets,
         "fluid_unknowns": unknowns,
         "memory_mb": round(mc * unknowns**me),

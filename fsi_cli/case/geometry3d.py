@@ -239,12 +239,3 @@ def structure_placement_problem(sb: StructureBox3, box: Box3) -> str | None:
         return "fills the whole fluid box: there is no fluid left"
     return None
 
-
-def structure_on_walls(sb: StructureBox3, box: Box3) -> list[str]:
-    """The faces of the structure that lie on a face of D (the ground a building stands on)."""
-    out = []
-    for face, (axis, end) in FACES.items():
-        wall = box.bounds[axis][end]
-        if abs(sb.extent()[axis][end] - wall) <= 1e-9 * max(1.0, box.size[axis]):
-            out.append(face)
-    return out

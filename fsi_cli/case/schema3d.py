@@ -209,6 +209,12 @@ class Case3D(Strict):
     def has_structure(self) -> bool:
         return self.structure is not None
 
+    @property
+    def fluid_flows(self) -> bool:
+        """Whether a fluid step runs: a fluid given no velocity anywhere stays at rest (no fluid
+        weight in 3D), and a structure in it is solved alone."""
+        return bool(self.velocity_faces())
+
     def mesh_size_at_structure(self) -> float:
         """The fluid's edge length in the structure's box (gmsh's size field there)."""
         return min(self.geometry.fluid.mesh_size, self.geometry.structure.mesh_size)
