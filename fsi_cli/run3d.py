@@ -3,7 +3,8 @@ FreeFem++ step solves the flow (Stokes, or Navier-Stokes by Newton), and fsi wri
 the VTK of tetrahedra and the mid-plane picture. The folder is the 2D run's (runner/folder.py):
 run.json first, the lock, scripts/, logs/, work/, vtk/, figures/.
 
-A 3D fluid scene is one step: --resume runs it again from the start."""
+A 3D fluid scene is one step: --resume runs it again from the start. A scene with a structure is
+Algorithm 1 (fsi_cli/coupled3d.py), which meshes with mesh() here."""
 
 from __future__ import annotations
 
@@ -63,7 +64,7 @@ def _execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads:
             atomic_write_text(folder / "scripts" / f"{name}.edp", text)
         write_json(work / protocol.MESH3D_SPEC, templates3d.mesh_spec(case, threads=1))
         t = time.perf_counter()
-        state["mesh"] = _mesh(case, folder)
+        state["mesh"] = mesh(case, folder)
         timings["mesh"] = time.perf_counter() - t
         progress({"event": "meshes", "fluid_tetrahedra": state["mesh"]["tetrahedra"]})
         t = time.perf_counter()
@@ -107,8 +108,9 @@ def _status(case: Case3D, scalars: dict) -> str:
     return "converged"
 
 
-def _mesh(case: Case3D, folder: Path) -> dict:
-    """gmsh in a child process, in work/, its messages in logs/mesh3d.log; the mesh checked."""
+def mesh(case: Case3D, folder: Path) -> dict:
+    """gmsh in a child process, in work/, its messages in logs/mesh3d.log; the mesh checked (and
+    the structure's, for a scene with one: fsi_cli/coupled3d.py)."""
     if not gmsh_available():
         raise MesherError("a 3D scene is meshed by gmsh, which is not installed: pip install gmsh "
                           "(on Debian it needs libglu1-mesa, libgl1, libgomp1, libxcursor1, libxft2, libxinerama1: ./dev.sh installs them)")
@@ -116,6 +118,8 @@ def _mesh(case: Case3D, folder: Path) -> dict:
     # -P: the working directory (work/) is not put on the child's import path, so no file there
     # could stand in for gmsh or fsi_cli; work/ is checked to hold only fsi's files besides
     argv = [sys.executable, "-P", "-m", MESHER_MODULE, protocol.MESH3D_SPEC, protocol.MESH3D, protocol.MESH3D_REPORT]
+    if case.has_structure:
+        argv.append(protocol.STRUCTURE3D_MESH)
     refuse_strangers(work, "output.folder")
     env = dict(os.environ)
     # the child imports this very fsi_cli, from where this process has it (a checkout or site-packages)
@@ -123,7 +127,7 @@ def _mesh(case: Case3D, folder: Path) -> dict:
                                         + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
     env["OMP_NUM_THREADS"] = "1"
     log_file.unlink(missing_ok=True)
-    for name in (protocol.MESH3D, protocol.MESH3D_REPORT):
+    for name in (protocol.MESH3D, protocol.MESH3D_REPORT, protocol.STRUCTURE3D_MESH):
         (work / name).unlink(missing_ok=True)
     with open(os.open(log_file, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644), "wb") as log:
         log.write(("$ " + " ".join(argv) + "\n").encode())
@@ -153,8 +157,15 @@ def _mesh(case: Case3D, folder: Path) -> dict:
         got = read_tetra_msh(work / protocol.MESH3D, labels)
     except MeshFileError as exc:
         raise MesherError(f"the 3D mesh gmsh wrote is not the scene: {exc}", log_file) from None
-    return {"tetrahedra": got.tetrahedra, "vertices": got.vertices,
-            "boundary_triangles": {_label_name(case, k): v for k, v in got.triangles_by_label.items()}}
+    out = {"tetrahedra": got.tetrahedra, "vertices": got.vertices,
+           "boundary_triangles": {_label_name(case, k): v for k, v in got.triangles_by_label.items()}}
+    if case.has_structure:
+        try:
+            own = read_tetra_msh(work / protocol.STRUCTURE3D_MESH, sorted(FACE_LABELS.values()))
+        except MeshFileError as exc:
+            raise MesherError(f"the structure's 3D mesh gmsh wrote is not its box: {exc}", log_file) from None
+        out["structure"] = {"tetrahedra": own.tetrahedra, "vertices": own.vertices}
+    return out
 
 
 def _label_name(case: Case3D, label: int) -> str:
@@ -171,7 +182,7 @@ def _write_outputs(case: Case3D, folder: Path, state: dict) -> None:
     mesh = fields.read_mesh3(work / protocol.MESH3D_SAVED)
     flow = fields.read_flow3(work / protocol.FLOW3D, mesh.n_vertices)
     state["vertices"] = mesh.n_vertices
-    _write_vtu(folder / FILES["fluid_vtk"], mesh, flow)
+    write_vtu(folder / FILES["fluid_vtk"], mesh, flow)
     if case.output.pictures:
         from . import pictures3d
 
@@ -180,7 +191,7 @@ def _write_outputs(case: Case3D, folder: Path, state: dict) -> None:
             mesh, flow, case.geometry.fluid, folder / "figures" / f"{PICTURE}.{fmt}", dpi=case.output.dpi)
 
 
-def _write_vtu(path: Path, mesh, flow: dict) -> None:
+def write_vtu(path: Path, mesh, flow: dict) -> None:
     import meshio
 
     from .files import replacing
@@ -194,7 +205,7 @@ def _write_vtu(path: Path, mesh, flow: dict) -> None:
         raise IOFailure.from_os(exc, path) from None
 
 
-def _forces(case: Case3D, scalars: dict) -> dict:
+def forces(case: Case3D, scalars: dict) -> dict:
     out = {}
     for i, hole in enumerate(case.geometry.holes):
         kx, ky, kz = protocol.hole_force3(i)
@@ -225,7 +236,7 @@ def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start
         "iterations": 1 if scalars else 0,
         "scene": {"effects": [e for e in ("inflow", "convection") if getattr(case.effects, e)],
                   "steps": {"mesh": "run", "fluid": "run", "structure": "skipped", "coupling": "skipped"}},
-        "forces": _forces(case, scalars),
+        "forces": forces(case, scalars),
         "reynolds": _reynolds(case, scalars),
         "newton_iterations": int(scalars[protocol.NEWTON_ITERATIONS]) if case.effects.convection and scalars else None,
         "newton_change": scalars.get(protocol.NEWTON_CHANGE) if case.effects.convection else None,
