@@ -213,7 +213,7 @@ def point_work(case: Case) -> float:
 def watch(point: Point) -> dict:
     """What a display needs to tell how far a point is: its folder, its estimated work, and the
     stopping test its history is judged by."""
-    c = point.case.coupling
+    c = getattr(point.case, "coupling", None)  # a 3D fluid scene has none: one step
     return {"label": point.label, "folder": str(point.folder), "work": point_work(point.case),
             "tolerance": c.tolerance if c else None, "min_iterations": c.min_iterations if c else 1,
             "max_iterations": c.max_iterations if c else 1}

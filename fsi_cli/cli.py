@@ -866,14 +866,18 @@ def sweep_eps(ctx, case_file, eps, out, jobs, force, quiet, as_json, assignments
 @click.option("--remesh", is_flag=True,
               help="Mesh every level anew at its sizes, instead of splitting the coarsest level's mesh "
                    "(every triangle in four per level).")
+@click.option("--ratio", default=2.0, show_default=True, type=float,
+              help="What each refinement divides every mesh length by (1 < R <= 4); in 2D a ratio other than 2 "
+                   "needs --remesh (a split halves); a 3D scene's levels are always meshed anew, each with the "
+                   "h its mesh has.")
 @click.option("--vary", "varies", multiple=True, metavar="KEY=V1,V2,...",
               help="Another accuracy knob, one run per value: --vary penalization.epsilon=1e-3,1e-4,1e-5, "
                    "keys as --set names them (repeatable).", shell_complete=_complete_keys)
 @_batch_options("Study folder.", "Runs at once.",
                  "Run every level again (by default levels already run are reused); lift the mesh-size limit.",
                  "Print only the table.")
-def study(ctx, case_file, refine, coarse, remesh, varies, out, jobs, force, quiet, assignments, as_json, accept_invalid, executor,
-          scheduler):
+def study(ctx, case_file, refine, coarse, remesh, ratio, varies, out, jobs, force, quiet, assignments, as_json,
+          accept_invalid, executor, scheduler):
     """What accuracy costs: run CASE_FILE on refined meshes (--refine N) and for other
     accuracy knobs (--vary), with errors, observed orders and wall times."""
 
@@ -881,12 +885,13 @@ def study(ctx, case_file, refine, coarse, remesh, varies, out, jobs, force, quie
         from . import batch, freefem
         from . import study as study_mod
 
-        knobs = (([study_mod.mesh_knob(refine + 1, coarse, nested=not remesh)] if refine >= 1 else [])
-                 + [study_mod.parse_vary(v) for v in varies])
-        if not knobs:
+        if refine < 1 and not varies:
             raise CaseError("--refine", "give --refine N (N >= 1 refinements) or at least one --vary")
-        batch.check_count(sum(len(k.values) for k in knobs), "--vary")
-        case = _load(case_file, force, assignments)
+        varied = [study_mod.parse_vary(v) for v in varies]
+        batch.check_count((refine + 1 if refine >= 1 else 0) + sum(len(k.values) for k in varied), "--vary")
+        case = _load(case_file, force, assignments, three_d=True)
+        knobs = ([study_mod.mesh_knob(refine + 1, coarse, nested=not remesh, ratio=ratio,
+                                      three_d=getattr(case, "dimension", 2) == 3)] if refine >= 1 else []) + varied
         spec = _executor_spec(case, executor, scheduler)
         for knob in knobs:  # validate every level before anything runs
             for value in knob.values:

@@ -15,6 +15,11 @@ faster convergence, so Richardson uses the formal order there (Roache; Eca & Hoe
 order would shrink the bar below the error the finest level still carries. Two levels have no
 observed order: they assume the formal order (first order without one) with a safety factor of 3,
 Roache's for two grids.
+
+Levels meshed anew by a mesher that does not hit a ratio exactly (gmsh's tetrahedra) say their
+parameter as measured, h = (volume / cells)^(1/3), and the ratio changes from one level to the
+next (`measured=True`): the observed order is then the root of Celik et al.'s (2008) equation for
+unequal ratios, and the finest level's bar uses the finest ratio, so no ratio is assumed.
 """
 
 from __future__ import annotations
@@ -65,6 +70,37 @@ def constant_ratio(params: list[float], rel: float = 1e-6) -> float | None:
     return r1 if abs(r1 - r2) <= rel * r1 and r1 > 1 else None
 
 
+def richardson_unequal(values: list[float], params: list[float], iterations: int = 100,
+                       tol: float = 1e-12) -> tuple[float, float] | None:
+    """Extrapolated limit and order of the last three values q1, q2, q3 at parameters h1 > h2 > h3
+    whose ratios differ: q = q* + C h^p gives d1/d2 = r32^p (r21^p - 1) / (r32^p - 1) for d1 = q2 - q1,
+    d2 = q3 - q2, r21 = h1/h2, r32 = h2/h3, solved for p by the fixed point of Celik et al. (2008);
+    None unless they converge monotonically. With equal ratios it is `richardson`."""
+    if len(values) < 3 or len(params) < 3 or any(not h > 0 for h in params[-3:]):
+        return None
+    q1, q2, q3 = values[-3:]
+    h1, h2, h3 = params[-3:]
+    r21, r32 = h1 / h2, h2 / h3
+    d1, d2 = q2 - q1, q3 - q2
+    if not (r21 > 1 and r32 > 1) or d1 == 0 or d2 == 0 or (d1 > 0) != (d2 > 0):
+        return None
+    ln = math.log(abs(d1) / abs(d2))
+    order = ln / math.log(r32)
+    for _ in range(iterations):
+        if not 0 < order <= MAX_ORDER * 4:
+            return None
+        new = (ln - math.log((r21**order - 1) / (r32**order - 1))) / math.log(r32)
+        if abs(new - order) <= tol * max(1.0, abs(order)):
+            order = new
+            break
+        order = new
+    else:
+        return None
+    if not order > 0:
+        return None
+    return q3 + d2 / (r32**order - 1), order
+
+
 def observed_orders(errors: list[float | None], params: list[float]) -> list[float | None]:
     """Order between each level and the one before: log(e_(i-1)/e_i) / log(s_(i-1)/s_i)."""
     out: list[float | None] = [None]
@@ -77,9 +113,11 @@ def observed_orders(errors: list[float | None], params: list[float]) -> list[flo
     return out
 
 
-def estimate(values: list[float], params: list[float], formal_order: float | None = None) -> list[Estimate]:
+def estimate(values: list[float], params: list[float], formal_order: float | None = None,
+             measured: bool = False) -> list[Estimate]:
     """One Estimate per level, for levels ordered from the coarsest (largest parameter) on;
-    `formal_order` caps the observed order Richardson extrapolates with."""
+    `formal_order` caps the observed order Richardson extrapolates with. `measured`: the
+    parameters are what each level's mesh has, and their ratios may differ (richardson_unequal)."""
     n = len(values)
     if n == 1:
         return [Estimate(values[0], None, None, None, False, "one_level")]
@@ -92,6 +130,8 @@ def estimate(values: list[float], params: list[float], formal_order: float | Non
                 Estimate(values[1], fine, None, None, False, "two_levels")]
     common = constant_ratio(params)
     rich = richardson(values, common) if common else None
+    if common is None and measured and ratio > 1 and params[-3] > params[-2]:
+        common, rich = ratio, richardson_unequal(values, params)
     if rich is not None and MIN_ORDER <= rich[1] <= MAX_ORDER:
         order = rich[1]
         used = min(order, formal_order) if formal_order else order

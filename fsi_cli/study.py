@@ -2,7 +2,8 @@
 
 A study varies one accuracy knob at a time (the mesh, by halving every mesh length
 per level: by default the coarsest level's mesh split in four per level, or any case value
-given with --vary), runs each level, and compares
+given with --vary; a 3D scene's levels are meshed anew by gmsh, every length divided by the
+study's ratio, and each level's h is measured from its mesh), runs each level, and compares
 the quantities of interest with a reference: Richardson extrapolation when the
 three finest levels converge monotonically with a constant ratio, else the
 finest level. The pure maths (extrapolation, observed orders) has no I/O.
@@ -18,6 +19,7 @@ from typing import Callable
 
 from . import batch, files, output
 from .case import Case, with_overrides
+from .case.coefficients3d import coefficients
 from .case.geometry import MAX_SPLITS
 from .errors import CaseError
 from . import error_estimates
@@ -26,13 +28,19 @@ from .results import INVALID, RESULT_COLUMNS, SCHEMA_VERSION, result_row, total_
 QUANTITIES = ("max_displacement", "v_structure_l2")  # the table's columns; forces and probes join them in the CSV
 
 
-def quantities(summary: dict) -> dict[str, float | None]:
-    """The quantities of interest of a run: max displacement, ||v||, forces and probes, flattened."""
+def quantities(summary: dict, case=None) -> dict[str, float | None]:
+    """The quantities of interest of a run: max displacement, ||v||, forces and probes, flattened;
+    of a 3D scene (`case` its Case3D) also the holes' drag and lift coefficients."""
     out = {q: summary.get(q) for q in QUANTITIES}
     out["drag"], out["lift"] = total_force(summary)
     forces = summary.get("forces") or {}
     for body, f in (forces.items() if len(forces) > 1 else ()):  # one body: its force is the total
         out[f"{body}_drag"], out[f"{body}_lift"] = f.get("drag"), f.get("lift")
+    if getattr(case, "dimension", 2) == 3:
+        coeffs = coefficients(case, forces)
+        for body, c in coeffs.items():  # one hole: drag_coefficient, as the benchmarks name it
+            prefix = f"{body}_" if len(coeffs) > 1 else ""
+            out[f"{prefix}drag_coefficient"], out[f"{prefix}lift_coefficient"] = c.get("drag"), c.get("lift")
     for name, probe in (summary.get("probes") or {}).items():
         value = probe.get("value")
         if isinstance(value, list):
@@ -56,6 +64,7 @@ class Knob:
     params: list[float]       # the accuracy parameter that shrinks (h, epsilon, tolerance)
     order: float | None = None  # the order the discretization converges at in that parameter, if known
     nested: bool = False      # mesh: each level the coarsest level's mesh split (geometry.splits), not a new mesh
+    measured: bool = False    # mesh in 3D: each level's h is its mesh's, (volume / tetrahedra)^(1/3)
 
 
 # P1b/P1 (and P2/P1) flows and P1/P2 displacements: forces and point values converge at second
@@ -63,13 +72,26 @@ class Knob:
 MESH_ORDER = 2.0
 
 
-def mesh_knob(levels: int, coarse: bool = False, nested: bool = True) -> Knob:
-    """Mesh-size scale factors, halving per level: from the case's sizes down, or (coarse) up to
-    them, so that the finest level is the case as written (a validation case at its goal mesh).
-    Nested, the coarsest level is meshed at its sizes and every other level is that mesh split
-    (every triangle in four per level); else each level is meshed anew at its sizes."""
-    scales = [0.5**i * (2.0 ** (levels - 1) if coarse else 1.0) for i in range(levels)]
-    return Knob("mesh", scales, scales, MESH_ORDER, nested)
+MAX_RATIO = 4.0  # a larger ratio leaves too few levels in the asymptotic range to say anything
+NESTED_RATIO = 2.0  # a split halves every length
+
+
+def mesh_knob(levels: int, coarse: bool = False, nested: bool = True, ratio: float = NESTED_RATIO,
+              three_d: bool = False) -> Knob:
+    """Mesh-size scale factors, dividing by `ratio` per level: from the case's sizes down, or
+    (coarse) up to them, so that the finest level is the case as written (a validation case at its
+    goal mesh). Nested, the coarsest level is meshed at its sizes and every other level is that
+    mesh split (every triangle in four per level); else each level is meshed anew at its sizes.
+    A 3D scene's levels are always meshed anew (gmsh; nothing splits tetrahedra), and their h is
+    measured from each mesh: gmsh does not hit a ratio exactly."""
+    if not (isinstance(ratio, (int, float)) and math.isfinite(ratio) and 1.0 < ratio <= MAX_RATIO):
+        raise CaseError("--ratio", f"{ratio!r} is not a ratio between 1 (excluded) and {MAX_RATIO:g}")
+    nested = nested and not three_d
+    if nested and ratio != NESTED_RATIO:
+        raise CaseError("--ratio", f"nested levels split every triangle in four, a ratio of {NESTED_RATIO:g} "
+                                   f"(got {ratio:g}): give --remesh for another ratio")
+    scales = [ratio**-i * (ratio ** (levels - 1) if coarse else 1.0) for i in range(levels)]
+    return Knob("mesh", scales, scales, MESH_ORDER, nested, measured=three_d)
 
 
 def level_splits(knob: Knob, value) -> int:
@@ -99,6 +121,13 @@ def parse_vary(text: str) -> Knob:
 
 
 def level_case(case: Case, knob: Knob, value) -> Case:
+    if knob.name == "mesh" and getattr(case, "dimension", 2) == 3:
+        # the box's size and every hole's together; gmsh meshes the level anew
+        g = case.geometry
+        changes = {"geometry.fluid.mesh_size": g.fluid.mesh_size * value}
+        if g.holes:
+            changes["geometry.holes"] = [{**h.model_dump(mode="json"), "mesh_size": h.mesh_size * value} for h in g.holes]
+        return with_overrides(case, "--refine", **changes)
     if knob.name == "mesh":
         # every mesh size of the scene shrinks together: fluid box, structure, band and holes (a
         # band's margin and the shapes are lengths of the scene, not of the mesh: they stay).
@@ -130,6 +159,14 @@ def level_case(case: Case, knob: Knob, value) -> Case:
             changes["geometry.holes"] = [{**h.model_dump(mode="json"), "mesh_size": h.mesh_size * value} for h in g.holes]
         return with_overrides(case, "--refine", **changes)
     return with_overrides(case, "--vary", **{knob.name: value})
+
+
+def mesh_length(case, tetrahedra) -> float | None:
+    """A 3D mesh's h: the edge of the cube each tetrahedron would fill of the fluid's volume."""
+    if not isinstance(tetrahedra, int) or tetrahedra <= 0:
+        return None
+    g = case.geometry
+    return ((g.fluid.volume - sum(h.volume() for h in g.holes)) / tetrahedra) ** (1 / 3)
 
 
 def run_study(case: Case, knobs: list[Knob], out: Path, *, jobs: int = 1, force: bool = False,
@@ -174,8 +211,11 @@ def _study_rows(case: Case, knobs: list[Knob], points: list, outcomes: list[batc
             good = [r for r in krows if r["status"] in ("converged", INVALID) and isinstance(r.get(q), (int, float))]
             if not good:
                 continue
-            for r, e in zip(good, error_estimates.estimate([r[q] for r in good], [knob.params[r["level"]] for r in good],
-                                                           knob.order)):
+            if knob.measured:  # a level whose mesh is not known has no h to place it by
+                good = [r for r in good if r.get("h")]
+            params = [r["h"] if knob.measured else knob.params[r["level"]] for r in good]
+            for r, e in zip(good, error_estimates.estimate([r[q] for r in good], params, knob.order,
+                                                           measured=knob.measured)):
                 r.update({f"{q}_estimated_error": e.error, f"{q}_estimated_relative_error": e.relative_error,
                           f"{q}_order": e.order, f"{q}_extrapolated": e.extrapolated, f"{q}_asymptotic": e.asymptotic,
                           f"{q}_estimate_method": e.method})
@@ -186,7 +226,8 @@ def _study_rows(case: Case, knobs: list[Knob], points: list, outcomes: list[batc
         rows += krows
     # a quantity no level has (a force without a body) is left out, not written as empty columns
     names = [q for q in names if any(isinstance(r.get(q), (int, float)) for r in rows)]
-    columns = (["knob", "level", "value", *RESULT_COLUMNS, "dofs", "epsilon", "splits"]
+    solid = ["tetrahedra", "h"] if any(r.get("tetrahedra") for r in rows) else []  # a 3D scene's levels
+    columns = (["knob", "level", "value", *RESULT_COLUMNS, "dofs", *solid, "epsilon", "splits"]
                + [f"{q}{x}" for q in names for x in ESTIMATE_COLUMNS if x not in ("_reference", "_error") or q in references]
                + ["folder"])
     for r in rows:
@@ -201,13 +242,20 @@ def _study_rows(case: Case, knobs: list[Knob], points: list, outcomes: list[batc
 def _row(knob: Knob, level: int, o: batch.Outcome, out: Path) -> dict:
     s = o.summary
     mesh = s.get("mesh") or {}
+    case = o.point.case
+    solid = {}
+    if getattr(case, "dimension", 2) == 3:
+        tetrahedra = mesh.get("tetrahedra")
+        solid = {"tetrahedra": tetrahedra, "h": mesh_length(case, tetrahedra)}
     return {
         "knob": knob.name, "level": level, "value": knob.values[level],
         **result_row({**s, "status": o.status}),
-        "dofs": (mesh.get("fluid_unknowns") or 0) + (mesh.get("structure_unknowns") or 0) or None,
+        "dofs": ((mesh.get("fluid_unknowns") or 0) + (mesh.get("structure_unknowns") or 0)
+                 or mesh.get("unknowns") or None),
+        **solid,
         "epsilon": s.get("epsilon"),
-        "splits": o.point.case.geometry.splits,
-        **(values := quantities(s)),
+        "splits": getattr(case.geometry, "splits", None),
+        **(values := quantities(s, case)),
         "_quantities": list(values),
         "folder": os.path.relpath(o.point.folder, out),
     }
@@ -221,7 +269,10 @@ def table(rows: list[dict]) -> str:
 
     quantities_ = list(dict.fromkeys(q for r in rows for q in
                                      (k.removesuffix("_estimate_method") for k in r if k.endswith("_estimate_method"))))
-    head = (f"{'knob':22s} {'lvl':>3} {'value':>10} {'dofs':>9} {'it':>3} {'seconds':>8}  {'quantity':24s} "
+    solid = any(r.get("tetrahedra") for r in rows)  # a 3D scene's levels: their tetrahedra and measured h
+    head = (f"{'knob':22s} {'lvl':>3} {'value':>10} {'dofs':>9} "
+            + (f"{'tetrahedra':>10} {'h':>9} " if solid else "")
+            + f"{'it':>3} {'seconds':>8}  {'quantity':24s} "
             f"{'value':>13} {'est. error':>11} {'true error':>11} {'order':>6}  range")
     lines = [head, "-" * len(head)]
     for q in quantities_:
@@ -232,13 +283,18 @@ def table(rows: list[dict]) -> str:
             est = f"{100 * rel:10.3f}%" if rel is not None else f(r.get(f"{q}_estimated_error"), "11.3e")
             true = r.get(f"{q}_error")
             lines.append(
-                f"{r['knob']:22s} {r['level']:>3d} {r['value']:>10.4g} {f(r['dofs'], 'd'):>9} {f(r['iterations'], 'd'):>3} "
+                f"{r['knob']:22s} {r['level']:>3d} {r['value']:>10.4g} {f(r['dofs'], 'd'):>9} "
+                + (f"{f(r.get('tetrahedra'), 'd'):>10} {f(r.get('h'), '9.4g'):>9} " if solid else "")
+                + f"{f(r['iterations'], 'd'):>3} "
                 f"{f(r['seconds'], '8.1f'):>8}  {q:24s} {f(r.get(q), '13.6g'):>13} {est:>11} "
                 f"{(f'{100 * true:10.3f}%' if true is not None else '-'):>11} {f(r.get(f'{q}_order'), '6.2f'):>6}  "
                 + ("asymptotic" if r.get(f"{q}_asymptotic") else f"NOT asymptotic ({r[f'{q}_estimate_method']})"))
     lines += ["", "est. error: Richardson with a safety factor of 1.25 in the asymptotic range (three levels, constant "
                   "ratio, monotone, order >= 0.5; the mesh's order capped at 2); two levels: 3 times Richardson's at "
                   "the knob's order; otherwise three times the last changes, and no extrapolation"]
+    if solid:
+        lines.append("3D: h = (fluid volume / tetrahedra)^(1/3) of each level's mesh; the orders and the estimate "
+                     "use these measured ratios")
     return "\n".join(lines)
 
 
