@@ -164,7 +164,7 @@ def step_outputs(name: str, k: int | None) -> tuple[str, ...]:
 # ------------------------------------------------------------------ scalar keys of the fluid and structure steps
 RESIDUAL = "residual"  # the linear solver's |Ax-b|/|b|
 SECONDS = "seconds_"  # + a phase: the time FreeFEM spent in it
-PHASES = ("mesh", "assembly", "solve", "export")
+PHASES = ("mesh", "assembly", "solve", "forces", "export")
 REUSED = "reused"  # 1: chi did not change, the previous solution stands
 UNKNOWNS = "unknowns"  # the length of the flow vector
 EPSILON = "epsilon"  # the penalization parameter the fluid step used
