@@ -553,8 +553,11 @@ def _final_line(result) -> str:
 def _final_line_3d(result) -> str:
     s = result.summary
     if "max_displacement" in s:  # a structure: Algorithm 1 in 3D (fsi_cli/coupled3d.py)
-        done = ("done in a single pass (the fluid at rest)" if s["scene"]["steps"]["coupling"] == "skipped"
-                else f"converged in {s['iterations']} iterations" if s["converged"]
+        finished = ("done in a single pass (the fluid at rest)" if s["scene"]["steps"]["coupling"] == "skipped"
+                    else f"converged in {s['iterations']} iterations")
+        bad = [c["name"] for c in s.get("validity", []) if c["verdict"] == "fail"]
+        done = (finished if s["converged"]
+                else f"{finished} but NOT VALID (failed: {', '.join(bad)})" if s["status"] == "converged_invalid"
                 else f"NOT converged after {s['iterations']} iterations" if s["status"] == "not_converged"
                 else f"STOPPED ({s['status']}) after iteration {s['iterations']}")
         drag = (s["forces"].get("structure") or {}).get("drag")
@@ -811,8 +814,8 @@ def _check_3d(case, as_json: bool, as_toml: bool) -> None:
         from .results import SCHEMA_VERSION
 
         click.echo(json.dumps({"schema_version": SCHEMA_VERSION, "status": "valid", "dimension": 3,
-                               "case": case.model_dump(mode="json"), "estimate": est,
-                               "warnings": [size_note] if size_note else []}, indent=2))
+                               "case": case.model_dump(mode="json"), "choices": [c.as_dict() for c in case.choices],
+                               "estimate": est, "warnings": [size_note] if size_note else []}, indent=2))
         return
     if as_toml:
         click.echo(case_mod.to_toml(case), nl=False)
@@ -826,7 +829,7 @@ def _check_3d(case, as_json: bool, as_toml: bool) -> None:
     if case.has_structure:
         flow = fluid_flow(case)
         click.echo(f"structure: a box, about {est['structure_tetrahedra']:,} tetrahedra ({case.structure.element}, "
-                   f"linear), clamped {', '.join(case.geometry.structure.clamped)}"
+                   f"{case.structure.law.replace('_', ' ')}), clamped {', '.join(case.geometry.structure.clamped)}"
                    + (f"; epsilon {case.epsilon():.3g}" if flow else ""))
         steps = ("mesh (gmsh), structure set-up, then per iteration fluid" + (" (Newton)" if case.effects.convection
                  else "") + f" and structure (coupling {case.coupling.method}, tolerance {case.coupling.tolerance:g}, "
@@ -838,6 +841,8 @@ def _check_3d(case, as_json: bool, as_toml: bool) -> None:
         click.echo("memory and time: no fluid step (the structure's solve is small beside one)")
     else:
         click.echo(f"memory: about {est['memory_mb']:,} MB, time: about {est['seconds']:,.0f} s for the FreeFem++ fluid step")
+    for c in case.choices:
+        click.echo(f"chosen: {c.line()}")
     if size_note:
         click.echo(f"fsi: warning: {size_note}", err=True)
 

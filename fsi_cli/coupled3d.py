@@ -16,18 +16,20 @@ import csv
 import io
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
-from . import coupling, fields, freefem, norms, protocol, run3d, templates3d
+from . import coupling, fields, freefem, norms, protocol, run3d, templates3d, validity
 from .case.schema3d import Case3D
 from .errors import CaseError, FsiError, IOFailure
 from .files import atomic_write_text, write_json
-from .results import SCHEMA_VERSION
+from .results import INVALID, SCHEMA_VERSION
 from .runner import checkpoint
 from .runner.folder import (CHECKPOINT, RESULT_FOLDERS, inspect_folder, locked, make_folder, prepare_folder,
                             refuse_strangers, write_marker)
 from .runner.loop import DIVERGED, Iterate, Stop, fixed_point
+from .verdicts import PASS
 from .version import __version__
 
 FILES = {"fluid_vtk": "vtk/fluid_final.vtu", "structure_vtk": "vtk/structure_final.vtu", "history": protocol.HISTORY,
@@ -125,6 +127,7 @@ def execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads: 
                                    "unknowns": structure.n_u, "element": case.structure.element}
         _iterate(case, folder, ff, structure, state, timings, progress, resume)
         _write_outputs(case, folder, structure, state)
+        _judge(case, folder, structure, state)
     except CaseError as exc:
         _failed(case, folder, state, "freefem_failed", exc, timings, start)
         raise
@@ -236,6 +239,28 @@ def _iterate(case, folder, ff, structure: Structure, state, timings, progress, r
     state["single_pass"] = not flow
 
 
+def _judge(case: Case3D, folder: Path, structure: Structure, state: dict) -> None:
+    """The validity checks of 2D (fsi_cli/validity.py) on a converged run: a failed one makes it
+    converged_invalid. The force balance is not measured in 3D, so it is not judged."""
+    state["checks"] = []
+    u = state.get("u")
+    if state["status"] != "converged" or u is None:
+        return
+    flow = templates3d.fluid_flow(case)
+    last = folder / "work" / protocol.structure_scalars(state["iterations"])
+    outcome = validity.Outcome(case, SimpleNamespace(structure_solve=True, fluid_solve=flow, iterate=flow),
+                               state.get("fluid") or {}, structure_points=structure.mesh.points,
+                               structure_triangles=structure.mesh.tetrahedra,
+                               vertex_displacement=structure.at_vertices(u),
+                               structure_scalars=fields.read_scalars(last) if last.is_file() else None)
+    change, size = (state["history"][-1]["displacement_change"] if state["history"] else None), structure.norm(u)
+    if flow and change is not None:
+        outcome.relative_change = change / size if size > 0 else 0.0
+    state["checks"] = validity.evaluate(outcome)
+    if validity.failed(state["checks"]):
+        state["status"] = INVALID
+
+
 def _max_norm(u: np.ndarray) -> float:
     return float(np.max(np.linalg.norm(u.reshape(-1, 3), axis=1)))
 
@@ -289,7 +314,7 @@ def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start
                                "side": f.get(protocol.FORCE_Z),
                                "method": "penalization force (1/eps) chi v over D"}
         forces.update(run3d.forces(case, f))
-    status = state["status"]
+    status, checks = state["status"], state.get("checks", [])
     summary = {
         "schema_version": SCHEMA_VERSION,
         "status": status,
@@ -324,7 +349,10 @@ def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start
             "element": case.fluid.element, "structure": state.get("structure_mesh")},
         "seconds": time.perf_counter() - start,
         "timings": {k: round(v, 3) for k, v in timings.items()},
-        "warnings": [],
+        "valid": None if not checks and status != "converged" else not validity.failed(checks),
+        "validity": [c.as_dict() for c in checks],
+        "choices": [c.as_dict() for c in case.choices],
+        "warnings": [c.line() for c in checks if c.verdict != PASS],
         "error": state.get("error"),
         "files": {**FILES, **({} if flow else {"fluid_vtk": None})},
         "fsi_version": __version__,

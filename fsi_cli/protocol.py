@@ -190,8 +190,8 @@ FORCE_X, FORCE_Y = "force_x", "force_y"  # the fluid's force on the structure
 LOAD_X, LOAD_Y, LOAD_HELD_X, LOAD_HELD_Y = "load_x", "load_y", "load_held_x", "load_held_y"
 SVK_ITERATIONS, SVK_CHANGE = "svk_iterations", "svk_change"  # Newton of a St. Venant-Kirchhoff structure
 # under the linear law: the largest component of one St. Venant-Kirchhoff Newton step from the
-# linear solution, + x or y (the validity check's estimate of what the linear law leaves out)
-SVK_STEP_X, SVK_STEP_Y = "svk_step_x", "svk_step_y"
+# linear solution, + x, y or z (the validity check's estimate of what the linear law leaves out)
+SVK_STEP_X, SVK_STEP_Y, SVK_STEP_Z = "svk_step_x", "svk_step_y", "svk_step_z"
 NEWTON_ITERATIONS, NEWTON_CHANGE = "newton_iterations", "newton_change"
 # + the step's number (1, 2, ...): each Newton step's residual |R(v)| / |R(v_0)| and update |dv| / |v|,
 # of the fluid (Navier-Stokes) and of a St. Venant-Kirchhoff structure

@@ -91,6 +91,14 @@ def structure_context(case: Case3D, plugin_dir: str | None, script: str) -> dict
         "body_force": {"on": rho != 0.0, "x": number(rho * g[0]), "y": number(rho * g[1]), "z": number(rho * g[2]),
                        "note": "its weight f_S = rho_S g" if rho else "no body force (effects.gravity is off)"},
         "fluid_flow": fluid_flow(case), "clamped_labels": clamped_labels(case),
+        "law": case.structure.law,
+        # the St. Venant-Kirchhoff forms: the law itself, or the linear law's check of what it leaves out
+        "large_displacement_forms": True,
+        # grad u and the stress S(u) are exactly these elements' functions (straight tetrahedra)
+        "gradient_element": {"P1": "P0", "P2": "P1dc"}[case.structure.element],
+        "stress_element": {"P1": "P0", "P2": "P2dc"}[case.structure.element],
+        "newton_tolerance": number(case.structure.newton_tolerance),
+        "newton_max_iterations": case.structure.newton_max_iterations,
     }
 
 

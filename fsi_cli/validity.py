@@ -40,15 +40,21 @@ class Outcome:
 
 
 # ------------------------------------------------------------------ measures (pure)
-def gradients(points: np.ndarray, triangles: np.ndarray, disp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per triangle, grad u (m, 2, 2) of the P1 interpolant of the vertex displacements, and the areas."""
+def gradients(points: np.ndarray, cells: np.ndarray, disp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per cell (triangle or tetrahedron), grad u (m, d, d) of the P1 interpolant of the vertex
+    displacements, and the cells' areas or volumes."""
     import numpy as np
 
-    p = points[triangles]                      # (m, 3, 2)
+    if points.shape[1] == 3:
+        p, d = points[cells], disp[cells]                                  # (m, 4, 3)
+        jac = np.stack([p[:, i] - p[:, 0] for i in (1, 2, 3)], axis=2)    # columns: the edges from vertex 0
+        du = np.stack([d[:, i] - d[:, 0] for i in (1, 2, 3)], axis=2)
+        return du @ np.linalg.inv(jac), np.abs(np.linalg.det(jac)) / 6
+    p = points[cells]                          # (m, 3, 2)
     e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
     jac = np.stack([e1, e2], axis=2)           # columns: the edges; x = p0 + J xi
     det = jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]
-    d = disp[triangles]
+    d = disp[cells]
     du = np.stack([d[:, 1] - d[:, 0], d[:, 2] - d[:, 0]], axis=2)   # du/dxi, (m, 2 components, 2)
     inv = np.empty_like(jac)
     inv[:, 0, 0], inv[:, 1, 1] = jac[:, 1, 1] / det, jac[:, 0, 0] / det
@@ -56,18 +62,28 @@ def gradients(points: np.ndarray, triangles: np.ndarray, disp: np.ndarray) -> tu
     return du @ inv, np.abs(det) / 2
 
 
-def strain_measures(points: np.ndarray, triangles: np.ndarray, disp: np.ndarray) -> tuple[float, float, float]:
+def rotations(f: np.ndarray) -> np.ndarray:
+    """The angle (rad) of the rotation R of each deformation gradient's polar decomposition F = R U."""
+    import numpy as np
+
+    if f.shape[1] == 2:
+        return np.abs(np.arctan2(f[:, 1, 0] - f[:, 0, 1], f[:, 0, 0] + f[:, 1, 1]))
+    left, _, right = np.linalg.svd(f)
+    r = left @ right
+    return np.arccos(np.clip((np.trace(r, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0))
+
+
+def strain_measures(points: np.ndarray, cells: np.ndarray, disp: np.ndarray) -> tuple[float, float, float]:
     """(nonlinearity, max rotation in rad, max linear strain): nonlinearity is the L2(Omega_S)
     norm of the quadratic part of the Green-Lagrange strain, (grad u)^T grad u / 2, over that of
     the linear strain: what the linear law leaves out, relative to what it keeps."""
     import numpy as np
 
-    g, area = gradients(points, triangles, disp)
+    g, size = gradients(points, cells, disp)
     lin = 0.5 * (g + np.swapaxes(g, 1, 2))
     quad = 0.5 * np.swapaxes(g, 1, 2) @ g
-    norm = lambda t: float(np.sqrt(np.sum(area * np.sum(t * t, axis=(1, 2)))))  # noqa: E731
-    f = g + np.eye(2)
-    rotation = np.abs(np.arctan2(f[:, 1, 0] - f[:, 0, 1], f[:, 0, 0] + f[:, 1, 1]))
+    norm = lambda t: float(np.sqrt(np.sum(size * np.sum(t * t, axis=(1, 2)))))  # noqa: E731
+    rotation = rotations(g + np.eye(g.shape[1]))
     strain = np.sqrt(np.sum(lin * lin, axis=(1, 2)))
     lin_norm = norm(lin)
     return (norm(quad) / lin_norm if lin_norm > 0 else 0.0), float(rotation.max(initial=0.0)), float(strain.max(initial=0.0))
@@ -93,14 +109,14 @@ def _elastic_solved(o: Outcome) -> bool:
     return o.case.elastic and o.plan.structure_solve and o.vertex_displacement is not None
 
 
-def linear_law_error(step: tuple[float, float], disp: np.ndarray) -> tuple[float, str]:
+def linear_law_error(step: tuple[float, ...], disp: np.ndarray) -> tuple[float, str]:
     """(the largest relative change one St. Venant-Kirchhoff step makes to a displacement
     component, that component): components below COMPONENT_FLOOR of the largest are not judged."""
     import numpy as np
 
-    size = np.abs(disp).max(axis=0) if len(disp) else np.zeros(2)
+    size = np.abs(disp).max(axis=0) if len(disp) else np.zeros(len(step))
     floor = COMPONENT_FLOOR * float(size.max(initial=0.0))
-    judged = [(s / m, c) for s, m, c in zip(step, size, "xy") if m > floor and m > 0]
+    judged = [(s / m, c) for s, m, c in zip(step, size, "xyz") if m > floor and m > 0]
     return max(judged, default=(0.0, "x"))
 
 
@@ -108,7 +124,8 @@ def small_strain(o: Outcome) -> Check | None:
     sc = o.structure_scalars or {}
     if not _elastic_solved(o) or o.case.structure.law != "linear" or protocol.SVK_STEP_X not in sc:
         return None
-    figure, comp = linear_law_error((sc[protocol.SVK_STEP_X], sc[protocol.SVK_STEP_Y]), o.vertex_displacement)
+    names = (protocol.SVK_STEP_X, protocol.SVK_STEP_Y, protocol.SVK_STEP_Z)[:o.vertex_displacement.shape[1]]
+    figure, comp = linear_law_error(tuple(sc[n] for n in names), o.vertex_displacement)
     _, rotation, strain = strain_measures(o.structure_points, o.structure_triangles, o.vertex_displacement)
     return judge("small_strain", figure, NONLINEAR_WARN, NONLINEAR_FAIL,
                  f"large displacements would change u{comp} by {100 * figure:.2g}% (rotation up to {rotation:.2g} rad, "
@@ -121,13 +138,14 @@ def bending_locking(o: Outcome) -> Check | None:
     if not c.elastic or not o.plan.structure_solve or c.structure.element != "P1":
         return None
     sb = c.geometry.structure
-    if sb.shape != "rectangle" or sb.mesh_file is not None:
+    if sb.shape not in ("rectangle", "box") or getattr(sb, "mesh_file", None) is not None:
         return None
     length, thickness = max(sb.size), min(sb.size)
     across = thickness / sb.mesh_size
     slender = length / thickness
+    cells = "tetrahedra" if getattr(c, "dimension", 2) == 3 else "triangles"
     return judge("bending_locking", slender, None, SLENDER_FAIL,
-                 f"P1 triangles on a structure {slender:.3g} times longer than thick ({across:.2g} triangles "
+                 f"P1 {cells} on a structure {slender:.3g} times longer than thick ({across:.2g} {cells} "
                  f"through it) lock in bending; above {SLENDER_FAIL:g} set structure.element = \"P2\" (or leave it out)")
 
 
@@ -152,9 +170,10 @@ def penalization(o: Outcome) -> Check | None:
     if not c.has_structure or not o.plan.fluid_solve:
         return None
     h, mu = c.mesh_size_at_structure(), c.fluid.viscosity
-    figure = c.penalization.epsilon * mu / h**2
+    epsilon = c.epsilon() if getattr(c, "dimension", 2) == 3 else c.penalization.epsilon  # 3D keeps "auto" until asked
+    figure = epsilon * mu / h**2
     return judge("penalization", figure, EPSILON_WARN, EPSILON_FAIL,
-                 f"epsilon = {c.penalization.epsilon:.3g} is {figure:.2g} h^2/mu (h = {h:g} m at the structure); "
+                 f"epsilon = {epsilon:.3g} is {figure:.2g} h^2/mu (h = {h:g} m at the structure); "
                  f"above {EPSILON_FAIL:g} the fluid is not held out of the structure: "
                  'leave penalization.epsilon out (or "auto")')
 
@@ -173,7 +192,8 @@ CHECKS: list[Callable[[Outcome], Check | None]] = [small_strain, bending_locking
 def evaluate(o: Outcome) -> list[Check]:
     from . import physics
 
-    found = [check(o) for check in CHECKS] + physics.validity(o)
+    # the effects' own checks are of 2D's effects (fsi_cli/physics/); 3D builds none of them
+    found = [check(o) for check in CHECKS] + (physics.validity(o) if getattr(o.case, "dimension", 2) == 2 else [])
     return [c for c in found if c is not None]
 
 

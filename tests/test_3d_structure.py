@@ -72,7 +72,8 @@ HOSTILE = [
     ("geometry.structure.shape", "cylinder", "geometry.structure.shape", "a 3D structure is a box"),
     ("geometry.structure.mesh_size", 0.2, "geometry.structure.mesh_size", "larger than the structure's smallest"),
     ("structure.model", "plane_strain", "structure.model", "2D models"),
-    ("structure.law", "saint_venant_kirchhoff", "structure.law", "not built in 3D yet"),
+    ("structure.law", "neo_hookean", "structure.law", "'linear' or 'saint_venant_kirchhoff'"),
+    ("structure.newton_max_iterations", 0, "structure.newton_max_iterations", "greater than or equal to 1"),
     ("structure.element", "P3", "structure.element", "'P1' or 'P2'"),
     ("structure.poisson_ratio", 0.5, "structure.poisson_ratio", "less than 0.5"),
     ("structure.rigid", True, "structure.rigid", "not built in 3D yet"),
@@ -148,8 +149,11 @@ def test_the_structure_step_alone_bends_a_cantilever_plate_as_beam_theory(tmp_pa
     assert s["mesh"]["structure"]["tetrahedra"] < 2000
     assert tip_deflection(tmp_path / "p2") == pytest.approx(theory, rel=0.01)
     assert s["max_displacement"] == pytest.approx(theory, rel=0.02)
-    pipeline.run(case_mod.validate(plate(element="P1")), tmp_path / "p1")
+    p1 = pipeline.run(case_mod.validate(plate(element="P1")), tmp_path / "p1").summary
     assert tip_deflection(tmp_path / "p1") < 0.5 * theory
+    # and fsi says so: P1 on a plate 20 times longer than thick is not the answer
+    assert p1["status"] == "converged_invalid" and not p1["valid"]
+    assert [c["name"] for c in p1["validity"] if c["verdict"] == "fail"] == ["bending_locking"]
 
 
 @pytest.mark.freefem

@@ -107,3 +107,23 @@ def choose(case) -> list[Choice]:
             if elastic:
                 out.append(law(case))
     return out
+
+
+def choose_3d(case) -> list[Choice]:
+    """choose() for a 3D case: the fluid's element, and the elastic structure's element and law,
+    by the rules of 2D (the same reasons hold on tetrahedra: docs/3d.md)."""
+    out: list[Choice] = []
+    if case.fluid.element is None:
+        flows = bool(case.velocity_faces())
+        out.append(fluid_element() if flows else Choice("fluid.element", "P2", "the fluid is at rest", shown=False))
+        case.fluid.element = out[-1].value
+    st = case.structure
+    if st is not None:
+        if st.element is None:
+            out.append(Choice("structure.element", "P2", "quadratic displacements do not lock in bending as P1 "
+                                                         "tetrahedra do"))
+            st.element = "P2"
+        if st.law is None:
+            out.append(law(case))
+            st.law = out[-1].value
+    return out

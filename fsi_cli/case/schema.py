@@ -5,7 +5,7 @@ Each table checks only its own keys; what concerns two tables is in checks.py.""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, ClassVar, Literal
 
 from pydantic import (AfterValidator, Field, PrivateAttr, create_model, field_serializer, field_validator, model_serializer,
                       model_validator)
@@ -197,20 +197,11 @@ def constant_names(value: dict, variables: tuple[str, ...]) -> dict:
                              "and function names")
     return value
 
-class Case(Strict):
-    case: CaseInfo
-    constants: dict[str, Finite] = Field(default_factory=dict, max_length=1000)
-    gravity: tuple[Finite, Finite] = (0.0, -9.81)
-    effects: Effects = Field(default_factory=Effects)
-    geometry: Geometry
-    fluid: Fluid
-    structure: Structure | None = None
-    penalization: Penalization | None = None
-    coupling: Coupling | None = None
-    probes: dict[str, Probe] = Field(default_factory=dict, max_length=1000)
-    output: Output = Field(default_factory=Output)
-    run: Run = Field(default_factory=Run)
-    # the numerics fsi chose for keys the case left out (case/defaults.py), with their reasons
+
+class ChosenDefaults(Strict):
+    """A case whose numerics keys left out are chosen by fsi (case/defaults.py): the choices and
+    their reasons, and the case written back with each chosen key left out again."""
+
     _choices: list = PrivateAttr(default_factory=list)
 
     @property
@@ -230,6 +221,22 @@ class Case(Strict):
             if isinstance(node, dict) and _still_chosen(node.get(last), c.value):
                 node[last] = None
         return data
+
+
+class Case(ChosenDefaults):
+    dimension: ClassVar[int] = 2  # what the run and the commands ask a case, 2D or 3D (schema3d.Case3D)
+    case: CaseInfo
+    constants: dict[str, Finite] = Field(default_factory=dict, max_length=1000)
+    gravity: tuple[Finite, Finite] = (0.0, -9.81)
+    effects: Effects = Field(default_factory=Effects)
+    geometry: Geometry
+    fluid: Fluid
+    structure: Structure | None = None
+    penalization: Penalization | None = None
+    coupling: Coupling | None = None
+    probes: dict[str, Probe] = Field(default_factory=dict, max_length=1000)
+    output: Output = Field(default_factory=Output)
+    run: Run = Field(default_factory=Run)
 
     @field_validator("probes")
     @classmethod

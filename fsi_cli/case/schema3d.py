@@ -8,18 +8,19 @@ The dimension follows geometry.fluid.origin and size: three components make the 
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from pathlib import Path
 from typing import Annotated, ClassVar, Literal
 
-from pydantic import Field, PrivateAttr, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from .. import formula as formula_mod
 from ..errors import CaseError
 from . import defaults
 from .geometry3d import (FACES, HOLE_SHAPES, CylinderHole, Geometry3, SphereHole, overlap, placement_problem,
                          structure_placement_problem)
-from .schema import AUTO_EPSILON, CaseInfo, Coupling, Output, Run, constant_names
+from .schema import AUTO_EPSILON, CaseInfo, ChosenDefaults, Coupling, Output, Run, constant_names
 from .types import Finite, Flag, FormulaField, Positive, PositiveOrAuto, Strict
 
 NOT_BUILT = "not built in 3D yet"
@@ -78,8 +79,6 @@ def refuse_unbuilt(data: dict, source: str | None) -> None:
         raise CaseError("structure" if structure is None else "geometry.structure",
                         "geometry.structure needs [structure] (its material)" if structure is None else
                         "[structure] needs geometry.structure (its box)", source)
-    if isinstance(structure, dict) and structure.get("law") == "saint_venant_kirchhoff":
-        raise CaseError("structure.law", "St. Venant-Kirchhoff is " + NOT_BUILT + " (law = \"linear\")", source)
     shape = (data.get("geometry") or {}).get("structure", {}) if isinstance(data.get("geometry"), dict) else {}
     if isinstance(shape, dict) and shape.get("shape", "box") != "box":
         raise CaseError("geometry.structure.shape", f"a 3D structure is a box (got {shape.get('shape')!r}; "
@@ -124,7 +123,7 @@ class BoundaryCondition3(Strict):
 class Fluid3(Strict):
     viscosity: Positive  # dynamic, rho nu
     density: Positive
-    element: Literal["P1b", "P2"] = "P2"  # on tetrahedra: P1b3d/P1 or Taylor-Hood P2/P1 (docs/3d.md)
+    element: Literal["P1b", "P2"] | None = None  # on tetrahedra: P1b3d/P1 or Taylor-Hood P2/P1 (docs/3d.md)
     newton_tolerance: Positive = 1e-10
     newton_max_iterations: Annotated[int, Field(strict=True, ge=1, le=100)] = 20
     reference_length: Positive | None = None  # for the Reynolds number (default: the first hole's diameter)
@@ -153,13 +152,16 @@ class Effects3(Strict):
 
 
 class Structure3(Strict):
-    """A linear elastic solid on tetrahedra (P1 or P2): lambda and mu from E and nu, no plane model."""
+    """An elastic solid on tetrahedra (P1 or P2), linear or St. Venant-Kirchhoff: lambda and mu
+    from E and nu, no plane model. element and law left out are chosen (case/defaults.py)."""
 
     young_modulus: Positive
     poisson_ratio: Annotated[float, Field(strict=True, ge=0, lt=0.5, allow_inf_nan=False)]
     density: Positive
-    element: Literal["P1", "P2"] = "P2"  # P1 tetrahedra lock in bending (docs/3d.md)
-    law: Literal["linear"] = "linear"
+    element: Literal["P1", "P2"] | None = None
+    law: Literal["linear", "saint_venant_kirchhoff"] | None = None
+    newton_tolerance: Positive = 1e-10     # saint_venant_kirchhoff: stop Newton when |du| / |u| is below this
+    newton_max_iterations: Annotated[int, Field(strict=True, ge=1, le=100)] = 20
 
     def lame(self) -> tuple[float, float]:
         e, nu = self.young_modulus, self.poisson_ratio
@@ -175,7 +177,7 @@ class Coupling3(Coupling):
     initial_displacement: None = None  # u^0 = 0 (refused before the schema when given)
 
 
-class Case3D(Strict):
+class Case3D(ChosenDefaults):
     case: CaseInfo
     constants: dict[str, Finite] = Field(default_factory=dict, max_length=1000)
     # y is up, as in 2D (gravity along -y, the ground is the bottom face y = y0)
@@ -188,12 +190,11 @@ class Case3D(Strict):
     coupling: Coupling3 | None = None
     output: Output = Field(default_factory=Output)
     run: Run = Field(default_factory=Run)
-    _choices: list = PrivateAttr(default_factory=list)
-
     dimension: ClassVar[int] = 3  # what the run and the commands ask a case, 2D or 3D
 
     @model_validator(mode="after")
     def _structure_tables(self):
+        self._choices = defaults.choose_3d(self)
         if self.structure is None:
             for name in ("penalization", "coupling"):
                 if getattr(self, name) is not None:
@@ -202,7 +203,10 @@ class Case3D(Strict):
         if self.penalization is None:
             self.penalization = Penalization3()
         if self.coupling is None:
-            self.coupling = Coupling3(**defaults.coupling().value)
+            choice = defaults.coupling()
+            self.coupling = Coupling3(**choice.value)
+            # a structure in a fluid at rest is solved once: nothing is coupled, nothing to report
+            self._choices.append(choice if self.velocity_faces() else dataclasses.replace(choice, shown=False))
         return self
 
     @property
@@ -232,10 +236,6 @@ class Case3D(Strict):
     @property
     def name(self) -> str:
         return self.case.name
-
-    @property
-    def choices(self) -> list:
-        return []
 
     @property
     def elastic(self) -> bool:

@@ -1,0 +1,106 @@
+"""St. Venant-Kirchhoff in 3D and the validity checks of a 3D run: a cantilever beam bent far
+beyond small displacements, against fsi's 2D answer for the same beam (with nu = 0 the 3D
+solution does not depend on z and is the plane one, so the two codes must agree), the linear law
+on it judged not valid, and the checks' 3D measures on single tetrahedra."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fsi_cli import case as case_mod
+from fsi_cli import validity
+
+WALL = {"type": "no_slip"}
+# a 1 x 0.1 x 0.1 steel-density beam, soft enough that its own weight bends its tip by a third
+# of its length: 0.30 m by Euler-Bernoulli (1.5 rho g L^4 / (E t^2))
+E, RHO = 4.9e6, 1000.0
+
+
+def beam(dimension: int, mesh_size: float, **structure) -> dict:
+    three = dimension == 3
+    faces = ("left", "right", "bottom", "top") + (("front", "back") if three else ())
+    return {
+        "case": {"name": f"beam{dimension}d"},
+        "gravity": [0.0, -9.81, 0.0] if three else [0.0, -9.81],
+        "effects": {"gravity": True},
+        "geometry": {"fluid": {"origin": [0.0, -0.6] + ([-0.1] if three else []),
+                               "size": [1.3, 0.8] + ([0.3] if three else []), "mesh_size": 0.1},
+                     "structure": {"origin": [0.0, -0.05] + ([0.0] if three else []),
+                                   "size": [1.0, 0.1] + ([0.1] if three else []), "mesh_size": mesh_size,
+                                   "clamped": ["left"]}},
+        "fluid": {"viscosity": 1.0, "density": 1.0, "boundary": {f: WALL for f in faces}},
+        "structure": {"young_modulus": E, "poisson_ratio": 0.0, "density": RHO,
+                      **({} if three else {"model": "plane_strain"}), **structure},
+        **({} if three else {"probes": {"tip": {"point": [1.0, 0.0], "field": "displacement"}}}),
+        "output": {"pictures": False},
+    }
+
+
+def tip_3d(folder) -> np.ndarray:
+    import meshio
+
+    vtu = meshio.read(folder / "vtk" / "structure_final.vtu")
+    return vtu.point_data["displacement"][np.isclose(vtu.points[:, 0], 1.0)].mean(axis=0)
+
+
+@pytest.mark.freefem
+def test_a_3d_beam_bent_far_follows_st_venant_kirchhoff_by_default_as_2d_does(tmp_path):
+    from fsi_cli import pipeline
+
+    case3 = case_mod.validate(beam(3, 0.05))
+    # no law given: the large-displacement law, as in 2D, and said so
+    assert case3.structure.law == "saint_venant_kirchhoff"
+    s3 = pipeline.run(case3, tmp_path / "3d").summary
+    assert s3["status"] == "converged" and s3["valid"]
+    assert {c["key"]: c["value"] for c in s3["choices"]}["structure.law"] == "saint_venant_kirchhoff"
+    s2 = pipeline.run(case_mod.validate(beam(2, 0.025)), tmp_path / "2d").summary
+    assert s2["status"] == "converged"
+    ux2, uy2 = s2["probes"]["tip"]["value"]
+    ux3, uy3, uz3 = tip_3d(tmp_path / "3d")
+    # far from linear: the tip shortens by a sixth of its deflection, and deflects 6 % less than
+    # the linear law says
+    assert ux2 < -0.1 * abs(uy2) and abs(uy2) < 0.97 * 1.5 * RHO * 9.81 / (E * 0.1**2)
+    assert uy3 == pytest.approx(uy2, rel=5e-3) and ux3 == pytest.approx(ux2, rel=1e-2)
+    assert abs(uz3) < 1e-4 * abs(uy3)
+
+
+@pytest.mark.freefem
+def test_the_linear_law_on_a_beam_bent_far_is_not_valid_in_3d(tmp_path):
+    from fsi_cli import pipeline
+
+    s = pipeline.run(case_mod.validate(beam(3, 0.05, law="linear")), tmp_path / "lin").summary
+    assert s["status"] == "converged_invalid" and s["valid"] is False
+    failed = {c["name"]: c for c in s["validity"] if c["verdict"] == "fail"}
+    assert list(failed) == ["small_strain"] and failed["small_strain"]["figure"] > 0.05
+    assert any("small_strain FAIL" in w for w in s["warnings"])
+
+
+# ---------------------------------------------------------------------- the measures (pure)
+TET = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 3.0]])
+
+
+def test_the_gradient_of_a_linear_displacement_on_a_tetrahedron_is_exact():
+    grad = np.array([[0.1, -0.2, 0.3], [0.05, 0.0, -0.4], [0.7, 0.2, 0.1]])
+    disp = TET @ grad.T + np.array([1.0, 2.0, 3.0])
+    g, volume = validity.gradients(TET, np.array([[0, 1, 2, 3]]), disp)
+    assert g[0] == pytest.approx(grad) and volume[0] == pytest.approx(1.0)
+
+
+def test_a_rigid_rotation_in_3d_has_its_angle_and_no_strain():
+    angle = 0.3
+    c, s = math.cos(angle), math.sin(angle)
+    rot = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])   # about x
+    disp = TET @ rot.T - TET
+    nonlinearity, rotation, strain = validity.strain_measures(TET, np.array([[0, 1, 2, 3]]), disp)
+    assert rotation == pytest.approx(angle)
+    # a rotation's Green-Lagrange strain is zero: its quadratic part cancels the linear one
+    assert nonlinearity == pytest.approx(1.0)
+
+
+def test_the_linear_law_error_judges_each_of_three_components():
+    disp = np.array([[0.0, 0.0, 0.0], [0.01, -0.3, 1e-9]])
+    # a step of 1e-3 on uz is not judged: uz is below the component floor of the largest
+    assert validity.linear_law_error((0.002, 0.003, 1e-3), disp) == (pytest.approx(0.2), "x")
