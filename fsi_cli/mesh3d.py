@@ -89,23 +89,30 @@ def build(spec: dict, out: str) -> dict:
         structure = spec.get("structure")
         if structure:
             _refine_around(structure, box["mesh_size"])
-        gmsh.option.setNumber("Mesh.MeshSizeMax", box["mesh_size"])
         gmsh.option.setNumber("Mesh.MeshSizeMin", min([box["mesh_size"]] + [h["mesh_size"] for h in spec["holes"]]
                                                       + ([structure["fluid_mesh_size"]] if structure else [])))
-        gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
-        gmsh.option.setNumber("Mesh.Algorithm3D", 1)  # Delaunay: robust, and what the estimates were fitted to
-        gmsh.option.setNumber("Mesh.Optimize", 1)
-        gmsh.option.setNumber("Mesh.MshFileVersion", 2.2)
-        gmsh.option.setNumber("Mesh.Binary", 0)
-        gmsh.model.mesh.generate(3)
-        _, tags, _ = gmsh.model.mesh.getElements(3)
-        tetrahedra = sum(len(t) for t in tags)
-        if tetrahedra == 0:
-            raise GeometryError("gmsh made no tetrahedra")
-        gmsh.write(out)
-        return {"tetrahedra": tetrahedra, "labels": sorted(labelled)}
+        return {"tetrahedra": _generate(out, box["mesh_size"], "the fluid"), "labels": sorted(labelled)}
     finally:
         gmsh.finalize()
+
+
+def _generate(out: str, largest: float, what: str) -> int:
+    """Tetrahedra no larger than `largest`, written to `out`: their number."""
+    import gmsh
+
+    gmsh.option.setNumber("Mesh.MeshSizeMax", largest)
+    gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
+    gmsh.option.setNumber("Mesh.Algorithm3D", 1)  # Delaunay: robust, and what the estimates were fitted to
+    gmsh.option.setNumber("Mesh.Optimize", 1)
+    gmsh.option.setNumber("Mesh.MshFileVersion", 2.2)
+    gmsh.option.setNumber("Mesh.Binary", 0)
+    gmsh.model.mesh.generate(3)
+    _, tags, _ = gmsh.model.mesh.getElements(3)
+    tetrahedra = sum(len(t) for t in tags)
+    if tetrahedra == 0:
+        raise GeometryError(f"gmsh made no tetrahedra of {what}")
+    gmsh.write(out)
+    return tetrahedra
 
 
 def _refine_around(structure: dict, coarse: float) -> None:
@@ -127,8 +134,9 @@ def _refine_around(structure: dict, coarse: float) -> None:
 
 
 def build_structure(spec: dict, out: str) -> dict:
-    """The structure's box in tetrahedra of its mesh size, each face a physical group labelled as
-    the fluid box's face on the same side."""
+    """The structure in tetrahedra of its mesh size, each surface a physical group: a box's faces
+    labelled as the fluid box's faces on the same side, a cylinder's ends as the faces they face
+    and its curved surface with the side's label."""
     import gmsh
 
     structure = spec["structure"]
@@ -138,34 +146,42 @@ def build_structure(spec: dict, out: str) -> dict:
         gmsh.option.setNumber("General.NumThreads", int(spec.get("threads", 1)))
         gmsh.model.add("structure")
         occ = gmsh.model.occ
-        body = occ.addBox(*structure["origin"], *structure["size"])
+        if structure["shape"] == "cylinder":
+            axis, half = structure["axis"], structure["length"] / 2
+            base = list(structure["center"])
+            base[axis] -= half
+            along = [0.0, 0.0, 0.0]
+            along[axis] = structure["length"]
+            body = occ.addCylinder(*base, *along, structure["radius"])
+        else:
+            body = occ.addBox(*structure["origin"], *structure["size"])
         occ.synchronize()
         own = {"box": {"origin": structure["origin"], "size": structure["size"]}, "holes": [],
                "face_labels": spec["face_labels"]}
         labelled: dict[int, list[int]] = {}
         for _, tag in gmsh.model.getBoundary([(3, body)], combined=False, oriented=False):
-            labelled.setdefault(_classify(occ.getBoundingBox(2, tag), own), []).append(tag)
-        if len(labelled) != 6:
-            raise GeometryError(f"the structure's box has {len(labelled)} labelled faces, not 6")
+            labelled.setdefault(_structure_label(occ.getBoundingBox(2, tag), own, structure), []).append(tag)
+        if sorted(labelled) != sorted(structure["labels"]):
+            raise GeometryError(f"the structure's {structure['shape']} has the labelled surfaces {sorted(labelled)}, "
+                                f"not {sorted(structure['labels'])}")
         for label, tags in sorted(labelled.items()):
             gmsh.model.addPhysicalGroup(2, tags, label)
         gmsh.model.addPhysicalGroup(3, [body], 1)
         gmsh.model.mesh.setSize(gmsh.model.getEntities(0), structure["mesh_size"])
-        gmsh.option.setNumber("Mesh.MeshSizeMax", structure["mesh_size"])
-        gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
-        gmsh.option.setNumber("Mesh.Algorithm3D", 1)
-        gmsh.option.setNumber("Mesh.Optimize", 1)
-        gmsh.option.setNumber("Mesh.MshFileVersion", 2.2)
-        gmsh.option.setNumber("Mesh.Binary", 0)
-        gmsh.model.mesh.generate(3)
-        _, tags, _ = gmsh.model.mesh.getElements(3)
-        tetrahedra = sum(len(t) for t in tags)
-        if tetrahedra == 0:
-            raise GeometryError("gmsh made no tetrahedra of the structure")
-        gmsh.write(out)
-        return {"tetrahedra": tetrahedra, "labels": sorted(labelled)}
+        return {"tetrahedra": _generate(out, structure["mesh_size"], "the structure"), "labels": sorted(labelled)}
     finally:
         gmsh.finalize()
+
+
+def _structure_label(bbox, own: dict, structure: dict) -> int:
+    """A box's faces and a cylinder's flat ends lie on a face of the structure's bounding box;
+    the rest of a cylinder is its side."""
+    try:
+        return _classify(bbox, own)
+    except GeometryError:
+        if structure["shape"] != "cylinder":
+            raise
+        return structure["side_label"]
 
 
 def main(argv: list[str]) -> int:

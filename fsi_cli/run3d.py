@@ -161,9 +161,10 @@ def mesh(case: Case3D, folder: Path) -> dict:
            "boundary_triangles": {_label_name(case, k): v for k, v in got.triangles_by_label.items()}}
     if case.has_structure:
         try:
-            own = read_tetra_msh(work / protocol.STRUCTURE3D_MESH, sorted(FACE_LABELS.values()))
+            own = read_tetra_msh(work / protocol.STRUCTURE3D_MESH, case.geometry.structure.labels())
         except MeshFileError as exc:
-            raise MesherError(f"the structure's 3D mesh gmsh wrote is not its box: {exc}", log_file) from None
+            raise MesherError(f"the structure's 3D mesh gmsh wrote is not its {case.geometry.structure.shape}: {exc}",
+                              log_file) from None
         out["structure"] = {"tetrahedra": own.tetrahedra, "vertices": own.vertices}
     return out
 

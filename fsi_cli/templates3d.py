@@ -5,7 +5,7 @@ templates.py and know nothing of this."""
 from __future__ import annotations
 
 from . import protocol
-from .case.geometry3d import FACE_LABELS, FACES, CylinderHole, hole_label
+from .case.geometry3d import FACE_LABELS, FACES, CylinderHole, hole_label, surface_label
 from .case.schema3d import Case3D
 from .formula import number
 from .templates import _environment, plugins
@@ -40,8 +40,16 @@ def _structure_spec(case: Case3D) -> dict:
     cell (room for the deformed structure), graded to the box's size over one box cell."""
     # a fluid at rest is not solved: nothing to refine
     sb, h = case.geometry.structure, case.mesh_size_at_structure() if fluid_flow(case) else case.geometry.fluid.mesh_size
-    return {"origin": list(map(float, sb.origin)), "size": list(map(float, sb.size)), "mesh_size": float(sb.mesh_size),
-            "fluid_mesh_size": float(h), "margin": float(h), "thickness": float(case.geometry.fluid.mesh_size)}
+    # origin and size: the structure's bounding box, which the fluid is refined in
+    (x0, x1), (y0, y1), (z0, z1) = sb.extent()
+    out = {"shape": sb.shape, "origin": [float(x0), float(y0), float(z0)],
+           "size": [float(x1 - x0), float(y1 - y0), float(z1 - z0)], "mesh_size": float(sb.mesh_size),
+           "fluid_mesh_size": float(h), "margin": float(h), "thickness": float(case.geometry.fluid.mesh_size),
+           "labels": sb.labels()}
+    if sb.shape == "cylinder":
+        out.update(center=list(map(float, sb.center)), axis=sb.along, radius=float(sb.radius), length=float(sb.length),
+                   side_label=surface_label("side"))
+    return out
 
 
 def context(case: Case3D, plugin_dir: str | None = None) -> dict:
@@ -77,7 +85,7 @@ def context(case: Case3D, plugin_dir: str | None = None) -> dict:
 
 
 def clamped_labels(case: Case3D) -> list[int]:
-    return sorted(FACE_LABELS[f] for f in case.geometry.structure.clamped)
+    return sorted(surface_label(f) for f in case.geometry.structure.clamped)
 
 
 def structure_context(case: Case3D, plugin_dir: str | None, script: str) -> dict:

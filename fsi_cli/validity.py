@@ -138,9 +138,9 @@ def bending_locking(o: Outcome) -> Check | None:
     if not c.elastic or not o.plan.structure_solve or c.structure.element != "P1":
         return None
     sb = c.geometry.structure
-    if sb.shape not in ("rectangle", "box") or getattr(sb, "mesh_file", None) is not None:
+    if sb.shape not in ("rectangle", "box", "cylinder") or getattr(sb, "mesh_file", None) is not None:
         return None
-    length, thickness = max(sb.size), min(sb.size)
+    length, thickness = sb.proportions() if hasattr(sb, "proportions") else (max(sb.size), min(sb.size))
     across = thickness / sb.mesh_size
     slender = length / thickness
     cells = "tetrahedra" if getattr(c, "dimension", 2) == 3 else "triangles"

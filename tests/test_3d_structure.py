@@ -69,7 +69,7 @@ HOSTILE = [
     ("geometry.structure.size", [0.1, 0.0, 0.1], "geometry.structure.size.1", "greater than 0"),
     ("geometry.structure.clamped", ["ground"], "geometry.structure.clamped", "'ground' is not a face"),
     ("geometry.structure.clamped", [], "geometry.structure.clamped", "at least one clamped face"),
-    ("geometry.structure.shape", "cylinder", "geometry.structure.shape", "a 3D structure is a box"),
+    ("geometry.structure.shape", "sphere", "geometry.structure.shape", "a 3D structure is a box or a cylinder"),
     ("geometry.structure.mesh_size", 0.2, "geometry.structure.mesh_size", "larger than the structure's smallest"),
     ("structure.model", "plane_strain", "structure.model", "2D models"),
     ("structure.law", "neo_hookean", "structure.law", "'linear' or 'saint_venant_kirchhoff'"),
@@ -110,6 +110,39 @@ def test_a_structure_in_a_fluid_at_rest_needs_no_outflow():
     data["effects"]["inflow"] = False
     data["fluid"]["boundary"] = {face: WALL for face in data["fluid"]["boundary"]}
     assert case_mod.validate(data).has_structure
+
+
+def chimney(**changes) -> dict:
+    """channel_with_building with a cylinder standing on the floor instead of the box."""
+    data = channel_with_building()
+    data["geometry"]["structure"] = {"shape": "cylinder", "center": [0.35, 0.1, 0.2], "axis": "y", "radius": 0.05,
+                                     "length": 0.2, "mesh_size": 0.05, **changes}
+    return data
+
+
+def test_a_cylinder_structure_names_its_ends_as_the_faces_they_face():
+    case = case_mod.validate(chimney())
+    sb = case.geometry.structure
+    # along y: the ends are bottom and top, the curved surface is the side; the low end is held by default
+    assert sb.faces() == ("bottom", "top", "side") and sb.clamped == ["bottom"]
+    assert [list(e) for e in sb.extent()] == [pytest.approx(e) for e in ([0.3, 0.4], [0.0, 0.2], [0.15, 0.25])]
+    assert sb.labels() == [1, 3, 7]
+
+
+CYLINDER_HOSTILE = [
+    ({"clamped": ["left"]}, "geometry.structure", "'left' is not a face of the structure's cylinder"),
+    ({"axis": [0.0, 1.0, 0.0]}, "geometry.structure.axis", "'x', 'y' or 'z'"),
+    ({"radius": 0.0}, "geometry.structure.radius", "greater than 0"),
+    ({"center": [0.35, 0.1, 0.37]}, "geometry.structure", "cuts the box's wall"),
+    ({"center": [0.35, 0.45, 0.2]}, "geometry.structure", "cuts the box's wall"),
+    ({"mesh_size": 0.08}, "geometry.structure.mesh_size", "larger than the structure's smallest side"),
+]
+
+
+@pytest.mark.parametrize("changes, named, reason", CYLINDER_HOSTILE)
+def test_hostile_cylinder_structures_are_one_line_naming_the_key(changes, named, reason):
+    err = _error(chimney(**changes))
+    assert named in str(err) and reason in str(err) and "\n" not in str(err)
 
 
 # ---------------------------------------------------------------------- through gmsh and FreeFem++
@@ -176,6 +209,24 @@ def test_gmsh_meshes_the_structure_and_refines_the_fluid_around_it(tmp_path):
     assert sorted(set(own.triangle_labels.tolist())) == [1, 2, 3, 4, 5, 6]
     assert own.volumes().sum() == pytest.approx(0.1 * 0.2 * 0.1, rel=1e-9)
     assert s["mesh"]["structure"]["tetrahedra"] == own.n_tetrahedra
+
+
+@pytest.mark.freefem
+def test_a_cylinder_standing_in_a_3d_channel_is_meshed_with_its_ends_and_side_and_converges(tmp_path):
+    import math
+
+    from fsi_cli import fields, pipeline, protocol
+
+    s = pipeline.run(case_mod.validate(chimney()), tmp_path / "run").summary
+    assert s["status"] == "converged" and s["valid"]
+    own = fields.read_mesh3(tmp_path / "run" / "work" / protocol.STRUCTURE3D_SAVED)
+    assert sorted(set(own.triangle_labels.tolist())) == [1, 3, 7]
+    # straight tetrahedra inscribed in the circle: less than pi r^2 L, by a tenth with edges as
+    # long as the radius (an octagon's area is 0.90 of its circle's)
+    exact = math.pi * 0.05**2 * 0.2
+    assert 0.8 * exact < own.volumes().sum() < exact
+    # the wind bends it downstream, as it does the box
+    assert s["forces"]["structure"]["drag"] > 0 and s["max_displacement"] > 0
 
 
 @pytest.mark.freefem

@@ -149,7 +149,38 @@ Hole3 = Annotated[Union[BoxHole, SphereHole, CylinderHole], Field(discriminator=
 HOLE_SHAPES = ("box", "sphere", "cylinder")
 
 
-class StructureBox3(Strict):
+# the curved surface of a cylinder structure (its ends are named as the box's faces they face)
+STRUCTURE_SIDE = "side"
+STRUCTURE_SIDE_LABEL = FIRST_HOLE_LABEL  # a structure's mesh has no holes
+
+
+class _StructureBase(Strict):
+    mesh_size: Positive = Field(description="target edge length of the structure's tetrahedra, and of the fluid's around it (m)")
+    clamped: list[str] | None = Field(default=None, max_length=6)
+
+    @model_validator(mode="after")
+    def _faces(self):
+        faces = self.faces()
+        if self.clamped is None:
+            self.clamped = [self.default_clamped()]
+        bad = [c for c in self.clamped if c not in faces]
+        if bad:
+            raise ValueError(f"clamped: {bad[0]!r} is not a face of the structure's {self.shape} (faces: {', '.join(faces)})")
+        if not self.clamped:
+            raise ValueError("clamped: an elastic structure needs at least one clamped face (nothing holds it)")
+        if len(set(self.clamped)) != len(self.clamped):
+            raise ValueError("clamped: a face is named twice")
+        return self
+
+    def volume(self) -> float:
+        raise NotImplementedError
+
+    def labels(self) -> list[int]:
+        """The FreeFEM labels of the structure's surfaces, as its mesh carries them."""
+        return sorted(surface_label(f) for f in self.faces())
+
+
+class StructureBox3(_StructureBase):
     """The structure Omega_S^0: an axis-aligned box meshed in tetrahedra of its own; its faces are
     named as the fluid box's (left x-, right x+, bottom y-, top y+, front z-, back z+) and the
     clamped ones are held (u = 0). y is up, as in 2D: a building stands on the bottom face y = y0."""
@@ -157,19 +188,12 @@ class StructureBox3(Strict):
     shape: Literal["box"] = "box"
     origin: Vector
     size: tuple[Positive, Positive, Positive]
-    mesh_size: Positive = Field(description="target edge length of the structure's tetrahedra, and of the fluid's around it (m)")
-    clamped: list[str] = Field(default_factory=lambda: ["bottom"], max_length=6)
 
-    @model_validator(mode="after")
-    def _faces(self):
-        bad = [c for c in self.clamped if c not in FACES]
-        if bad:
-            raise ValueError(f"clamped: {bad[0]!r} is not a face of the structure's box (faces: {', '.join(FACES)})")
-        if not self.clamped:
-            raise ValueError("clamped: an elastic structure needs at least one clamped face (nothing holds it)")
-        if len(set(self.clamped)) != len(self.clamped):
-            raise ValueError("clamped: a face is named twice")
-        return self
+    def faces(self) -> tuple[str, ...]:
+        return tuple(FACES)
+
+    def default_clamped(self) -> str:
+        return "bottom"
 
     def extent(self) -> tuple[tuple[float, float], ...]:
         return tuple((o, o + s) for o, s in zip(self.origin, self.size))
@@ -180,11 +204,68 @@ class StructureBox3(Strict):
     def volume(self) -> float:
         return math.prod(self.size)
 
+    def proportions(self) -> tuple[float, float]:
+        """(length, thickness): its longest and shortest sides."""
+        return max(self.size), min(self.size)
+
+
+class StructureCylinder3(_StructureBase):
+    """The structure Omega_S^0 as a circular cylinder along x, y or z: its center (the middle of
+    its axis), radius and length. Its ends are named as the box's faces they face (along z: front
+    z- and back z+), its curved surface "side"; the clamped ones are held, by default the low end
+    (a chimney along y stands on its bottom end)."""
+
+    shape: Literal["cylinder"]
+    center: Vector
+    axis: Literal["x", "y", "z"]
+    radius: Positive
+    length: Positive
+
+    @property
+    def along(self) -> int:
+        return "xyz".index(self.axis)
+
+    def faces(self) -> tuple[str, ...]:
+        return tuple(f for f, (axis, _) in FACES.items() if axis == self.along) + (STRUCTURE_SIDE,)
+
+    def default_clamped(self) -> str:
+        return self.faces()[0]
+
+    def extent(self) -> tuple[tuple[float, float], ...]:
+        half = [self.radius] * 3
+        half[self.along] = self.length / 2
+        return tuple((c - h, c + h) for c, h in zip(self.center, half))
+
+    def smallest(self) -> float:
+        return min(self.radius, self.length / 2)
+
+    def volume(self) -> float:
+        return math.pi * self.radius**2 * self.length
+
+    def proportions(self) -> tuple[float, float]:
+        """(length, thickness): the longer and the shorter of its length and diameter."""
+        return max(self.length, 2 * self.radius), min(self.length, 2 * self.radius)
+
+
+def _structure_shape(value) -> str | None:
+    # a structure that does not name its shape is a box
+    return value.get("shape", "box") if isinstance(value, dict) else getattr(value, "shape", None)
+
+
+Structure3Shape = Annotated[Union[Annotated[StructureBox3, Tag("box")], Annotated[StructureCylinder3, Tag("cylinder")]],
+                            Discriminator(_structure_shape)]
+STRUCTURE_SHAPES = ("box", "cylinder")
+
+
+def surface_label(face: str) -> int:
+    """The FreeFEM label of a structure's surface: a face's as the fluid box's, the side's its own."""
+    return STRUCTURE_SIDE_LABEL if face == STRUCTURE_SIDE else FACE_LABELS[face]
+
 
 class Geometry3(Strict):
     fluid: Box3
     holes: list[Hole3] = Field(default_factory=list, max_length=100)  # labels 7.., force scalars numbered
-    structure: StructureBox3 | None = None
+    structure: Structure3Shape | None = None
 
 
 def hole_label(index: int) -> int:
@@ -225,7 +306,7 @@ def overlap(a, b) -> bool:
     return all(x0 < y1 and y0 < x1 for (x0, x1), (y0, y1) in zip(a.extent(), b.extent()))
 
 
-def structure_placement_problem(sb: StructureBox3, box: Box3) -> str | None:
+def structure_placement_problem(sb, box: Box3) -> str | None:
     """Why the structure does not fit in D, or None: it lies inside D and may stand on its walls
     (a building on the ground), but not outside it nor through a wall."""
     for i, ((a, b), (lo, hi)) in enumerate(zip(sb.extent(), box.bounds)):

@@ -17,7 +17,7 @@ from pydantic import BaseModel, ValidationError
 from .. import formula as formula_mod
 from ..errors import CaseError
 from . import paths, schema3d
-from .geometry3d import HOLE_SHAPES
+from .geometry3d import HOLE_SHAPES, STRUCTURE_SHAPES
 from .checks import check_case
 from .schema import BoundaryCondition, Case
 from .types import HUGE, SIDES, UNION_TAGS
@@ -53,8 +53,10 @@ def _known_fields(loc: tuple, root: Any = Case) -> list[str]:
 
 def _describe(error: dict, root: Any = Case) -> tuple[str, str]:
     loc = tuple(p for p in error["loc"] if p not in ("function-wrap[_to_formula()]", "[key]", *UNION_TAGS))
-    # a 3D hole's shape tags its union branch (geometry.holes.0.cylinder.radius): the key has none
-    loc = tuple(p for i, p in enumerate(loc) if not (p in HOLE_SHAPES and i and isinstance(loc[i - 1], int)))
+    # a 3D hole's or structure's shape tags its union branch (geometry.holes.0.cylinder.radius,
+    # geometry.structure.box.size): the key has none
+    loc = tuple(p for i, p in enumerate(loc) if not (i and ((p in HOLE_SHAPES and isinstance(loc[i - 1], int))
+                                                            or (p in STRUCTURE_SHAPES and loc[i - 1] == "structure"))))
     key = ".".join(str(p) for p in loc)
     kind = error["type"]
     if kind == "extra_forbidden":

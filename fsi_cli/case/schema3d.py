@@ -18,7 +18,7 @@ from pydantic import Field, field_validator, model_validator
 from .. import formula as formula_mod
 from ..errors import CaseError
 from . import defaults
-from .geometry3d import (FACES, HOLE_SHAPES, CylinderHole, Geometry3, SphereHole, overlap, placement_problem,
+from .geometry3d import (FACES, HOLE_SHAPES, STRUCTURE_SHAPES, CylinderHole, Geometry3, SphereHole, overlap, placement_problem,
                          structure_placement_problem)
 from .schema import AUTO_EPSILON, CaseInfo, ChosenDefaults, Coupling, Output, Run, constant_names
 from .types import Finite, Flag, FormulaField, Positive, PositiveOrAuto, Strict
@@ -80,9 +80,9 @@ def refuse_unbuilt(data: dict, source: str | None) -> None:
                         "geometry.structure needs [structure] (its material)" if structure is None else
                         "[structure] needs geometry.structure (its box)", source)
     shape = (data.get("geometry") or {}).get("structure", {}) if isinstance(data.get("geometry"), dict) else {}
-    if isinstance(shape, dict) and shape.get("shape", "box") != "box":
-        raise CaseError("geometry.structure.shape", f"a 3D structure is a box (got {shape.get('shape')!r}; "
-                        "cylinders and other shapes are " + NOT_BUILT + ")", source)
+    if isinstance(shape, dict) and shape.get("shape", "box") not in STRUCTURE_SHAPES:
+        raise CaseError("geometry.structure.shape", f"a 3D structure is a box or a cylinder (got {shape.get('shape')!r}; "
+                        "other shapes are " + NOT_BUILT + ")", source)
     penalization = data.get("penalization")
     if isinstance(penalization, dict):
         for key in penalization:
