@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 import time
 from pathlib import Path
 
@@ -31,7 +32,9 @@ from .runner.loop import DIVERGED, Iterate, Stop, fixed_point
 from .version import __version__
 
 FILES = {"fluid_vtk": "vtk/fluid_final.vtu", "structure_vtk": "vtk/structure_final.vtu", "history": protocol.HISTORY,
+         "fluid_series": "vtk/fluid.pvd", "structure_series": "vtk/structure.pvd",
          "mesh_log": "logs/mesh3d.log", "setup_log": "logs/structure3d_setup.log"}
+PICTURES = (run3d.PICTURE, "deformed_structure")
 COLUMNS = ["iteration", "displacement_change", "convergence_measure", "relaxation", "max_displacement",
            "force_x", "force_y", "force_z", "load_x", "load_y", "load_z", "chi_volume", "v_structure_l2",
            "fluid_residual", "structure_residual", "fluid_seconds", "structure_seconds", "note"]
@@ -99,8 +102,8 @@ def execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads: 
     """The coupled 3D run in a prepared, locked folder; its summary. Failures are raised after a
     summary with their status is written (as the fluid-only run3d does)."""
     start = time.perf_counter()
-    timings = {"mesh": 0.0, "setup": 0.0, "fluid": 0.0, "structure": 0.0}
-    state: dict = {"status": "running", "history": [], "iterations": 0}
+    timings = {"mesh": 0.0, "setup": 0.0, "fluid": 0.0, "structure": 0.0, "write_vtk": 0.0, "pictures": 0.0}
+    state: dict = {"status": "running", "history": [], "iterations": 0, "vtk_series": {"fluid": [], "structure": []}}
     work = folder / "work"
     progress({"event": "start", "case": case.name, "folder": str(folder)})
     try:
@@ -124,7 +127,7 @@ def execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads: 
         state["structure_mesh"] = {"tetrahedra": structure.mesh.n_tetrahedra, "vertices": structure.mesh.n_vertices,
                                    "unknowns": structure.n_u, "element": case.structure.element}
         _iterate(case, folder, ff, structure, state, timings, progress, resume)
-        _write_outputs(case, folder, structure, state)
+        _write_outputs(case, folder, structure, state, timings)
     except CaseError as exc:
         _failed(case, folder, state, "freefem_failed", exc, timings, start)
         raise
@@ -197,9 +200,12 @@ def _iterate(case, folder, ff, structure: Structure, state, timings, progress, r
         state["history"].append(row)
         state["iterations"] = it.iteration
         state["u"], state["fluid"] = it.next, f
+        if case.output.vtk_every_iteration:
+            t = time.perf_counter()
+            _iteration_vtk(folder, structure, it.iteration, it.next, flow, state)
+            timings["write_vtk"] += time.perf_counter() - t
         _write_history(folder, state["history"])
-        checkpoint.save(work, it.iteration, list(it.changes), updater, state["history"],
-                        {"fluid": [], "structure": []}, [])
+        checkpoint.save(work, it.iteration, list(it.changes), updater, state["history"], state["vtk_series"], [])
         progress({"event": "iteration", **row, "measure": settings.measure, "tolerance": settings.tolerance})
 
     def reject(it: Iterate, stop: Stop) -> None:
@@ -213,6 +219,7 @@ def _iterate(case, folder, ff, structure: Structure, state, timings, progress, r
         iterates = [fields.read_array(work / protocol.displacement(i), expected=structure.n_u) for i in range(n + 1)]
         first, changes, u = n + 1, list(meta["changes"]), iterates[-1]
         state["history"], state["iterations"], state["u"] = meta["history"], n, u
+        state["vtk_series"] = {k: [tuple(e) for e in v] for k, v in meta["vtk_series"].items()}
         last_fluid = work / protocol.fluid_scalars(n - 1)
         state["fluid"] = fields.read_scalars(last_fluid) if flow else {}
         progress({"event": "resumed", "iteration": n})
@@ -249,26 +256,87 @@ def _write_history(folder: Path, rows: list[dict]) -> None:
     atomic_write_text(folder / protocol.HISTORY, out.getvalue())
 
 
-def _write_outputs(case: Case3D, folder: Path, structure: Structure, state: dict) -> None:
+def _fluid_fields(folder: Path, state: dict):
+    """The fluid mesh (the same at every step: read once) and the last fluid step's flow at its vertices."""
+    work = folder / "work"
+    if "fluid_mesh" not in state:
+        state["fluid_mesh"] = fields.read_mesh3(work / protocol.MESH3D_SAVED)
+    mesh = state["fluid_mesh"]
+    return mesh, fields.read_flow3(work / protocol.FLOW3D, mesh.n_vertices)
+
+
+def _iteration_vtk(folder: Path, structure: Structure, iteration: int, u: np.ndarray, flow: bool, state: dict) -> None:
+    """vtk/fluid_NNNN.vtu (the flow of the iteration's fluid step) and structure_NNNN.vtu (its
+    accepted displacement), and the .pvd series listing them: what output.vtk_every_iteration
+    writes in 2D. The series goes into the checkpoint, so a resumed run extends it."""
+    from . import output
+
+    vtk = folder / "vtk"
+    written = [("structure", lambda path: _structure_vtu(path, structure, u))]
+    if flow:
+        mesh, fluid = _fluid_fields(folder, state)
+        written.append(("fluid", lambda path: run3d.write_vtu(path, mesh, fluid)))
+    for which, write in written:
+        name = f"{which}_{iteration:04d}.vtu"
+        write(vtk / name)
+        series = state["vtk_series"][which]
+        series[:] = [e for e in series if e[0] < iteration] + [(iteration, name)]
+        output.write_pvd(vtk / f"{which}.pvd", series)
+
+
+def _structure_vtu(path: Path, structure: Structure, u: np.ndarray) -> None:
     import meshio
 
     from .files import replacing
 
-    u = state.get("u")
-    if u is None:
-        return
     m = meshio.Mesh(structure.mesh.points, [("tetra", structure.mesh.tetrahedra)],
                     point_data={"displacement": structure.at_vertices(u)})
-    path = folder / FILES["structure_vtk"]
     try:
         with replacing(path) as tmp:
             meshio.write(str(tmp), m, file_format="vtu")
     except OSError as exc:
         raise IOFailure.from_os(exc, path) from None
-    work = folder / "work"
-    if templates3d.fluid_flow(case):
-        mesh = fields.read_mesh3(work / protocol.MESH3D_SAVED)
-        run3d.write_vtu(folder / FILES["fluid_vtk"], mesh, fields.read_flow3(work / protocol.FLOW3D, mesh.n_vertices))
+
+
+def _final_vtu(folder: Path, which: str, iteration: int, series: list, write) -> None:
+    """X_final.vtu: a hard link to the last iteration's file when that holds the final state (as
+    2D does), else written."""
+    final = folder / "vtk" / f"{which}_final.vtu"
+    if series and series[-1][0] == iteration and (folder / "vtk" / series[-1][1]).is_file():
+        final.unlink(missing_ok=True)
+        try:
+            os.link(folder / "vtk" / series[-1][1], final)
+            return
+        except OSError:  # a file system without hard links
+            pass
+    write(final)
+
+
+def _write_outputs(case: Case3D, folder: Path, structure: Structure, state: dict, timings: dict) -> None:
+    u = state.get("u")
+    if u is None:
+        return
+    flow = templates3d.fluid_flow(case)
+    t = time.perf_counter()
+    n, series = state["iterations"], state["vtk_series"]
+    _final_vtu(folder, "structure", n, series["structure"], lambda path: _structure_vtu(path, structure, u))
+    if flow:
+        mesh, fluid = _fluid_fields(folder, state)
+        _final_vtu(folder, "fluid", n, series["fluid"], lambda path: run3d.write_vtu(path, mesh, fluid))
+    timings["write_vtk"] += time.perf_counter() - t
+    if not case.output.pictures:
+        return
+    from . import pictures3d
+
+    t = time.perf_counter()
+    displacement = structure.at_vertices(u)
+    fmt = case.output.picture_format
+    if flow:
+        run3d.flow_picture(case, folder, mesh, fluid, (structure.mesh.points, structure.mesh.tetrahedra, displacement))
+    pictures3d.deformed_structure(structure.mesh.points, structure.mesh.tetrahedra, displacement,
+                                  folder / "figures" / f"deformed_structure.{fmt}",
+                                  magnification=case.output.magnification)
+    timings["pictures"] += time.perf_counter() - t
 
 
 def _failed(case, folder, state, status, exc, timings, start) -> None:
@@ -326,7 +394,8 @@ def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start
         "timings": {k: round(v, 3) for k, v in timings.items()},
         "warnings": [],
         "error": state.get("error"),
-        "files": {**FILES, **({} if flow else {"fluid_vtk": None})},
+        "files": {k: v for k, v in {**FILES, **{f"{name}_{case.output.picture_format}": f"figures/{name}.{case.output.picture_format}"
+                                                   for name in PICTURES}}.items() if (folder / v).exists()},
         "fsi_version": __version__,
         "case": case.model_dump(mode="json"),
     }

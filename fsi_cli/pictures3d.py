@@ -1,6 +1,7 @@
 """The pictures of a 3D run.
 
-The flow: the speed on the mid-plane z = origin_z + size_z / 2, with the holes' cuts left blank.
+The flow: the speed on a plane normal to x, y or z (output.slice; the structure's mid-plane by
+default), with the holes' cuts left blank and the deformed structure's section drawn over it.
 VTK's probe filter (through pyvista, no rendering, so no screen) interpolates the flow on a grid
 of points of the plane, with a mask of the points outside the mesh; matplotlib (Agg, off screen)
 draws it. Slicing the tetrahedra instead drew the slivers of the cut as dark lines.
@@ -22,45 +23,93 @@ from .errors import IOFailure
 from .files import replacing
 
 
-def midplane_grid(mesh, flow: dict, box, z: float, columns: int = 1000):
-    """The speed on a grid of the plane z over the box's x and y: (x, y, speed), the speed a
-    masked array, masked outside the fluid (in a hole)."""
+# the picture's (horizontal, vertical) axes for a plane normal to x, y, z: y stays up where it is in the plane
+PLANE_AXES = {0: (2, 1), 1: (0, 2), 2: (0, 1)}
+NAMES = "xyz"
+
+
+def slice_grid(mesh, flow: dict, box, axis: int, at: float, columns: int = 800):
+    """The speed on a grid of the plane {x_axis = at} over the box: (horizontal, vertical, speed),
+    the speed a masked array (rows along the vertical axis), masked outside the fluid (in a hole)."""
     import pyvista as pv
 
-    (x0, x1), (y0, y1) = box.bounds[0], box.bounds[1]
-    nx = columns
-    ny = max(2, round(columns * (y1 - y0) / (x1 - x0)))
+    h, v = PLANE_AXES[axis]
+    (a0, a1), (b0, b1) = box.bounds[h], box.bounds[v]
+    na = columns
+    nb = max(2, round(columns * (b1 - b0) / (a1 - a0)))
     grid = pv.UnstructuredGrid({pv.CellType.TETRA: mesh.tetrahedra}, mesh.points)
     grid.point_data["speed"] = np.linalg.norm(flow["velocity"], axis=1)
-    plane = pv.ImageData(dimensions=(nx, ny, 1), spacing=((x1 - x0) / (nx - 1), (y1 - y0) / (ny - 1), 1.0),
-                         origin=(x0, y0, z))
-    sampled = plane.sample(grid)
-    speed = np.asarray(sampled.point_data["speed"]).reshape(ny, nx)
-    inside = np.asarray(sampled.point_data["vtkValidPointMask"]).reshape(ny, nx).astype(bool)
-    return np.linspace(x0, x1, nx), np.linspace(y0, y1, ny), np.ma.masked_array(speed, mask=~inside)
+    points = np.empty((nb, na, 3))
+    points[..., h] = np.linspace(a0, a1, na)[None, :]
+    points[..., v] = np.linspace(b0, b1, nb)[:, None]
+    points[..., axis] = at
+    sampled = pv.PolyData(points.reshape(-1, 3)).sample(grid)
+    speed = np.asarray(sampled.point_data["speed"]).reshape(nb, na)
+    inside = np.asarray(sampled.point_data["vtkValidPointMask"]).reshape(nb, na).astype(bool)
+    return np.linspace(a0, a1, na), np.linspace(b0, b1, nb), np.ma.masked_array(speed, mask=~inside)
 
 
-def midplane(mesh, flow: dict, box, path: Path, dpi: int = 120) -> Path:
+def section_segments(points: np.ndarray, tetrahedra: np.ndarray, displacement: np.ndarray | None, axis: int,
+                     at: float) -> np.ndarray:
+    """Where the plane cuts the deformed structure's surface: line segments (n, 2, 2) in the
+    picture's (horizontal, vertical) axes; none when the plane misses it."""
+    import pyvista as pv
+
+    moved = np.asarray(points, dtype=float) + (0.0 if displacement is None else np.asarray(displacement, dtype=float))
+    surface = pv.UnstructuredGrid({pv.CellType.TETRA: np.asarray(tetrahedra)}, moved).extract_surface(
+        algorithm="dataset_surface")
+    normal = [0.0, 0.0, 0.0]
+    normal[axis] = 1.0
+    origin = moved.mean(axis=0)
+    origin[axis] = at
+    cut = surface.slice(normal=normal, origin=origin)
+    if cut.n_points == 0 or cut.n_lines == 0:
+        return np.zeros((0, 2, 2))
+    cells, segments, i = np.asarray(cut.lines), [], 0
+    while i < len(cells):  # VTK's cell array: a count, then that many point ids
+        n = int(cells[i])
+        ids = cells[i + 1:i + 1 + n]
+        segments += [(ids[j], ids[j + 1]) for j in range(n - 1)]
+        i += n + 1
+    h, v = PLANE_AXES[axis]
+    xy = np.asarray(cut.points)[:, [h, v]]
+    return xy[np.asarray(segments)]
+
+
+def flow_slice(mesh, flow: dict, box, axis: int, at: float, path: Path, dpi: int = 120,
+               structure: tuple | None = None, columns: int = 800) -> Path:
+    """The speed on the plane {x_axis = at}, the holes' cuts blank; `structure` (points,
+    tetrahedra, displacement) draws the deformed structure's section in white. The flow is that
+    of all of D: inside the structure it is the penalized flow, not a fluid's (said in the title)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
 
-    z = box.origin[2] + box.size[2] / 2
-    (x0, x1), (y0, y1) = box.bounds[0], box.bounds[1]
-    xs, ys, speed = midplane_grid(mesh, flow, box, z)
+    h, v = PLANE_AXES[axis]
+    (a0, a1), (b0, b1) = box.bounds[h], box.bounds[v]
+    xs, ys, speed = slice_grid(mesh, flow, box, axis, at, columns)
+    # the plot about 6.4 in wide beside its colour bar, the figure as tall as the plane's aspect and
+    # the texts ask: the colour bar then spans the plot, not the figure
     width = 8.0
-    height = max(2.0, min(8.0, width * (y1 - y0) / (x1 - x0) + 1.0))
+    height = max(2.5, min(9.0, 6.4 * (b1 - b0) / (a1 - a0) + 1.4))
     fig, ax = plt.subplots(figsize=(width, height), layout="constrained")
     try:
-        shaded = ax.imshow(speed, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis", interpolation="bilinear")
-        fig.colorbar(shaded, ax=ax, label="|v| (m/s)")
-        ax.set_xlim(x0, x1)
-        ax.set_ylim(y0, y1)
+        shaded = ax.imshow(speed, origin="lower", extent=(a0, a1, b0, b1), cmap="viridis", interpolation="bilinear")
+        fig.colorbar(shaded, ax=ax, label="|v| (m/s)", shrink=0.9)
+        title = f"speed on the plane {NAMES[axis]} = {at:g} m"
+        if structure is not None:
+            segments = section_segments(*structure, axis, at)
+            if len(segments):
+                ax.add_collection(LineCollection(segments, colors="white", linewidths=1.2))
+                title += "\nwhite: the deformed structure's section (inside it, the penalized flow)"
+        ax.set_xlim(a0, a1)
+        ax.set_ylim(b0, b1)
         ax.set_aspect("equal")
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-        ax.set_title(f"speed on the mid-plane z = {z:g} m")
+        ax.set_xlabel(f"{NAMES[h]} (m)")
+        ax.set_ylabel(f"{NAMES[v]} (m)")
+        ax.set_title(title, fontsize=10)
         try:
             with replacing(path) as tmp:
                 fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip("."))

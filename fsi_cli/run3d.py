@@ -26,7 +26,7 @@ from .runner.folder import RESULT_FOLDERS, inspect_folder, locked, make_folder, 
 from .version import __version__
 
 MESHER_MODULE = "fsi_cli.mesh3d"
-PICTURE = "velocity_midplane"
+PICTURE = "velocity_slice"
 FILES = {"fluid_vtk": "vtk/fluid_final.vtu", "mesh_log": "logs/mesh3d.log", "fluid_log": "logs/fluid3d.log"}
 
 
@@ -76,9 +76,7 @@ def _execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads:
 
         scalars = fields.read_scalars(work / protocol.FLUID3D_SCALARS)
         state["scalars"] = scalars
-        t = time.perf_counter()
-        _write_outputs(case, folder, state)
-        timings["outputs"] = time.perf_counter() - t
+        _write_outputs(case, folder, state, timings)
         state["status"] = _status(case, scalars)
     except CaseError as exc:
         _failed(case, folder, state, "freefem_failed", exc, timings, start)
@@ -175,20 +173,30 @@ def _label_name(case: Case3D, label: int) -> str:
     return case.geometry.holes[label - hole_label(0)].name
 
 
-def _write_outputs(case: Case3D, folder: Path, state: dict) -> None:
+def _write_outputs(case: Case3D, folder: Path, state: dict, timings: dict) -> None:
     from . import fields
 
+    t = time.perf_counter()
     work = folder / "work"
     mesh = fields.read_mesh3(work / protocol.MESH3D_SAVED)
     flow = fields.read_flow3(work / protocol.FLOW3D, mesh.n_vertices)
     state["vertices"] = mesh.n_vertices
     write_vtu(folder / FILES["fluid_vtk"], mesh, flow)
+    timings["outputs"] = time.perf_counter() - t
     if case.output.pictures:
-        from . import pictures3d
+        t = time.perf_counter()
+        state["picture"] = flow_picture(case, folder, mesh, flow)
+        timings["pictures"] = time.perf_counter() - t
 
-        fmt = case.output.picture_format
-        state["picture"] = pictures3d.midplane(
-            mesh, flow, case.geometry.fluid, folder / "figures" / f"{PICTURE}.{fmt}", dpi=case.output.dpi)
+
+def flow_picture(case: Case3D, folder: Path, mesh, flow: dict, structure: tuple | None = None) -> Path:
+    """figures/velocity_slice.<fmt>: the speed on the case's slice plane (Case3D.slice_plane)."""
+    from . import pictures3d
+
+    axis, at = case.slice_plane()
+    return pictures3d.flow_slice(mesh, flow, case.geometry.fluid, axis, at,
+                                 folder / "figures" / f"{PICTURE}.{case.output.picture_format}",
+                                 dpi=case.output.dpi, structure=structure)
 
 
 def write_vtu(path: Path, mesh, flow: dict) -> None:

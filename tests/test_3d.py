@@ -281,7 +281,7 @@ def test_stokes_in_a_box_with_a_hole(tmp_path, shape):
     vtu = meshio.read(tmp_path / "run" / s["files"]["fluid_vtk"])
     assert len(vtu.cells_dict["tetra"]) == s["mesh"]["tetrahedra"]
     assert vtu.point_data["velocity"].shape == (len(vtu.points), 3) and "pressure" in vtu.point_data
-    assert (tmp_path / "run" / s["files"]["velocity_midplane_png"]).stat().st_size > 0
+    assert (tmp_path / "run" / s["files"]["velocity_slice_png"]).stat().st_size > 0
     assert s["mesh"]["unknowns"] > 3 * s["mesh"]["vertices"]
 
 

@@ -108,6 +108,8 @@ def validate(data: dict, source: str | None = None, base_dir: Path | None = None
     three_d = schema3d.is_3d(data)
     if three_d:
         schema3d.refuse_unbuilt(data, source)
+    else:
+        schema3d.refuse_3d_only(data, source)
     model = schema3d.Case3D if three_d else Case
     context = {"constants": constants, "base_dir": base_dir}
     if three_d:

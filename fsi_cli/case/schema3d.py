@@ -51,6 +51,14 @@ def is_3d(data) -> bool:
         return False
 
 
+def refuse_3d_only(data: dict, source: str | None) -> None:
+    """A CaseError for a key that only a 3D case takes, in a 2D one."""
+    out = data.get("output") if isinstance(data, dict) else None
+    if isinstance(out, dict) and "slice" in out:
+        raise CaseError("output.slice", "a slice plane is for 3D scenes (a 2D scene's pictures show its whole plane)",
+                        source)
+
+
 def refuse_unbuilt(data: dict, source: str | None) -> None:
     """A CaseError for the first key this slice does not build in 3D."""
     fluid = data["geometry"]["fluid"]
@@ -171,6 +179,18 @@ class Penalization3(Strict):
     epsilon: PositiveOrAuto = "auto"
 
 
+class Slice(Strict):
+    """The plane the flow picture shows: normal to x, y or z, at a coordinate along that axis
+    (left out: the structure's centre along it, else the box's middle)."""
+
+    normal: Literal["x", "y", "z"] = "z"
+    at: Finite | None = None
+
+
+class Output3(Output):
+    slice: Slice = Field(default_factory=Slice)
+
+
 class Coupling3(Coupling):
     initial_displacement: None = None  # u^0 = 0 (refused before the schema when given)
 
@@ -186,7 +206,7 @@ class Case3D(Strict):
     structure: Structure3 | None = None
     penalization: Penalization3 | None = None
     coupling: Coupling3 | None = None
-    output: Output = Field(default_factory=Output)
+    output: Output3 = Field(default_factory=Output3)
     run: Run = Field(default_factory=Run)
     _choices: list = PrivateAttr(default_factory=list)
 
@@ -247,6 +267,15 @@ class Case3D(Strict):
     def warnings(self) -> list[str]:
         return []
 
+    def slice_plane(self) -> tuple[int, float]:
+        """The flow picture's plane as (axis of its normal, coordinate): output.slice, its `at`
+        left out the structure's centre along the normal (where it stands in the flow), else the box's middle."""
+        axis = "xyz".index(self.output.slice.normal)
+        if self.output.slice.at is not None:
+            return axis, float(self.output.slice.at)
+        part = self.geometry.structure or self.geometry.fluid
+        return axis, part.origin[axis] + part.size[axis] / 2
+
     def velocity_faces(self) -> list[str]:
         return [f for f, bc in self.fluid.boundary.items() if bc.type == "velocity"]
 
@@ -288,6 +317,12 @@ def check(case: Case3D) -> None:
             if overlap(hole, other):
                 raise CaseError(key, f"hole {hole.name!r} meets hole {other.name!r} (their bounding boxes overlap; "
                                      "holes are kept apart)")
+    plane = case.output.slice
+    if plane.at is not None:
+        lo, hi = box.bounds["xyz".index(plane.normal)]
+        if not lo < plane.at < hi:
+            raise CaseError("output.slice.at", f"{plane.at:g} is outside the box along {plane.normal} "
+                                               f"(the plane must cut it: {lo:g} < at < {hi:g})")
     sb = g.structure
     if sb is not None:
         problem = structure_placement_problem(sb, box)

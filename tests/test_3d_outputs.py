@@ -1,0 +1,129 @@
+"""The outputs of a 3D run (issue #24, item 3): the pictures (the flow on a slice plane the case
+may name, the deformed structure), the .pvd series, and probes; their hostile inputs; the
+coupled runs through gmsh and FreeFem++ on the coarse building of test_3d_structure."""
+
+from __future__ import annotations
+
+import copy
+import json
+import re
+
+import numpy as np
+import pytest
+
+from fsi_cli import case as case_mod
+from fsi_cli.errors import CaseError
+
+from test_3d import box_with_hole
+from test_3d_structure import channel_with_building
+
+
+def _error(data: dict) -> CaseError:
+    with pytest.raises(CaseError) as info:
+        case_mod.validate(data, source="case.toml")
+    return info.value
+
+
+def _with(data: dict, table: str, key: str, value) -> dict:
+    data = copy.deepcopy(data)
+    data.setdefault(table, {})[key] = value
+    return data
+
+
+# ---------------------------------------------------------------------- the slice plane
+def test_the_slice_is_the_structure_s_mid_plane_by_default_else_the_box_s():
+    case = case_mod.validate(channel_with_building())
+    assert case.slice_plane() == (2, pytest.approx(0.15 + 0.1 / 2))
+    named = case_mod.validate(_with(channel_with_building(), "output", "slice", {"normal": "x"}))
+    assert named.slice_plane() == (0, pytest.approx(0.3 + 0.1 / 2))
+    fluid = case_mod.validate(_with(box_with_hole(), "output", "slice", {"normal": "y"}))
+    assert fluid.slice_plane() == (1, pytest.approx(0.2))
+    at = case_mod.validate(_with(box_with_hole(), "output", "slice", {"normal": "z", "at": 0.05}))
+    assert at.slice_plane() == (2, 0.05)
+    # written back and read again (run.json, --resume): the same plane
+    assert case_mod.validate(at.model_dump(mode="json")).slice_plane() == (2, 0.05)
+
+
+SLICE_HOSTILE = [
+    ({"normal": "z", "at": 0.5}, "output.slice.at", "outside the box along z"),
+    ({"normal": "x", "at": -0.1}, "output.slice.at", "outside the box along x"),
+    ({"normal": "y", "at": 0.0}, "output.slice.at", "0 < at < 0.4"),  # on the wall: a face, not a cut
+    ({"normal": "w"}, "output.slice.normal", "'x', 'y' or 'z'"),
+    ({"normal": "z", "at": "0.2"}, "output.slice.at", "number"),
+    ({"normal": "z", "at": float("nan")}, "output.slice.at", ""),
+    ({"normal": "z", "offset": 0.1}, "output.slice.offset", ""),
+]
+
+
+@pytest.mark.parametrize("plane,named,reason", SLICE_HOSTILE, ids=[str(h[0]) for h in SLICE_HOSTILE])
+def test_a_hostile_slice_plane_is_one_line_naming_the_key(plane, named, reason):
+    exc = _error(_with(box_with_hole(), "output", "slice", plane))
+    assert exc.key == named, str(exc)
+    assert reason in exc.reason, str(exc)
+    assert len(str(exc).splitlines()) == 1
+
+
+def test_a_2d_case_refuses_the_slice_key_with_its_reason():
+    import tomllib
+
+    from fsi_cli.resources import cases_dir
+
+    data = tomllib.loads((cases_dir() / "tall_building.toml").read_text())
+    exc = _error(_with(data, "output", "slice", {"normal": "z", "at": 1.0}))
+    assert exc.key == "output.slice" and "3D scenes" in exc.reason
+    assert len(str(exc).splitlines()) == 1
+
+
+# ---------------------------------------------------------------------- through FreeFem++
+def _picture_is_drawn(path, min_side: int = 400) -> None:
+    """A real image: large enough, and not one colour (a blank or failed render)."""
+    from PIL import Image
+
+    with Image.open(path) as image:
+        assert min(image.size) >= min_side, image.size
+        pixels = np.asarray(image.convert("RGB")).reshape(-1, 3)
+    colours = np.unique(pixels[:: max(1, len(pixels) // 20000)], axis=0)
+    assert len(colours) > 50, f"{path.name}: {len(colours)} colours"
+
+
+@pytest.fixture(scope="module")
+def coupled(tmp_path_factory):
+    """The coarse building coupled to 1e-6 with pictures on: (folder, summary)."""
+    from fsi_cli import pipeline
+
+    data = channel_with_building()
+    data["output"] = {"pictures": True}
+    folder = tmp_path_factory.mktemp("coupled3d") / "run"
+    return folder, pipeline.run(case_mod.validate(data), folder).summary
+
+
+@pytest.mark.freefem
+def test_a_coupled_3d_run_draws_the_flow_slice_and_the_deformed_structure(coupled):
+    folder, s = coupled
+    assert s["status"] == "converged"
+    for key in ("velocity_slice_png", "deformed_structure_png"):
+        assert s["files"][key] == f"figures/{key.removesuffix('_png')}.png"
+        _picture_is_drawn(folder / s["files"][key])
+    assert 0 < s["timings"]["pictures"] < s["seconds"]
+
+
+@pytest.mark.freefem
+def test_the_slice_draws_the_deformed_structure_s_section(coupled):
+    """The section of the deformed building on its mid-plane z = 0.2: a closed outline around
+    its footprint (x 0.3-0.4, y 0-0.2) moved by at most the largest displacement."""
+    import meshio
+
+    from fsi_cli import coupled3d, pictures3d
+
+    folder, s = coupled
+    structure = coupled3d.Structure(folder / "work")
+    u = np.asarray(meshio.read(folder / "vtk" / "structure_final.vtu").point_data["displacement"])
+    segments = pictures3d.section_segments(structure.mesh.points, structure.mesh.tetrahedra, u, 2, 0.2)
+    assert len(segments) >= 4
+    ends = segments.reshape(-1, 2)
+    slack = s["max_displacement"] + 1e-12
+    assert ends[:, 0].min() >= 0.3 - slack and ends[:, 0].max() <= 0.4 + slack
+    assert ends[:, 1].min() >= -slack and ends[:, 1].max() <= 0.2 + slack
+    assert ends[:, 1].max() > 0.2 - slack and ends[:, 0].min() < 0.3 + slack
+    # a plane that misses the structure cuts nothing
+    assert len(pictures3d.section_segments(structure.mesh.points, structure.mesh.tetrahedra, u, 2, 0.05)) == 0
