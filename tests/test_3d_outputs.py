@@ -127,3 +127,48 @@ def test_the_slice_draws_the_deformed_structure_s_section(coupled):
     assert ends[:, 1].max() > 0.2 - slack and ends[:, 0].min() < 0.3 + slack
     # a plane that misses the structure cuts nothing
     assert len(pictures3d.section_segments(structure.mesh.points, structure.mesh.tetrahedra, u, 2, 0.05)) == 0
+
+
+def _series(pvd) -> list[tuple[float, str]]:
+    text = pvd.read_text()
+    return [(float(t), f) for t, f in re.findall(r'timestep="([^"]+)" group="" part="0" file="([^"]+)"', text)]
+
+
+@pytest.mark.freefem
+def test_the_pvd_series_list_one_file_per_iteration_and_the_final_is_the_last(coupled):
+    import meshio
+
+    folder, s = coupled
+    vtk = folder / "vtk"
+    assert s["iterations"] >= 2
+    for which, field in (("fluid", "velocity"), ("structure", "displacement")):
+        assert s["files"][f"{which}_series"] == f"vtk/{which}.pvd"
+        series = _series(vtk / f"{which}.pvd")
+        assert series == [(float(k), f"{which}_{k:04d}.vtu") for k in range(1, s["iterations"] + 1)]
+        assert all((vtk / name).is_file() for _, name in series)
+        last = meshio.read(vtk / series[-1][1])
+        assert last.point_data[field].shape == (len(last.points), 3)
+        # the final state is the last iteration's file itself, not a second copy
+        assert (vtk / f"{which}_final.vtu").samefile(vtk / series[-1][1])
+    first = meshio.read(vtk / "structure_0001.vtu").point_data["displacement"]
+    final = meshio.read(vtk / "structure_final.vtu").point_data["displacement"]
+    assert not np.allclose(first, final)  # the iterates differ: each file is its own iteration's
+
+
+@pytest.mark.freefem
+def test_vtk_every_iteration_off_leaves_the_final_files_alone(tmp_path):
+    """The plate in a fluid at rest (one structure step): with output.vtk_every_iteration its one
+    iteration's file and structure.pvd; without, the final file alone. No fluid step, no fluid file."""
+    from fsi_cli import pipeline
+
+    from test_3d_structure import plate
+
+    data = plate()
+    data["output"] = {"pictures": False}
+    s = pipeline.run(case_mod.validate(data), tmp_path / "on").summary
+    assert _series(tmp_path / "on" / "vtk" / "structure.pvd") == [(1.0, "structure_0001.vtu")]
+    assert "fluid_series" not in s["files"] and "fluid_vtk" not in s["files"]
+    data["output"]["vtk_every_iteration"] = False
+    s = pipeline.run(case_mod.validate(data), tmp_path / "off").summary
+    assert sorted(p.name for p in (tmp_path / "off" / "vtk").iterdir()) == ["structure_final.vtu"]
+    assert "structure_series" not in s["files"] and s["files"]["structure_vtk"] == "vtk/structure_final.vtu"

@@ -225,3 +225,7 @@ def test_an_interrupted_coupled_3d_run_resumes_to_the_same_numbers(tmp_path):
     # every number but the steps' wall times (the last two columns before the note)
     strip = lambda rows: [",".join(r.split(",")[:-3]) for r in rows]  # noqa: E731
     assert strip(cut_rows) == strip(whole_rows)
+    # the .pvd series go on from the checkpoint: the resumed run lists every iteration, as the whole one
+    for which in ("fluid", "structure"):
+        pvd = f"vtk/{which}.pvd"
+        assert (tmp_path / "cut" / pvd).read_text() == (tmp_path / "whole" / pvd).read_text()
