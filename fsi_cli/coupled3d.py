@@ -40,6 +40,14 @@ COLUMNS = ["iteration", "displacement_change", "convergence_measure", "relaxatio
            "fluid_residual", "structure_residual", "fluid_seconds", "structure_seconds", "note"]
 
 
+def columns(case: Case3D) -> list[str]:
+    """history.csv's columns: the fixed ones, the probes' before the note (as in 2D)."""
+    from .case.schema3d import probe_columns3
+
+    probes = [c for name, probe in case.probes.items() for c in probe_columns3(name, probe.field)]
+    return COLUMNS[:-1] + probes + ["note"]
+
+
 class Structure:
     """The structure's mesh and spaces as the set-up wrote them: the mass matrix of the
     displacement space, each vertex's unknowns (for the VTK), the number of unknowns."""
@@ -50,13 +58,41 @@ class Structure:
         self.mesh = fields.read_mesh3(work / protocol.STRUCTURE3D_SAVED)
         vertices = fields.read_binary_array(work / protocol.STRUCTURE_VERTICES, expected=3 * self.mesh.n_vertices)
         nodes = fields.read_binary_array(work / protocol.DOFS, expected=self.n_u)
-        self.vertex_dofs = _vertex_dofs(vertices.reshape(-1, 3), nodes.reshape(-1, 3), work / protocol.DOFS)
+        self.vertices, self.nodes = vertices.reshape(-1, 3), nodes.reshape(-1, 3)
+        self.vertex_dofs = _vertex_dofs(self.vertices, self.nodes, work / protocol.DOFS)
 
     def norm(self, u: np.ndarray) -> float:
         return norms.dof_norm(u, self.mass)
 
     def at_vertices(self, u: np.ndarray) -> np.ndarray:
         return u.reshape(-1, 3)[self.vertex_dofs]
+
+    def value_at(self, u: np.ndarray, point) -> np.ndarray:
+        """u at a point of the reference structure, as its element has it: P1's barycentric
+        combination of the vertices, or P2's of the vertices and edge midpoints (exact for the
+        element on straight tetrahedra). The tetrahedron is the one the point is deepest in."""
+        p = np.asarray(point, dtype=float)
+        verts, tets = self.vertices, self.mesh.tetrahedra
+        a = verts[tets[:, 0]]
+        edges = np.stack([verts[tets[:, j]] - a for j in (1, 2, 3)], axis=2)
+        rest = np.linalg.solve(edges, (p - a)[..., None])[..., 0]
+        lam = np.column_stack([1 - rest.sum(axis=1), rest])
+        k = int(np.argmax(lam.min(axis=1)))
+        scale = max(float(np.ptp(verts, axis=0).max()), 1e-300)
+        if lam[k].min() < -1e-6:
+            raise FsiError(f"({', '.join(f'{c:g}' for c in p)}) is in no tetrahedron of the structure")
+        lam, ids, values = np.clip(lam[k], 0.0, None), tets[k], u.reshape(-1, 3)
+        if len(self.nodes) == len(verts):  # P1: one node per vertex
+            return lam @ values[self.vertex_dofs[ids]]
+        out = (lam * (2 * lam - 1)) @ values[self.vertex_dofs[ids]]
+        for i, j in ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)):
+            middle = (verts[ids[i]] + verts[ids[j]]) / 2
+            gaps = np.linalg.norm(self.nodes - middle, axis=1)
+            node = int(np.argmin(gaps))
+            if gaps[node] > 1e-9 * scale:
+                raise FsiError("the structure's P2 space has no node at the middle of an edge")
+            out += 4 * lam[i] * lam[j] * values[node]
+        return out
 
 
 def _vertex_dofs(vertices: np.ndarray, nodes: np.ndarray, path: Path) -> np.ndarray:
@@ -127,6 +163,9 @@ def execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads: 
         state["structure_mesh"] = {"tetrahedra": structure.mesh.n_tetrahedra, "vertices": structure.mesh.n_vertices,
                                    "unknowns": structure.n_u, "element": case.structure.element}
         _iterate(case, folder, ff, structure, state, timings, progress, resume)
+        if state.get("u") is not None:  # a resumed run that had nothing left to do, too
+            state["probes"] = run3d.probe_values(case, state.get("fluid") or {},
+                                                 lambda point: structure.value_at(state["u"], point))
         _write_outputs(case, folder, structure, state, timings)
     except CaseError as exc:
         _failed(case, folder, state, "freefem_failed", exc, timings, start)
@@ -197,6 +236,9 @@ def _iterate(case, folder, ff, structure: Structure, state, timings, progress, r
                "fluid_residual": f.get(protocol.RESIDUAL), "structure_residual": s.get(protocol.RESIDUAL),
                "fluid_seconds": it.record["fluid_seconds"], "structure_seconds": it.record["structure_seconds"],
                "note": ""}
+        # the fluid probes of the iteration's fluid step, the displacement ones of its accepted u
+        state["probes"] = run3d.probe_values(case, f, lambda point: structure.value_at(it.next, point))
+        row.update(run3d.probe_row(state["probes"]))
         state["history"].append(row)
         state["iterations"] = it.iteration
         state["u"], state["fluid"] = it.next, f
@@ -204,7 +246,7 @@ def _iterate(case, folder, ff, structure: Structure, state, timings, progress, r
             t = time.perf_counter()
             _iteration_vtk(folder, structure, it.iteration, it.next, flow, state)
             timings["write_vtk"] += time.perf_counter() - t
-        _write_history(folder, state["history"])
+        _write_history(folder, state["history"], columns(case))
         checkpoint.save(work, it.iteration, list(it.changes), updater, state["history"], state["vtk_series"], [])
         progress({"event": "iteration", **row, "measure": settings.measure, "tolerance": settings.tolerance})
 
@@ -247,9 +289,9 @@ def _max_norm(u: np.ndarray) -> float:
     return float(np.max(np.linalg.norm(u.reshape(-1, 3), axis=1)))
 
 
-def _write_history(folder: Path, rows: list[dict]) -> None:
+def _write_history(folder: Path, rows: list[dict], names: list[str]) -> None:
     out = io.StringIO()
-    writer = csv.DictWriter(out, fieldnames=COLUMNS, extrasaction="ignore", lineterminator="\n")
+    writer = csv.DictWriter(out, fieldnames=names, extrasaction="ignore", lineterminator="\n")
     writer.writeheader()
     for row in rows:
         writer.writerow({k: ("" if v is None else repr(v) if isinstance(v, float) else v) for k, v in row.items()})
@@ -380,6 +422,7 @@ def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start
         "epsilon": case.epsilon() if flow else None,
         "forces": forces,
         "loads": {k: last.get(k) for k in ("load_x", "load_y", "load_z")},
+        "probes": state.get("probes") or run3d.probe_values(case, {}),
         "indicator": {"chi_volume": f.get(protocol.CHI_VOLUME), "deformed_volume": f.get(protocol.DEFORMED_VOLUME),
                       "structure_volume": f.get(protocol.STRUCTURE_VOLUME)} if f else None,
         "newton_iterations": int(f[protocol.NEWTON_ITERATIONS]) if case.effects.convection and f else None,

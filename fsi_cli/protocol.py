@@ -38,6 +38,11 @@ def probe_velocity(index: int) -> tuple[str, str]:
     return f"{probe(index)}_x", f"{probe(index)}_y"
 
 
+def probe_velocity3(index: int) -> tuple[str, str, str]:
+    """Scalar keys of a 3D velocity probe's components."""
+    return f"{probe(index)}_x", f"{probe(index)}_y", f"{probe(index)}_z"
+
+
 # ------------------------------------------------------------------ files the mesh step writes
 FLUID_MESH = "fluid.msh"
 STRUCTURE_MESH = "structure.msh"

@@ -223,6 +223,36 @@ def forces(case: Case3D, scalars: dict) -> dict:
     return out
 
 
+def probe_values(case: Case3D, scalars: dict, displacement=None) -> dict:
+    """summary.json's probes: the flow's as the fluid step's FreeFEM evaluated it at each point
+    (exact for the element), a displacement as `displacement(point)` gives it (the structure's
+    own element, fsi_cli/coupled3d.py); None where no step computed it."""
+    out = {}
+    for i, (name, probe) in enumerate(case.probes.items()):
+        if probe.field == "pressure":
+            value = scalars.get(protocol.probe(i))
+        elif probe.field == "velocity":
+            value = [scalars.get(k) for k in protocol.probe_velocity3(i)]
+            value = None if value[0] is None else value
+        else:
+            value = None if displacement is None else [float(v) for v in displacement(probe.point)]
+        out[name] = {"field": probe.field, "point": list(probe.point), "value": value}
+    return out
+
+
+def probe_row(probes: dict) -> dict:
+    """The probe values (probe_values) as history columns (schema3d.probe_columns3)."""
+    from .case.schema3d import probe_columns3
+
+    row = {}
+    for name, pv in probes.items():
+        columns = probe_columns3(name, pv["field"])
+        value = pv["value"]
+        values = [value] if pv["field"] == "pressure" else (value or [None] * 3)
+        row.update(zip(columns, values))
+    return row
+
+
 def _reynolds(case: Case3D, scalars: dict) -> dict | None:
     if protocol.INFLOW_MEAN_SPEED not in scalars:
         return None
@@ -249,6 +279,7 @@ def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start
         "newton_iterations": int(scalars[protocol.NEWTON_ITERATIONS]) if case.effects.convection and scalars else None,
         "newton_change": scalars.get(protocol.NEWTON_CHANGE) if case.effects.convection else None,
         "flux": {"in": scalars.get(protocol.FLUX_IN), "out": scalars.get(protocol.FLUX_OUT)},
+        "probes": probe_values(case, scalars),
         "max_linear_residual": {"fluid": scalars.get(protocol.RESIDUAL)},
         "mesh": None if mesh is None else {**mesh, "tetrahedra": int(scalars.get(protocol.TETRAHEDRA, mesh["tetrahedra"])),
                                              "element": case.fluid.element,

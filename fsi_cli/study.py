@@ -43,8 +43,8 @@ def quantities(summary: dict, case=None) -> dict[str, float | None]:
             out[f"{prefix}drag_coefficient"], out[f"{prefix}lift_coefficient"] = c.get("drag"), c.get("lift")
     for name, probe in (summary.get("probes") or {}).items():
         value = probe.get("value")
-        if isinstance(value, list):
-            out[f"probe_{name}_x"], out[f"probe_{name}_y"] = value
+        if isinstance(value, list):  # two components in 2D, three in 3D
+            out.update({f"probe_{name}_{c}": v for c, v in zip("xyz", value)})
         else:
             out[f"probe_{name}"] = value
     return out

@@ -71,6 +71,10 @@ def context(case: Case3D, plugin_dir: str | None = None) -> dict:
                   for i in range(len(case.geometry.holes))],
         # a coupled step writes the iteration's scalars (an expression in k), a fluid scene its one file
         "scalars": protocol.names().at("fluid_scalars") if case.has_structure else f'"{protocol.FLUID3D_SCALARS}"',
+        # the fluid probes: the flow evaluated at each point by FreeFEM, exact for the element
+        "probes": [{"field": pr.field, "x": number(pr.point[0]), "y": number(pr.point[1]), "z": number(pr.point[2]),
+                    "scalars": protocol.probe_velocity3(i) if pr.field == "velocity" else (protocol.probe(i),)}
+                   for i, pr in enumerate(case.probes.values()) if pr.field != "displacement"],
         "structure": {"element": case.structure.element, "epsilon": number(case.epsilon()),
                       "clamped_labels": clamped_labels(case)} if case.has_structure else None,
     }

@@ -11,6 +11,7 @@ import sys
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from fsi_cli import case as case_mod
@@ -132,7 +133,7 @@ HOSTILE = [
     ("effects.indicator", "conforming", "effects.indicator", "the conforming indicator is not built in 3D yet"),
     ("geometry.splits", 1, "geometry.splits", "not built in 3D yet"),
     ("geometry.fluid.mesh_file", "box.msh", "geometry.fluid.mesh_file", "mesh files are not built in 3D yet"),
-    ("probes", {"a": {"point": [1, 0.2, 0.2], "field": "pressure"}}, "probes", "probes are not built in 3D yet"),
+    ("probes", {"a": {"point": [3.0, 0.2, 0.2], "field": "pressure"}}, "probes.a.point", "outside the fluid box"),
     ("run.resident", True, "run.resident", "not built in 3D yet"),
     ("geometry.fluid.size", [2.5, 0.41], "geometry.fluid.origin", "give 2 of each (a box in R^2) or 3 of each"),
     ("fluid.boundary.left.z", None, "fluid.boundary.left", "needs the components x, y and z"),
@@ -266,7 +267,9 @@ def test_stokes_in_a_box_with_a_hole(tmp_path, shape):
 
     from fsi_cli import pipeline
 
-    case = case_mod.validate(box_with_hole(shape))
+    data = box_with_hole(shape)
+    data["probes"] = {"behind": {"point": [0.7, 0.17, 0.23], "field": "pressure"}}
+    case = case_mod.validate(data)
     result = pipeline.run(case, tmp_path / "run")
     s = result.summary
     assert s["status"] == "converged" and s["dimension"] == 3
@@ -282,6 +285,13 @@ def test_stokes_in_a_box_with_a_hole(tmp_path, shape):
     assert len(vtu.cells_dict["tetra"]) == s["mesh"]["tetrahedra"]
     assert vtu.point_data["velocity"].shape == (len(vtu.points), 3) and "pressure" in vtu.point_data
     assert (tmp_path / "run" / s["files"]["velocity_slice_png"]).stat().st_size > 0
+    # a fluid-only scene's probe, FreeFEM's P1 pressure: the linear interpolation of the exported vertex values
+    import pyvista as pv
+
+    grid = pv.UnstructuredGrid({pv.CellType.TETRA: vtu.cells_dict["tetra"]}, vtu.points)
+    grid.point_data["p"] = vtu.point_data["pressure"]
+    sampled = pv.PolyData(np.array([[0.7, 0.17, 0.23]])).sample(grid)
+    assert s["probes"]["behind"]["value"] == pytest.approx(float(sampled.point_data["p"][0]), rel=1e-6)
     assert s["mesh"]["unknowns"] > 3 * s["mesh"]["vertices"]
 
 

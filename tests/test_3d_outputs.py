@@ -14,7 +14,7 @@ import pytest
 from fsi_cli import case as case_mod
 from fsi_cli.errors import CaseError
 
-from test_3d import box_with_hole
+from test_3d import box_with_hole, st3d
 from test_3d_structure import channel_with_building
 
 
@@ -86,6 +86,14 @@ def _picture_is_drawn(path, min_side: int = 400) -> None:
     assert len(colours) > 50, f"{path.name}: {len(colours)} colours"
 
 
+# on the inflow face, where the wind is (y / 0.5, 0, 0); in the wake; at the building's top
+# corner (a vertex of its mesh) and inside it
+PROBES = {"inflow": {"point": [0.0, 0.25, 0.2], "field": "velocity"},
+          "wake": {"point": [0.61, 0.13, 0.17], "field": "pressure"},
+          "corner": {"point": [0.4, 0.2, 0.25], "field": "displacement"},
+          "inside": {"point": [0.33, 0.11, 0.21], "field": "displacement"}}
+
+
 @pytest.fixture(scope="module")
 def coupled(tmp_path_factory):
     """The coarse building coupled to 1e-6 with pictures on: (folder, summary)."""
@@ -93,6 +101,7 @@ def coupled(tmp_path_factory):
 
     data = channel_with_building()
     data["output"] = {"pictures": True}
+    data["probes"] = PROBES
     folder = tmp_path_factory.mktemp("coupled3d") / "run"
     return folder, pipeline.run(case_mod.validate(data), folder).summary
 
@@ -172,3 +181,144 @@ def test_vtk_every_iteration_off_leaves_the_final_files_alone(tmp_path):
     s = pipeline.run(case_mod.validate(data), tmp_path / "off").summary
     assert sorted(p.name for p in (tmp_path / "off" / "vtk").iterdir()) == ["structure_final.vtu"]
     assert "structure_series" not in s["files"] and s["files"]["structure_vtk"] == "vtk/structure_final.vtu"
+
+
+# ---------------------------------------------------------------------- probes
+def test_3d_probes_are_read_with_three_components():
+    data = channel_with_building()
+    data["probes"] = PROBES
+    case = case_mod.validate(data)
+    assert case.probes["corner"].point == (0.4, 0.2, 0.25)
+    from fsi_cli import coupled3d
+
+    assert coupled3d.columns(case)[-11:] == ["probe_inflow_x", "probe_inflow_y", "probe_inflow_z", "probe_wake",
+                                             "probe_corner_x", "probe_corner_y", "probe_corner_z",
+                                             "probe_inside_x", "probe_inside_y", "probe_inside_z", "note"]
+
+
+PROBE_HOSTILE = [
+    ("building", {"a": {"point": [1.2, 0.2, 0.2], "field": "velocity"}}, "probes.a.point", "outside the fluid box"),
+    ("building", {"a": {"point": [0.5, 0.2, -0.01], "field": "pressure"}}, "probes.a.point", "outside the fluid box"),
+    ("building", {"a": {"point": [0.5, 0.1, 0.2], "field": "displacement"}}, "probes.a.point",
+     "outside the structure's box"),
+    ("building", {"a": {"point": [0.5, 0.1], "field": "velocity"}}, "probes.a.point", "three components"),
+    ("building", {"a": {"point": [0.5, 0.1, 0.2, 0.0], "field": "velocity"}}, "probes.a.point", "not 4"),
+    ("building", {"a": {"point": [0.5, 0.1, "z"], "field": "velocity"}}, "probes.a.point.2", ""),
+    ("building", {"a": {"point": [0.5, 0.1, 0.2], "field": "vorticity"}}, "probes.a.field", "'velocity'"),
+    ("building", {"9a": {"point": [0.5, 0.1, 0.2], "field": "velocity"}}, "probes", "must start with a letter"),
+    ("building", {"a": {"point": [0.5, 0.1, 0.2], "field": "velocity"}, "a_x": {"point": [0.5, 0.1, 0.2],
+                                                                             "field": "pressure"}},
+     "probes.a_x", "also a column of probe 'a'"),
+    ("hole", {"a": {"point": [0.41, 0.2, 0.19], "field": "pressure"}}, "probes.a.point", "inside hole 'ball'"),
+    ("hole", {"a": {"point": [0.5, 0.2, 0.2], "field": "displacement"}}, "probes.a.field", "needs a structure"),
+]
+
+
+@pytest.mark.parametrize("scene,probes,named,reason", PROBE_HOSTILE, ids=[f"{h[0]}-{h[2]}-{h[3][:20]}" for h in PROBE_HOSTILE])
+def test_a_hostile_3d_probe_is_one_line_naming_the_key(scene, probes, named, reason):
+    data = channel_with_building() if scene == "building" else box_with_hole()
+    data["probes"] = probes
+    exc = _error(data)
+    assert exc.key == named, str(exc)
+    assert reason in exc.reason, str(exc)
+    assert len(str(exc).splitlines()) == 1
+
+
+def test_a_fluid_probe_in_a_fluid_at_rest_is_refused():
+    from test_3d_structure import plate
+
+    data = plate()
+    data["probes"] = {"a": {"point": [0.5, 0.0, 0.1], "field": "velocity"}}
+    exc = _error(data)
+    assert exc.key == "probes.a.field" and "at rest" in exc.reason
+
+
+def test_the_hole_shapes_know_their_inside():
+    case = case_mod.validate(box_with_hole("sphere"))
+    ball = case.geometry.holes[0]
+    assert ball.contains((0.4, 0.2, 0.2)) and not ball.contains((0.4, 0.2, 0.2 + 0.081))
+    brick = case_mod.validate(box_with_hole("box")).geometry.holes[0]
+    assert brick.contains((0.35, 0.2, 0.2)) and not brick.contains((0.29, 0.2, 0.2))
+    st = case_mod.validate(st3d()).geometry.holes[0]  # along z, radius 0.05 at (0.5, 0.2)
+    assert st.contains((0.5, 0.2, 0.3)) and st.contains((0.54, 0.2, 0.01))
+    assert not st.contains((0.5, 0.26, 0.3)) and not st.contains((0.56, 0.2, 0.2))
+
+
+@pytest.mark.freefem
+def test_3d_probes_against_the_inflow_and_the_exported_fields(coupled):
+    """The velocity on the inflow face is the wind's (y / 0.5, 0, 0), which both elements
+    interpolate exactly there; the pressure (P1) in the wake is the linear interpolation of the
+    exported vertex values (to the six digits the .vtu's points keep); a displacement at a vertex
+    is the exported one; summary.json holds the last row of history.csv."""
+    import csv
+
+    import meshio
+    import pyvista as pv
+
+    folder, s = coupled
+    probes = s["probes"]
+    assert probes["inflow"]["value"] == pytest.approx([0.5, 0.0, 0.0], abs=1e-12)
+    fluid = meshio.read(folder / "vtk" / "fluid_final.vtu")
+    grid = pv.UnstructuredGrid({pv.CellType.TETRA: fluid.cells_dict["tetra"]}, fluid.points)
+    grid.point_data["p"] = fluid.point_data["pressure"]
+    sampled = pv.PolyData(np.array([PROBES["wake"]["point"]], dtype=float)).sample(grid)
+    assert probes["wake"]["value"] == pytest.approx(float(sampled.point_data["p"][0]), rel=1e-6)
+    assert abs(probes["wake"]["value"]) > 1e-3 * np.abs(fluid.point_data["pressure"]).max()
+    structure = meshio.read(folder / "vtk" / "structure_final.vtu")
+    corner = int(np.argmin(np.linalg.norm(structure.points - PROBES["corner"]["point"], axis=1)))
+    assert np.allclose(structure.points[corner], PROBES["corner"]["point"], atol=1e-9)
+    exported = structure.point_data["displacement"][corner]
+    assert probes["corner"]["value"] == pytest.approx(exported.tolist(), rel=1e-12, abs=1e-15)
+    assert np.linalg.norm(exported) > 0.3 * s["max_displacement"]
+    inside = np.linalg.norm(probes["inside"]["value"])
+    assert 0 < inside < np.linalg.norm(exported)  # nearer the clamped floor, it moves less
+    with open(folder / "history.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == s["iterations"]
+    last = rows[-1]
+    assert float(last["probe_wake"]) == probes["wake"]["value"]
+    assert [float(last[f"probe_corner_{c}"]) for c in "xyz"] == probes["corner"]["value"]
+    assert float(rows[0]["probe_corner_x"]) != float(last["probe_corner_x"])  # per iteration, not copied
+
+
+@pytest.mark.freefem
+def test_a_p2_displacement_probe_is_exact_for_the_element(tmp_path):
+    """The plate (P2, one structure step): the probe at the tip's corner is the exported vertex
+    value, and the evaluation reproduces any quadratic field given at the P2 nodes (the element's
+    own space) at points inside tetrahedra."""
+    import meshio
+
+    from fsi_cli import coupled3d, pipeline
+
+    from test_3d_structure import plate
+
+    data = plate()
+    data["output"] = {"pictures": False}
+    tip = [1.0, 0.025, 0.2]
+    data["probes"] = {"tip": {"point": tip, "field": "displacement"}}
+    s = pipeline.run(case_mod.validate(data), tmp_path / "run").summary
+    vtu = meshio.read(tmp_path / "run" / "vtk" / "structure_final.vtu")
+    at = int(np.argmin(np.linalg.norm(vtu.points - tip, axis=1)))
+    assert s["probes"]["tip"]["value"] == pytest.approx(vtu.point_data["displacement"][at].tolist(), rel=1e-12)
+    assert s["probes"]["tip"]["value"][1] < 0  # the plate bends down under its weight
+    structure = coupled3d.Structure(tmp_path / "run" / "work")
+    assert len(structure.nodes) > len(structure.vertices)  # P2: edge nodes too
+
+    def quadratic(q):
+        x, y, z = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
+        return np.stack([1 + x * y - 3 * z * z, x * x + 2 * y * z, 0.5 - x + y * y * 7 + x * z], axis=-1)
+
+    u = quadratic(structure.nodes).reshape(-1)
+    rng = np.random.default_rng(0)
+    for point in rng.uniform([0, -0.025, 0], [1, 0.025, 0.2], size=(5, 3)):
+        assert structure.value_at(u, point) == pytest.approx(quadratic(point), rel=1e-10, abs=1e-12)
+
+
+def test_a_study_reports_each_component_of_a_3d_probe():
+    from fsi_cli import study
+
+    out = study.quantities({"probes": {"a": {"field": "velocity", "point": [0, 0, 0], "value": [1.0, 2.0, 3.0]},
+                                       "b": {"field": "pressure", "point": [0, 0, 0], "value": 4.0}}})
+    assert (out["probe_a_x"], out["probe_a_y"], out["probe_a_z"], out["probe_b"]) == (1.0, 2.0, 3.0, 4.0)
+    two = study.quantities({"probes": {"a": {"field": "velocity", "point": [0, 0], "value": [1.0, 2.0]}}})
+    assert (two["probe_a_x"], two["probe_a_y"]) == (1.0, 2.0) and "probe_a_z" not in two

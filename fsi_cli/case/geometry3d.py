@@ -54,6 +54,10 @@ class BoxHole(_HoleBase):
     def extent(self) -> tuple[tuple[float, float], ...]:
         return tuple((o, o + s) for o, s in zip(self.origin, self.size))
 
+    def contains(self, point) -> bool:
+        """Whether the point is inside the hole (its surface is the fluid's boundary: outside)."""
+        return all(lo < c < hi for c, (lo, hi) in zip(point, self.extent()))
+
     def smallest(self) -> float:
         return min(self.size)
 
@@ -72,6 +76,9 @@ class SphereHole(_HoleBase):
 
     def extent(self) -> tuple[tuple[float, float], ...]:
         return tuple((c - self.radius, c + self.radius) for c in self.center)
+
+    def contains(self, point) -> bool:
+        return math.dist(point, self.center) < self.radius
 
     def smallest(self) -> float:
         return self.radius
@@ -133,6 +140,12 @@ class CylinderHole(_HoleBase):
             r = self.radius * math.sqrt(max(0.0, 1 - d[i] ** 2))
             out.append((min(p[i], q[i]) - r, max(p[i], q[i]) + r))
         return tuple(out)
+
+    def contains(self, point) -> bool:
+        rel = [p - c for p, c in zip(point, self.center)]
+        t = sum(r * d for r, d in zip(rel, self.direction))
+        off = math.sqrt(max(0.0, sum(r * r for r in rel) - t * t))
+        return abs(t) < self.length / 2 and off < self.radius
 
     def smallest(self) -> float:
         return min(self.radius, self.length / 2)

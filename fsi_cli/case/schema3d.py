@@ -20,7 +20,7 @@ from . import defaults
 from .geometry3d import (FACES, HOLE_SHAPES, CylinderHole, Geometry3, SphereHole, overlap, placement_problem,
                          structure_placement_problem)
 from .schema import AUTO_EPSILON, CaseInfo, Coupling, Output, Run, constant_names
-from .types import Finite, Flag, FormulaField, Positive, PositiveOrAuto, Strict
+from .types import Finite, Flag, FormulaField, Positive, PositiveOrAuto, Strict, is_name
 
 NOT_BUILT = "not built in 3D yet"
 # the tables and keys a 2D case may hold that 3D does not build yet, with the reason
@@ -34,7 +34,6 @@ REFUSED = {
     ("structure", "model"): "plane_strain and plane_stress are 2D models: a 3D structure is a solid (leave model out)",
     ("structure", "rigid"): "a rigid structure is " + NOT_BUILT,
     ("coupling", "initial_displacement"): "an initial displacement is " + NOT_BUILT + " (u^0 = 0)",
-    ("probes",): "probes are " + NOT_BUILT,
     ("fluid", "newton_continuation"): "the inflow continuation is " + NOT_BUILT,
     ("fluid", "warm_start"): "a warm start is " + NOT_BUILT,
     ("fluid", "hydrostatic_reference_y"): "the fluid's weight is " + NOT_BUILT,
@@ -187,6 +186,24 @@ class Slice(Strict):
     at: Finite | None = None
 
 
+class Probe3(Strict):
+    point: tuple[Finite, Finite, Finite]
+    field: Literal["displacement", "velocity", "pressure"]
+
+    @field_validator("point", mode="before")
+    @classmethod
+    def _three(cls, value):
+        # a 2D point in a 3D case: said as such, not as a missing third item
+        if isinstance(value, (list, tuple)) and len(value) != 3:
+            raise ValueError(f"a point of a 3D case has three components (x, y, z), not {len(value)}")
+        return value
+
+
+def probe_columns3(name: str, field: str) -> list[str]:
+    """A 3D probe's history and study columns: a pressure one, or a vector's three components."""
+    return [f"probe_{name}"] if field == "pressure" else [f"probe_{name}_{c}" for c in "xyz"]
+
+
 class Output3(Output):
     slice: Slice = Field(default_factory=Slice)
 
@@ -206,6 +223,7 @@ class Case3D(Strict):
     structure: Structure3 | None = None
     penalization: Penalization3 | None = None
     coupling: Coupling3 | None = None
+    probes: dict[str, Probe3] = Field(default_factory=dict, max_length=1000)
     output: Output3 = Field(default_factory=Output3)
     run: Run = Field(default_factory=Run)
     _choices: list = PrivateAttr(default_factory=list)
@@ -248,6 +266,14 @@ class Case3D(Strict):
     @classmethod
     def _constant_names(cls, value):
         return constant_names(value, formula_mod.VARIABLES_3D)
+
+    @field_validator("probes")
+    @classmethod
+    def _probe_names(cls, value):
+        for name in value:
+            if not is_name(name):
+                raise ValueError(f"probe name {name!r} must start with a letter and hold only letters, digits and _")
+        return value
 
     @property
     def name(self) -> str:
@@ -335,6 +361,7 @@ def check(case: Case3D) -> None:
             if overlap(sb, hole):
                 raise CaseError("geometry.structure", f"the structure overlaps hole {hole.name!r} (their bounding "
                                                       "boxes meet: the structure lies in the fluid)")
+    _check_probes(case)
     # a structure in a fluid at rest (no face gives a velocity) is solved alone: no fluid step
     fluid_at_rest = sb is not None and not case.velocity_faces()
     if not fluid_at_rest and not any(bc.type == "outflow" for bc in case.fluid.boundary.values()):
@@ -355,6 +382,35 @@ def check(case: Case3D) -> None:
             if bad:
                 raise CaseError(f"fluid.boundary.{face}.{c}", "not a finite number at "
                                                              f"({bad[0]:g}, {bad[1]:g}, {bad[2]:g}) on the face")
+
+
+def _check_probes(case: Case3D) -> None:
+    """Each probe where its field is: a fluid one in the box (its walls included) and in no hole,
+    a displacement one in the structure's reference box; no two probes writing the same column."""
+    g, seen = case.geometry, {}
+    for name, probe in case.probes.items():
+        key, point = f"probes.{name}", probe.point
+        shown = "(" + ", ".join(f"{c:g}" for c in point) + ")"
+        if probe.field == "displacement":
+            if g.structure is None:
+                raise CaseError(f"{key}.field", "a displacement probe needs a structure (geometry.structure)")
+            extent, where = g.structure.extent(), "the structure's box"
+        else:
+            if not case.fluid_flows:
+                raise CaseError(f"{key}.field", "the fluid is at rest (no face gives a velocity): no fluid step "
+                                                "computes a flow to probe")
+            extent, where = g.fluid.bounds, "the fluid box"
+        tol = 1e-9 * max(hi - lo for lo, hi in g.fluid.bounds)
+        if not all(lo - tol <= c <= hi + tol for c, (lo, hi) in zip(point, extent)):
+            raise CaseError(f"{key}.point", f"{shown} is outside {where}")
+        if probe.field != "displacement":
+            for hole in g.holes:
+                if hole.contains(point):
+                    raise CaseError(f"{key}.point", f"{shown} is inside hole {hole.name!r} (no fluid there)")
+        for column in probe_columns3(name, probe.field):
+            if column in seen:
+                raise CaseError(key, f"its column {column!r} is also a column of probe {seen[column]!r}")
+            seen[column] = name
 
 
 def _first_bad_point(f: formula_mod.Formula, face: str, box) -> tuple[float, float, float] | None:
