@@ -97,7 +97,7 @@ def flow_slice(mesh, flow: dict, box, axis: int, at: float, path: Path, dpi: int
     fig, ax = plt.subplots(figsize=(width, height), layout="constrained")
     try:
         shaded = ax.imshow(speed, origin="lower", extent=(a0, a1, b0, b1), cmap="viridis", interpolation="bilinear")
-        fig.colorbar(shaded, ax=ax, label="|v| (m/s)", shrink=0.9)
+        fig.colorbar(shaded, ax=ax, label="|v| (m/s)", shrink=0.8)
         title = f"speed on the plane {NAMES[axis]} = {at:g} m"
         if structure is not None:
             segments = section_segments(*structure, axis, at)
