@@ -224,6 +224,19 @@ def test_a_hostile_3d_probe_is_one_line_naming_the_key(scene, probes, named, rea
     assert len(str(exc).splitlines()) == 1
 
 
+def test_the_fluid_step_gets_the_probes_as_numbers_only():
+    from fsi_cli import templates3d
+
+    data = channel_with_building()
+    data["probes"] = PROBES
+    script = templates3d.render(case_mod.validate(data))["fluid3d"]
+    lines = [line for line in script.splitlines() if "probe" in line]
+    number = r"-?[0-9.]+(?:e-?[0-9]+)?"
+    pattern = rf'  f << "probe[0-9]+(?:_[xyz])? " << (?:vx|vy|vz|p)\({number}, {number}, {number}\) << endl;'
+    assert len(lines) == 4 and all(re.fullmatch(pattern, line) for line in lines), lines
+    assert "probe0_x" in lines[0] and "vx(0.0, 0.25, 0.2)" in lines[0] and "p(0.61, 0.13, 0.17)" in lines[3]
+
+
 def test_a_fluid_probe_in_a_fluid_at_rest_is_refused():
     from test_3d_structure import plate
 

@@ -202,7 +202,11 @@ def test_a_small_building_in_a_3d_channel_converges(tmp_path):
 def test_an_interrupted_coupled_3d_run_resumes_to_the_same_numbers(tmp_path):
     from fsi_cli import pipeline
 
-    case = case_mod.validate(channel_with_building())
+    data = channel_with_building()
+    # probes: their history columns go on from the checkpoint with the same numbers too
+    data["probes"] = {"wake": {"point": [0.61, 0.13, 0.17], "field": "velocity"},
+                      "top": {"point": [0.35, 0.2, 0.2], "field": "displacement"}}
+    case = case_mod.validate(data)
     whole = pipeline.run(case, tmp_path / "whole")
 
     def interrupt_after_two(event):
@@ -222,9 +226,13 @@ def test_an_interrupted_coupled_3d_run_resumes_to_the_same_numbers(tmp_path):
     assert resumed.summary["max_displacement"] == whole.summary["max_displacement"]
     cut_rows = (tmp_path / "cut" / "history.csv").read_text().splitlines()
     whole_rows = (tmp_path / "whole" / "history.csv").read_text().splitlines()
-    # every number but the steps' wall times (the last two columns before the note)
-    strip = lambda rows: [",".join(r.split(",")[:-3]) for r in rows]  # noqa: E731
-    assert strip(cut_rows) == strip(whole_rows)
+    import csv
+
+    def strip(rows):  # every number but the steps' wall times
+        return [{k: v for k, v in r.items() if not k.endswith("_seconds")} for r in csv.DictReader(rows)]
+
+    assert strip(cut_rows) == strip(whole_rows) and len(strip(cut_rows)) == whole.summary["iterations"]
+    assert "probe_top_z" in cut_rows[0] and resumed.summary["probes"] == whole.summary["probes"]
     # the .pvd series go on from the checkpoint: the resumed run lists every iteration, as the whole one
     for which in ("fluid", "structure"):
         pvd = f"vtk/{which}.pvd"
