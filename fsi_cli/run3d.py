@@ -27,7 +27,10 @@ from .version import __version__
 
 MESHER_MODULE = "fsi_cli.mesh3d"
 PICTURE = "velocity_slice"
-FILES = {"fluid_vtk": "vtk/fluid_final.vtu", "mesh_log": "logs/mesh3d.log", "fluid_log": "logs/fluid3d.log"}
+FILES = {"fluid_vtk": "vtk/fluid_final.vtu", "history": protocol.HISTORY, "mesh_log": "logs/mesh3d.log",
+         "fluid_log": "logs/fluid3d.log"}
+# a fluid scene's one row, as a 2D single pass writes it: the total force on the holes, the probes
+HISTORY_COLUMNS = ["iteration", "force_x", "force_y", "force_z", "newton_iterations", "fluid_residual", "fluid_seconds"]
 
 
 def gmsh_available() -> bool:
@@ -76,6 +79,7 @@ def _execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads:
 
         scalars = fields.read_scalars(work / protocol.FLUID3D_SCALARS)
         state["scalars"] = scalars
+        _write_history(case, folder, scalars, timings["fluid"])
         _write_outputs(case, folder, state, timings)
         state["status"] = _status(case, scalars)
     except CaseError as exc:
@@ -199,6 +203,20 @@ def flow_picture(case: Case3D, folder: Path, mesh, flow: dict, structure: tuple 
                                  dpi=case.output.dpi, structure=structure)
 
 
+def _write_history(case: Case3D, folder: Path, scalars: dict, seconds: float) -> None:
+    from . import output
+    from .case.schema3d import probe_columns3
+
+    holes = forces(case, scalars).values()
+    row = {"iteration": 1, **{f"force_{c}": sum(f[k] for f in holes) if holes else None
+                              for c, k in (("x", "drag"), ("y", "lift"), ("z", "side"))},
+           "newton_iterations": int(scalars[protocol.NEWTON_ITERATIONS]) if case.effects.convection else None,
+           "fluid_residual": scalars.get(protocol.RESIDUAL), "fluid_seconds": round(seconds, 4),
+           **probe_row(probe_values(case, scalars)), "note": "single pass: fluid"}
+    probes = [c for name, probe in case.probes.items() for c in probe_columns3(name, probe.field)]
+    output.write_csv(folder / protocol.HISTORY, [row], HISTORY_COLUMNS + probes + ["note"])
+
+
 def write_vtu(path: Path, mesh, flow: dict) -> None:
     import meshio
 
@@ -289,8 +307,9 @@ def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start
                     **{f"freefem_{k.removeprefix(protocol.SECONDS)}": v for k, v in seconds.items()}},
         "warnings": [],
         "error": state.get("error"),
-        "files": {**FILES, **({f"{PICTURE}_{case.output.picture_format}": str(state["picture"].relative_to(folder))}
-                              if state.get("picture") else {})},
+        "files": {**{k: v for k, v in FILES.items() if (folder / v).exists()},
+                  **({f"{PICTURE}_{case.output.picture_format}": str(state["picture"].relative_to(folder))}
+                     if state.get("picture") else {})},
         "fsi_version": __version__,
         "case": case.model_dump(mode="json"),
     }

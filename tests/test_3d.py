@@ -292,6 +292,13 @@ def test_stokes_in_a_box_with_a_hole(tmp_path, shape):
     grid.point_data["p"] = vtu.point_data["pressure"]
     sampled = pv.PolyData(np.array([[0.7, 0.17, 0.23]])).sample(grid)
     assert s["probes"]["behind"]["value"] == pytest.approx(float(sampled.point_data["p"][0]), rel=1e-6)
+    # and in history.csv's one row, as a 2D single pass writes it
+    import csv
+
+    with open(tmp_path / "run" / s["files"]["history"], newline="") as f:
+        (row,) = list(csv.DictReader(f))
+    assert float(row["probe_behind"]) == s["probes"]["behind"]["value"]
+    assert float(row["force_x"]) == pytest.approx(force["drag"], rel=1e-12)
     assert s["mesh"]["unknowns"] > 3 * s["mesh"]["vertices"]
 
 
