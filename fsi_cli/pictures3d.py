@@ -28,13 +28,14 @@ PLANE_AXES = {0: (2, 1), 1: (0, 2), 2: (0, 1)}
 NAMES = "xyz"
 
 
-def slice_grid(mesh, flow: dict, box, axis: int, at: float, columns: int = 800):
-    """The speed on a grid of the plane {x_axis = at} over the box: (horizontal, vertical, speed),
+def slice_grid(mesh, flow: dict, bounds, axis: int, at: float, columns: int = 800):
+    """The speed on a grid of the plane {x_axis = at} over the box of `bounds` ((lo, hi) per
+    coordinate): (horizontal, vertical, speed),
     the speed a masked array (rows along the vertical axis), masked outside the fluid (in a hole)."""
     import pyvista as pv
 
     h, v = PLANE_AXES[axis]
-    (a0, a1), (b0, b1) = box.bounds[h], box.bounds[v]
+    (a0, a1), (b0, b1) = bounds[h], bounds[v]
     na = columns
     nb = max(2, round(columns * (b1 - b0) / (a1 - a0)))
     grid = pv.UnstructuredGrid({pv.CellType.TETRA: mesh.tetrahedra}, mesh.points)
@@ -76,7 +77,7 @@ def section_segments(points: np.ndarray, tetrahedra: np.ndarray, displacement: n
     return xy[np.asarray(segments)]
 
 
-def flow_slice(mesh, flow: dict, box, axis: int, at: float, path: Path, dpi: int = 120,
+def flow_slice(mesh, flow: dict, bounds, axis: int, at: float, path: Path, dpi: int = 120,
                structure: tuple | None = None, columns: int = 800) -> Path:
     """The speed on the plane {x_axis = at}, the holes' cuts blank; `structure` (points,
     tetrahedra, displacement) draws the deformed structure's section in white. The flow is that
@@ -88,8 +89,8 @@ def flow_slice(mesh, flow: dict, box, axis: int, at: float, path: Path, dpi: int
     from matplotlib.collections import LineCollection
 
     h, v = PLANE_AXES[axis]
-    (a0, a1), (b0, b1) = box.bounds[h], box.bounds[v]
-    xs, ys, speed = slice_grid(mesh, flow, box, axis, at, columns)
+    (a0, a1), (b0, b1) = bounds[h], bounds[v]
+    xs, ys, speed = slice_grid(mesh, flow, bounds, axis, at, columns)
     # the plot about 6.4 in wide beside its colour bar, the figure as tall as the plane's aspect and
     # the texts ask: the colour bar then spans the plot, not the figure
     width = 8.0

@@ -198,7 +198,7 @@ def flow_picture(case: Case3D, folder: Path, mesh, flow: dict, structure: tuple 
     from . import pictures3d
 
     axis, at = case.slice_plane()
-    return pictures3d.flow_slice(mesh, flow, case.geometry.fluid, axis, at,
+    return pictures3d.flow_slice(mesh, flow, case.geometry.fluid.bounds, axis, at,
                                  folder / "figures" / f"{PICTURE}.{case.output.picture_format}",
                                  dpi=case.output.dpi, structure=structure)
 
