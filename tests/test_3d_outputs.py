@@ -335,3 +335,29 @@ def test_a_study_reports_each_component_of_a_3d_probe():
     assert (out["probe_a_x"], out["probe_a_y"], out["probe_a_z"], out["probe_b"]) == (1.0, 2.0, 3.0, 4.0)
     two = study.quantities({"probes": {"a": {"field": "velocity", "point": [0, 0], "value": [1.0, 2.0]}}})
     assert (two["probe_a_x"], two["probe_a_y"]) == (1.0, 2.0) and "probe_a_z" not in two
+
+
+@pytest.mark.freefem
+@pytest.mark.parametrize("axis,at", [(0, 0.35), (1, 0.1)])
+def test_a_slice_across_the_wind_or_level_with_the_ground_is_drawn(coupled, tmp_path, axis, at):
+    """The planes x = 0.35 and y = 0.1 cut the building: drawn with its section, their axes the
+    plane's two others (the picture's own check: an image of many colours)."""
+    import meshio
+
+    from fsi_cli import coupled3d, fields, pictures3d, protocol
+
+    folder, _ = coupled
+    work = folder / "work"
+    mesh = fields.read_mesh3(work / protocol.MESH3D_SAVED)
+    flow = fields.read_flow3(work / protocol.FLOW3D, mesh.n_vertices)
+    structure = coupled3d.Structure(work)
+    u = meshio.read(folder / "vtk" / "structure_final.vtu").point_data["displacement"]
+    bounds = ((0.0, 1.0), (0.0, 0.5), (0.0, 0.4))
+    path = pictures3d.flow_slice(mesh, flow, bounds, axis, at, tmp_path / "slice.png",
+                                 structure=(structure.mesh.points, structure.mesh.tetrahedra, u), columns=200)
+    _picture_is_drawn(path, min_side=250)
+    h, v = pictures3d.PLANE_AXES[axis]
+    xs, ys, speed = pictures3d.slice_grid(mesh, flow, bounds, axis, at, columns=50)
+    assert (xs[0], xs[-1], ys[0], ys[-1]) == (*bounds[h], *bounds[v])
+    assert speed.count() > 0.9 * speed.size  # no hole: the fluid is everywhere on the plane
+    assert len(pictures3d.section_segments(structure.mesh.points, structure.mesh.tetrahedra, u, axis, at)) >= 4
