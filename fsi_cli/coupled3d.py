@@ -377,7 +377,7 @@ def _write_outputs(case: Case3D, folder: Path, structure: Structure, state: dict
         run3d.flow_picture(case, folder, mesh, fluid, (structure.mesh.points, structure.mesh.tetrahedra, displacement))
     pictures3d.deformed_structure(structure.mesh.points, structure.mesh.tetrahedra, displacement,
                                   folder / "figures" / f"deformed_structure.{fmt}",
-                                  magnification=case.output.magnification)
+                                  magnification=case.output.magnification, dpi=case.output.dpi)
     timings["pictures"] += time.perf_counter() - t
 
 

@@ -131,7 +131,8 @@ def _offscreen_pyvista():
 
 
 def deformed_structure(points: np.ndarray, tetrahedra: np.ndarray, displacement: np.ndarray, path: Path,
-                       magnification: float | None = None, window: tuple[int, int] = (1000, 750)) -> dict:
+                       magnification: float | None = None, window: tuple[int, int] = (1000, 750),
+                       dpi: int = 120) -> dict:
     """The structure's surface moved by `magnification` times its displacement (the rule of the
     2D picture when None: the largest displacement drawn as a fixed fraction of the structure's
     size, said in the title), coloured by |u| in metres, over its reference outline. Returns the
@@ -165,10 +166,33 @@ def deformed_structure(points: np.ndarray, tetrahedra: np.ndarray, displacement:
         plotter.view_vector((0.6, 0.45, 1.0), viewup=(0.0, 1.0, 0.0))
         plotter.camera.zoom(0.8)
         try:
-            with replacing(path) as tmp:
-                plotter.screenshot(str(tmp))
+            if Path(path).suffix.lower() == ".png":
+                with replacing(path) as tmp:
+                    plotter.screenshot(str(tmp))
+            else:  # VTK's screenshots are rasters: a PDF or SVG holds the rendered image
+                _raster_in(plotter.screenshot(None, return_img=True), Path(path), dpi)
         except OSError as exc:
             raise IOFailure.from_os(exc, path) from None
     finally:
         plotter.close()
     return {"magnification": shown, "largest": largest}
+
+
+def _raster_in(image: np.ndarray, path: Path, dpi: int) -> None:
+    """The rendered image as a PDF or SVG page of its own size at `dpi` (output.dpi: the raster's)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    height, width = image.shape[:2]
+    fig = plt.figure(figsize=(width / dpi, height / dpi), dpi=dpi)
+    try:
+        fig.add_axes((0, 0, 1, 1)).imshow(image, interpolation="none")
+        fig.axes[0].set_axis_off()
+        fmt = path.suffix.lstrip(".").lower()
+        metadata = {"Date": None} if fmt == "svg" else {"CreationDate": None}  # the same picture, the same file
+        with replacing(path) as tmp:
+            fig.savefig(tmp, format=fmt, dpi=dpi, metadata=metadata)
+    finally:
+        plt.close(fig)

@@ -361,3 +361,22 @@ def test_a_slice_across_the_wind_or_level_with_the_ground_is_drawn(coupled, tmp_
     assert (xs[0], xs[-1], ys[0], ys[-1]) == (*bounds[h], *bounds[v])
     assert speed.count() > 0.9 * speed.size  # no hole: the fluid is everywhere on the plane
     assert len(pictures3d.section_segments(structure.mesh.points, structure.mesh.tetrahedra, u, axis, at)) >= 4
+
+
+@pytest.mark.freefem
+@pytest.mark.parametrize("fmt,magic", [("pdf", b"%PDF"), ("svg", b"<?xml")])
+def test_the_deformed_structure_in_a_vector_format_holds_the_rendered_image(tmp_path, fmt, magic):
+    """VTK renders rasters only: output.picture_format = "pdf" or "svg" gets a page of its own
+    holding the image (the plate in a fluid at rest: one structure step, no flow picture)."""
+    from fsi_cli import pipeline
+
+    from test_3d_structure import plate
+
+    data = plate()
+    data["output"] = {"pictures": True, "picture_format": fmt}
+    s = pipeline.run(case_mod.validate(data), tmp_path / "run").summary
+    assert s["status"] == "converged"
+    assert s["files"][f"deformed_structure_{fmt}"] == f"figures/deformed_structure.{fmt}"
+    assert "velocity_slice_" + fmt not in s["files"]
+    picture = tmp_path / "run" / s["files"][f"deformed_structure_{fmt}"]
+    assert picture.read_bytes().startswith(magic) and picture.stat().st_size > 20_000
