@@ -389,6 +389,13 @@ def _failed(case, folder, state, status, exc, timings, start) -> None:
         pass
 
 
+def _files(case: Case3D, folder: Path) -> dict:
+    """summary.json's `files`: those the run wrote, the pictures in the case's format (`velocity_slice_png`)."""
+    fmt = case.output.picture_format
+    named = {**FILES, **{f"{name}_{fmt}": f"figures/{name}.{fmt}" for name in PICTURES}}
+    return {k: v for k, v in named.items() if (folder / v).exists()}
+
+
 def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start: float) -> dict:
     history, f = state["history"], state.get("fluid") or {}
     last = history[-1] if history else {}
@@ -437,8 +444,7 @@ def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start
         "timings": {k: round(v, 3) for k, v in timings.items()},
         "warnings": [],
         "error": state.get("error"),
-        "files": {k: v for k, v in {**FILES, **{f"{name}_{case.output.picture_format}": f"figures/{name}.{case.output.picture_format}"
-                                                   for name in PICTURES}}.items() if (folder / v).exists()},
+        "files": _files(case, folder),
         "fsi_version": __version__,
         "case": case.model_dump(mode="json"),
     }
