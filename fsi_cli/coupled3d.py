@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -33,10 +34,20 @@ from .verdicts import PASS
 from .version import __version__
 
 FILES = {"fluid_vtk": "vtk/fluid_final.vtu", "structure_vtk": "vtk/structure_final.vtu", "history": protocol.HISTORY,
+         "fluid_series": "vtk/fluid.pvd", "structure_series": "vtk/structure.pvd",
          "mesh_log": "logs/mesh3d.log", "setup_log": "logs/structure3d_setup.log"}
+PICTURES = (run3d.PICTURE, "deformed_structure")
 COLUMNS = ["iteration", "displacement_change", "convergence_measure", "relaxation", "max_displacement",
            "force_x", "force_y", "force_z", "load_x", "load_y", "load_z", "chi_volume", "v_structure_l2",
            "fluid_residual", "structure_residual", "fluid_seconds", "structure_seconds", "note"]
+
+
+def columns(case: Case3D) -> list[str]:
+    """history.csv's columns: the fixed ones, the probes' before the note (as in 2D)."""
+    from .case.schema3d import probe_columns3
+
+    probes = [c for name, probe in case.probes.items() for c in probe_columns3(name, probe.field)]
+    return COLUMNS[:-1] + probes + ["note"]
 
 
 class Structure:
@@ -49,13 +60,41 @@ class Structure:
         self.mesh = fields.read_mesh3(work / protocol.STRUCTURE3D_SAVED)
         vertices = fields.read_binary_array(work / protocol.STRUCTURE_VERTICES, expected=3 * self.mesh.n_vertices)
         nodes = fields.read_binary_array(work / protocol.DOFS, expected=self.n_u)
-        self.vertex_dofs = _vertex_dofs(vertices.reshape(-1, 3), nodes.reshape(-1, 3), work / protocol.DOFS)
+        self.vertices, self.nodes = vertices.reshape(-1, 3), nodes.reshape(-1, 3)
+        self.vertex_dofs = _vertex_dofs(self.vertices, self.nodes, work / protocol.DOFS)
 
     def norm(self, u: np.ndarray) -> float:
         return norms.dof_norm(u, self.mass)
 
     def at_vertices(self, u: np.ndarray) -> np.ndarray:
         return u.reshape(-1, 3)[self.vertex_dofs]
+
+    def value_at(self, u: np.ndarray, point) -> np.ndarray:
+        """u at a point of the reference structure, as its element has it: P1's barycentric
+        combination of the vertices, or P2's of the vertices and edge midpoints (exact for the
+        element on straight tetrahedra). The tetrahedron is the one the point is deepest in."""
+        p = np.asarray(point, dtype=float)
+        verts, tets = self.vertices, self.mesh.tetrahedra
+        a = verts[tets[:, 0]]
+        edges = np.stack([verts[tets[:, j]] - a for j in (1, 2, 3)], axis=2)
+        rest = np.linalg.solve(edges, (p - a)[..., None])[..., 0]
+        lam = np.column_stack([1 - rest.sum(axis=1), rest])
+        k = int(np.argmax(lam.min(axis=1)))
+        scale = max(float(np.ptp(verts, axis=0).max()), 1e-300)
+        if lam[k].min() < -1e-6:
+            raise FsiError(f"({', '.join(f'{c:g}' for c in p)}) is in no tetrahedron of the structure")
+        lam, ids, values = np.clip(lam[k], 0.0, None), tets[k], u.reshape(-1, 3)
+        if len(self.nodes) == len(verts):  # P1: one node per vertex
+            return lam @ values[self.vertex_dofs[ids]]
+        out = (lam * (2 * lam - 1)) @ values[self.vertex_dofs[ids]]
+        for i, j in ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)):
+            middle = (verts[ids[i]] + verts[ids[j]]) / 2
+            gaps = np.linalg.norm(self.nodes - middle, axis=1)
+            node = int(np.argmin(gaps))
+            if gaps[node] > 1e-9 * scale:
+                raise FsiError("the structure's P2 space has no node at the middle of an edge")
+            out += 4 * lam[i] * lam[j] * values[node]
+        return out
 
 
 def _vertex_dofs(vertices: np.ndarray, nodes: np.ndarray, path: Path) -> np.ndarray:
@@ -101,8 +140,8 @@ def execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads: 
     """The coupled 3D run in a prepared, locked folder; its summary. Failures are raised after a
     summary with their status is written (as the fluid-only run3d does)."""
     start = time.perf_counter()
-    timings = {"mesh": 0.0, "setup": 0.0, "fluid": 0.0, "structure": 0.0}
-    state: dict = {"status": "running", "history": [], "iterations": 0}
+    timings = {"mesh": 0.0, "setup": 0.0, "fluid": 0.0, "structure": 0.0, "write_vtk": 0.0, "pictures": 0.0}
+    state: dict = {"status": "running", "history": [], "iterations": 0, "vtk_series": {"fluid": [], "structure": []}}
     work = folder / "work"
     progress({"event": "start", "case": case.name, "folder": str(folder)})
     try:
@@ -126,7 +165,10 @@ def execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads: 
         state["structure_mesh"] = {"tetrahedra": structure.mesh.n_tetrahedra, "vertices": structure.mesh.n_vertices,
                                    "unknowns": structure.n_u, "element": case.structure.element}
         _iterate(case, folder, ff, structure, state, timings, progress, resume)
-        _write_outputs(case, folder, structure, state)
+        if state.get("u") is not None:  # a resumed run that had nothing left to do, too
+            state["probes"] = run3d.probe_values(case, state.get("fluid") or {},
+                                                 lambda point: structure.value_at(state["u"], point))
+        _write_outputs(case, folder, structure, state, timings)
         _judge(case, folder, structure, state)
     except CaseError as exc:
         _failed(case, folder, state, "freefem_failed", exc, timings, start)
@@ -197,12 +239,18 @@ def _iterate(case, folder, ff, structure: Structure, state, timings, progress, r
                "fluid_residual": f.get(protocol.RESIDUAL), "structure_residual": s.get(protocol.RESIDUAL),
                "fluid_seconds": it.record["fluid_seconds"], "structure_seconds": it.record["structure_seconds"],
                "note": ""}
+        # the fluid probes of the iteration's fluid step, the displacement ones of its accepted u
+        state["probes"] = run3d.probe_values(case, f, lambda point: structure.value_at(it.next, point))
+        row.update(run3d.probe_row(state["probes"]))
         state["history"].append(row)
         state["iterations"] = it.iteration
         state["u"], state["fluid"] = it.next, f
-        _write_history(folder, state["history"])
-        checkpoint.save(work, it.iteration, list(it.changes), updater, state["history"],
-                        {"fluid": [], "structure": []}, [])
+        if case.output.vtk_every_iteration:
+            t = time.perf_counter()
+            _iteration_vtk(folder, structure, it.iteration, it.next, flow, state)
+            timings["write_vtk"] += time.perf_counter() - t
+        _write_history(folder, state["history"], columns(case))
+        checkpoint.save(work, it.iteration, list(it.changes), updater, state["history"], state["vtk_series"], [])
         progress({"event": "iteration", **row, "measure": settings.measure, "tolerance": settings.tolerance})
 
     def reject(it: Iterate, stop: Stop) -> None:
@@ -216,6 +264,7 @@ def _iterate(case, folder, ff, structure: Structure, state, timings, progress, r
         iterates = [fields.read_array(work / protocol.displacement(i), expected=structure.n_u) for i in range(n + 1)]
         first, changes, u = n + 1, list(meta["changes"]), iterates[-1]
         state["history"], state["iterations"], state["u"] = meta["history"], n, u
+        state["vtk_series"] = {k: [tuple(e) for e in v] for k, v in meta["vtk_series"].items()}
         last_fluid = work / protocol.fluid_scalars(n - 1)
         state["fluid"] = fields.read_scalars(last_fluid) if flow else {}
         progress({"event": "resumed", "iteration": n})
@@ -265,35 +314,96 @@ def _max_norm(u: np.ndarray) -> float:
     return float(np.max(np.linalg.norm(u.reshape(-1, 3), axis=1)))
 
 
-def _write_history(folder: Path, rows: list[dict]) -> None:
+def _write_history(folder: Path, rows: list[dict], names: list[str]) -> None:
     out = io.StringIO()
-    writer = csv.DictWriter(out, fieldnames=COLUMNS, extrasaction="ignore", lineterminator="\n")
+    writer = csv.DictWriter(out, fieldnames=names, extrasaction="ignore", lineterminator="\n")
     writer.writeheader()
     for row in rows:
         writer.writerow({k: ("" if v is None else repr(v) if isinstance(v, float) else v) for k, v in row.items()})
     atomic_write_text(folder / protocol.HISTORY, out.getvalue())
 
 
-def _write_outputs(case: Case3D, folder: Path, structure: Structure, state: dict) -> None:
+def _fluid_fields(folder: Path, state: dict):
+    """The fluid mesh (the same at every step: read once) and the last fluid step's flow at its vertices."""
+    work = folder / "work"
+    if "fluid_mesh" not in state:
+        state["fluid_mesh"] = fields.read_mesh3(work / protocol.MESH3D_SAVED)
+    mesh = state["fluid_mesh"]
+    return mesh, fields.read_flow3(work / protocol.FLOW3D, mesh.n_vertices)
+
+
+def _iteration_vtk(folder: Path, structure: Structure, iteration: int, u: np.ndarray, flow: bool, state: dict) -> None:
+    """vtk/fluid_NNNN.vtu (the flow of the iteration's fluid step) and structure_NNNN.vtu (its
+    accepted displacement), and the .pvd series listing them: what output.vtk_every_iteration
+    writes in 2D. The series goes into the checkpoint, so a resumed run extends it."""
+    from . import output
+
+    vtk = folder / "vtk"
+    written = [("structure", lambda path: _structure_vtu(path, structure, u))]
+    if flow:
+        mesh, fluid = _fluid_fields(folder, state)
+        written.append(("fluid", lambda path: run3d.write_vtu(path, mesh, fluid)))
+    for which, write in written:
+        name = f"{which}_{iteration:04d}.vtu"
+        write(vtk / name)
+        series = state["vtk_series"][which]
+        series[:] = [e for e in series if e[0] < iteration] + [(iteration, name)]
+        output.write_pvd(vtk / f"{which}.pvd", series)
+
+
+def _structure_vtu(path: Path, structure: Structure, u: np.ndarray) -> None:
     import meshio
 
     from .files import replacing
 
-    u = state.get("u")
-    if u is None:
-        return
     m = meshio.Mesh(structure.mesh.points, [("tetra", structure.mesh.tetrahedra)],
                     point_data={"displacement": structure.at_vertices(u)})
-    path = folder / FILES["structure_vtk"]
     try:
         with replacing(path) as tmp:
             meshio.write(str(tmp), m, file_format="vtu")
     except OSError as exc:
         raise IOFailure.from_os(exc, path) from None
-    work = folder / "work"
-    if templates3d.fluid_flow(case):
-        mesh = fields.read_mesh3(work / protocol.MESH3D_SAVED)
-        run3d.write_vtu(folder / FILES["fluid_vtk"], mesh, fields.read_flow3(work / protocol.FLOW3D, mesh.n_vertices))
+
+
+def _final_vtu(folder: Path, which: str, iteration: int, series: list, write) -> None:
+    """X_final.vtu: a hard link to the last iteration's file when that holds the final state (as
+    2D does), else written."""
+    final = folder / "vtk" / f"{which}_final.vtu"
+    if series and series[-1][0] == iteration and (folder / "vtk" / series[-1][1]).is_file():
+        final.unlink(missing_ok=True)
+        try:
+            os.link(folder / "vtk" / series[-1][1], final)
+            return
+        except OSError:  # a file system without hard links
+            pass
+    write(final)
+
+
+def _write_outputs(case: Case3D, folder: Path, structure: Structure, state: dict, timings: dict) -> None:
+    u = state.get("u")
+    if u is None:
+        return
+    flow = templates3d.fluid_flow(case)
+    t = time.perf_counter()
+    n, series = state["iterations"], state["vtk_series"]
+    _final_vtu(folder, "structure", n, series["structure"], lambda path: _structure_vtu(path, structure, u))
+    if flow:
+        mesh, fluid = _fluid_fields(folder, state)
+        _final_vtu(folder, "fluid", n, series["fluid"], lambda path: run3d.write_vtu(path, mesh, fluid))
+    timings["write_vtk"] += time.perf_counter() - t
+    if not case.output.pictures:
+        return
+    from . import pictures3d
+
+    t = time.perf_counter()
+    displacement = structure.at_vertices(u)
+    fmt = case.output.picture_format
+    if flow:
+        run3d.flow_picture(case, folder, mesh, fluid, (structure.mesh.points, structure.mesh.tetrahedra, displacement))
+    pictures3d.deformed_structure(structure.mesh.points, structure.mesh.tetrahedra, displacement,
+                                  folder / "figures" / f"deformed_structure.{fmt}",
+                                  magnification=case.output.magnification, dpi=case.output.dpi)
+    timings["pictures"] += time.perf_counter() - t
 
 
 def _failed(case, folder, state, status, exc, timings, start) -> None:
@@ -302,6 +412,13 @@ def _failed(case, folder, state, status, exc, timings, start) -> None:
         _write_summary(case, folder, state, timings, start)
     except IOFailure:
         pass
+
+
+def _files(case: Case3D, folder: Path) -> dict:
+    """summary.json's `files`: those the run wrote, the pictures in the case's format (`velocity_slice_png`)."""
+    fmt = case.output.picture_format
+    named = {**FILES, **{f"{name}_{fmt}": f"figures/{name}.{fmt}" for name in PICTURES}}
+    return {k: v for k, v in named.items() if (folder / v).exists()}
 
 
 def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start: float) -> dict:
@@ -337,6 +454,7 @@ def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start
         "epsilon": case.epsilon() if flow else None,
         "forces": forces,
         "loads": {k: last.get(k) for k in ("load_x", "load_y", "load_z")},
+        "probes": state.get("probes") or run3d.probe_values(case, {}),
         "indicator": {"chi_volume": f.get(protocol.CHI_VOLUME), "deformed_volume": f.get(protocol.DEFORMED_VOLUME),
                       "structure_volume": f.get(protocol.STRUCTURE_VOLUME)} if f else None,
         "newton_iterations": int(f[protocol.NEWTON_ITERATIONS]) if case.effects.convection and f else None,
@@ -354,7 +472,7 @@ def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start
         "choices": [c.as_dict() for c in case.choices],
         "warnings": [c.line() for c in checks if c.verdict != PASS],
         "error": state.get("error"),
-        "files": {**FILES, **({} if flow else {"fluid_vtk": None})},
+        "files": _files(case, folder),
         "fsi_version": __version__,
         "case": case.model_dump(mode="json"),
     }

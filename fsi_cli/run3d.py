@@ -26,8 +26,11 @@ from .runner.folder import RESULT_FOLDERS, inspect_folder, locked, make_folder, 
 from .version import __version__
 
 MESHER_MODULE = "fsi_cli.mesh3d"
-PICTURE = "velocity_midplane"
-FILES = {"fluid_vtk": "vtk/fluid_final.vtu", "mesh_log": "logs/mesh3d.log", "fluid_log": "logs/fluid3d.log"}
+PICTURE = "velocity_slice"
+FILES = {"fluid_vtk": "vtk/fluid_final.vtu", "history": protocol.HISTORY, "mesh_log": "logs/mesh3d.log",
+         "fluid_log": "logs/fluid3d.log"}
+# a fluid scene's one row, as a 2D single pass writes it: the total force on the holes, the probes
+HISTORY_COLUMNS = ["iteration", "force_x", "force_y", "force_z", "newton_iterations", "fluid_residual", "fluid_seconds"]
 
 
 def gmsh_available() -> bool:
@@ -76,9 +79,8 @@ def _execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads:
 
         scalars = fields.read_scalars(work / protocol.FLUID3D_SCALARS)
         state["scalars"] = scalars
-        t = time.perf_counter()
-        _write_outputs(case, folder, state)
-        timings["outputs"] = time.perf_counter() - t
+        _write_history(case, folder, scalars, timings["fluid"])
+        _write_outputs(case, folder, state, timings)
         state["status"] = _status(case, scalars)
     except CaseError as exc:
         _failed(case, folder, state, "freefem_failed", exc, timings, start)
@@ -176,20 +178,44 @@ def _label_name(case: Case3D, label: int) -> str:
     return case.geometry.holes[label - hole_label(0)].name
 
 
-def _write_outputs(case: Case3D, folder: Path, state: dict) -> None:
+def _write_outputs(case: Case3D, folder: Path, state: dict, timings: dict) -> None:
     from . import fields
 
+    t = time.perf_counter()
     work = folder / "work"
     mesh = fields.read_mesh3(work / protocol.MESH3D_SAVED)
     flow = fields.read_flow3(work / protocol.FLOW3D, mesh.n_vertices)
     state["vertices"] = mesh.n_vertices
     write_vtu(folder / FILES["fluid_vtk"], mesh, flow)
+    timings["outputs"] = time.perf_counter() - t
     if case.output.pictures:
-        from . import pictures3d
+        t = time.perf_counter()
+        state["picture"] = flow_picture(case, folder, mesh, flow)
+        timings["pictures"] = time.perf_counter() - t
 
-        fmt = case.output.picture_format
-        state["picture"] = pictures3d.midplane(
-            mesh, flow, case.geometry.fluid, folder / "figures" / f"{PICTURE}.{fmt}", dpi=case.output.dpi)
+
+def flow_picture(case: Case3D, folder: Path, mesh, flow: dict, structure: tuple | None = None) -> Path:
+    """figures/velocity_slice.<fmt>: the speed on the case's slice plane (Case3D.slice_plane)."""
+    from . import pictures3d
+
+    axis, at = case.slice_plane()
+    return pictures3d.flow_slice(mesh, flow, case.geometry.fluid.bounds, axis, at,
+                                 folder / "figures" / f"{PICTURE}.{case.output.picture_format}",
+                                 dpi=case.output.dpi, structure=structure)
+
+
+def _write_history(case: Case3D, folder: Path, scalars: dict, seconds: float) -> None:
+    from . import output
+    from .case.schema3d import probe_columns3
+
+    holes = forces(case, scalars).values()
+    row = {"iteration": 1, **{f"force_{c}": sum(f[k] for f in holes) if holes else None
+                              for c, k in (("x", "drag"), ("y", "lift"), ("z", "side"))},
+           "newton_iterations": int(scalars[protocol.NEWTON_ITERATIONS]) if case.effects.convection else None,
+           "fluid_residual": scalars.get(protocol.RESIDUAL), "fluid_seconds": round(seconds, 4),
+           **probe_row(probe_values(case, scalars)), "note": "single pass: fluid"}
+    probes = [c for name, probe in case.probes.items() for c in probe_columns3(name, probe.field)]
+    output.write_csv(folder / protocol.HISTORY, [row], HISTORY_COLUMNS + probes + ["note"])
 
 
 def write_vtu(path: Path, mesh, flow: dict) -> None:
@@ -214,6 +240,36 @@ def forces(case: Case3D, scalars: dict) -> dict:
             out[hole.name] = {"drag": scalars[kx], "lift": scalars[ky], "side": scalars[kz],
                               "method": "stress on the hole (volume form of the momentum residual)"}
     return out
+
+
+def probe_values(case: Case3D, scalars: dict, displacement=None) -> dict:
+    """summary.json's probes: the flow's as the fluid step's FreeFEM evaluated it at each point
+    (exact for the element), a displacement as `displacement(point)` gives it (the structure's
+    own element, fsi_cli/coupled3d.py); None where no step computed it."""
+    out = {}
+    for i, (name, probe) in enumerate(case.probes.items()):
+        if probe.field == "pressure":
+            value = scalars.get(protocol.probe(i))
+        elif probe.field == "velocity":
+            value = [scalars.get(k) for k in protocol.probe_velocity3(i)]
+            value = None if value[0] is None else value
+        else:
+            value = None if displacement is None else [float(v) for v in displacement(probe.point)]
+        out[name] = {"field": probe.field, "point": list(probe.point), "value": value}
+    return out
+
+
+def probe_row(probes: dict) -> dict:
+    """The probe values (probe_values) as history columns (schema3d.probe_columns3)."""
+    from .case.schema3d import probe_columns3
+
+    row = {}
+    for name, pv in probes.items():
+        columns = probe_columns3(name, pv["field"])
+        value = pv["value"]
+        values = [value] if pv["field"] == "pressure" else (value or [None] * 3)
+        row.update(zip(columns, values))
+    return row
 
 
 def _reynolds(case: Case3D, scalars: dict) -> dict | None:
@@ -242,6 +298,7 @@ def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start
         "newton_iterations": int(scalars[protocol.NEWTON_ITERATIONS]) if case.effects.convection and scalars else None,
         "newton_change": scalars.get(protocol.NEWTON_CHANGE) if case.effects.convection else None,
         "flux": {"in": scalars.get(protocol.FLUX_IN), "out": scalars.get(protocol.FLUX_OUT)},
+        "probes": probe_values(case, scalars),
         "max_linear_residual": {"fluid": scalars.get(protocol.RESIDUAL)},
         "mesh": None if mesh is None else {**mesh, "tetrahedra": int(scalars.get(protocol.TETRAHEDRA, mesh["tetrahedra"])),
                                              "element": case.fluid.element,
@@ -251,8 +308,9 @@ def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start
                     **{f"freefem_{k.removeprefix(protocol.SECONDS)}": v for k, v in seconds.items()}},
         "warnings": [],
         "error": state.get("error"),
-        "files": {**FILES, **({f"{PICTURE}_{case.output.picture_format}": str(state["picture"].relative_to(folder))}
-                              if state.get("picture") else {})},
+        "files": {**{k: v for k, v in FILES.items() if (folder / v).exists()},
+                  **({f"{PICTURE}_{case.output.picture_format}": str(state["picture"].relative_to(folder))}
+                     if state.get("picture") else {})},
         "fsi_version": __version__,
         "case": case.model_dump(mode="json"),
     }
