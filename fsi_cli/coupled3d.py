@@ -398,11 +398,18 @@ def _write_outputs(case: Case3D, folder: Path, structure: Structure, state: dict
     t = time.perf_counter()
     displacement = structure.at_vertices(u)
     fmt = case.output.picture_format
-    if flow:
-        run3d.flow_picture(case, folder, mesh, fluid, (structure.mesh.points, structure.mesh.tetrahedra, displacement))
-    pictures3d.deformed_structure(structure.mesh.points, structure.mesh.tetrahedra, displacement,
-                                  folder / "figures" / f"deformed_structure.{fmt}",
-                                  magnification=case.output.magnification, dpi=case.output.dpi)
+    try:
+        if flow:
+            run3d.flow_picture(case, folder, mesh, fluid, (structure.mesh.points, structure.mesh.tetrahedra, displacement))
+        pictures3d.deformed_structure(structure.mesh.points, structure.mesh.tetrahedra, displacement,
+                                      folder / "figures" / f"deformed_structure.{fmt}",
+                                      magnification=case.output.magnification, dpi=case.output.dpi)
+    except IOFailure:
+        raise
+    except Exception as exc:  # noqa: BLE001  (a renderer that fails, e.g. no EGL: the results stand, the picture is said missing)
+        state.setdefault("output_warnings", []).append(
+            f"output.pictures: a picture could not be drawn ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); "
+            "the VTK files hold the same fields")
     timings["pictures"] += time.perf_counter() - t
 
 
@@ -470,7 +477,7 @@ def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start
         "valid": None if not checks and status != "converged" else not validity.failed(checks),
         "validity": [c.as_dict() for c in checks],
         "choices": [c.as_dict() for c in case.choices],
-        "warnings": [c.line() for c in checks if c.verdict != PASS],
+        "warnings": [c.line() for c in checks if c.verdict != PASS] + state.get("output_warnings", []),
         "error": state.get("error"),
         "files": _files(case, folder),
         "fsi_version": __version__,

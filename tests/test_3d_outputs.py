@@ -380,3 +380,20 @@ def test_the_deformed_structure_in_a_vector_format_holds_the_rendered_image(tmp_
     assert "velocity_slice_" + fmt not in s["files"]
     picture = tmp_path / "run" / s["files"][f"deformed_structure_{fmt}"]
     assert picture.read_bytes().startswith(magic) and picture.stat().st_size > 20_000
+
+
+@pytest.mark.freefem
+def test_a_renderer_that_fails_leaves_the_results_and_says_the_picture_is_missing(tmp_path, monkeypatch):
+    from fsi_cli import pictures3d, pipeline
+
+    def no_screen(*args, **kwargs):
+        raise RuntimeError("no EGL display")
+
+    monkeypatch.setattr(pictures3d, "deformed_structure", no_screen)
+    data = channel_with_building()
+    data["output"] = {"pictures": True}
+    s = pipeline.run(case_mod.validate(data), tmp_path / "run").summary
+    assert s["status"] == "converged"
+    assert any("a picture could not be drawn (RuntimeError: no EGL display)" in w for w in s["warnings"])
+    assert (tmp_path / "run" / "vtk" / "structure_final.vtu").stat().st_size > 0
+    assert "deformed_structure_png" not in s["files"]
