@@ -27,8 +27,7 @@ from .errors import CaseError, FsiError, IOFailure
 from .files import atomic_write_text, write_json
 from .results import INVALID, SCHEMA_VERSION
 from .runner import checkpoint
-from .runner.folder import (CHECKPOINT, RESULT_FOLDERS, inspect_folder, locked, make_folder, prepare_folder,
-                            refuse_strangers, write_marker)
+from .runner.folder import CHECKPOINT, RESULT_FOLDERS, prepare_folder, refuse_strangers, write_marker
 from .runner.loop import DIVERGED, Iterate, Stop, fixed_point
 from .verdicts import PASS
 from .version import __version__
@@ -113,14 +112,9 @@ def _vertex_dofs(vertices: np.ndarray, nodes: np.ndarray, path: Path) -> np.ndar
 def run(case: Case3D, folder: Path | None = None, *, force: bool = False, progress=None,
         ff: freefem.FreeFem | None = None, threads: int | None = None) -> tuple[Path, dict]:
     """A coupled 3D run from the start in its folder (the 2D run's layout and lock): (folder, summary)."""
-    folder = Path(folder) if folder is not None else case.output_folder()
     ff = ff or freefem.locate()
-    inspect_folder(folder)
-    make_folder(folder)
-    with locked(folder, "output.folder"):
-        prepare_folder(folder, force)
-        write_marker(folder, case)
-        return folder, execute(case, folder, ff, progress or (lambda event: None), threads, resume=False)
+    return run3d.in_new_folder(case, folder, force,
+                               lambda f: execute(case, f, ff, progress or (lambda event: None), threads, resume=False))
 
 
 def resume(folder: Path, case: Case3D, *, progress=None, ff: freefem.FreeFem | None = None,
@@ -170,16 +164,8 @@ def execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads: 
                                                  lambda point: structure.value_at(state["u"], point))
         _write_outputs(case, folder, structure, state, timings)
         _judge(case, folder, structure, state)
-    except CaseError as exc:
-        _failed(case, folder, state, "freefem_failed", exc, timings, start)
-        raise
-    except FsiError as exc:
-        _failed(case, folder, state, "io_failed" if isinstance(exc, IOFailure) else "freefem_failed", exc,
-                timings, start)
-        raise
-    except KeyboardInterrupt:
-        state["status"] = "interrupted"
-        _write_summary(case, folder, state, timings, start)
+    except (FsiError, KeyboardInterrupt) as exc:
+        run3d.record_failure(state, exc, lambda: _write_summary(case, folder, state, timings, start))
         raise
     return _write_summary(case, folder, state, timings, start)
 
@@ -411,14 +397,6 @@ def _write_outputs(case: Case3D, folder: Path, structure: Structure, state: dict
             f"output.pictures: a picture could not be drawn ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); "
             "the VTK files hold the same fields")
     timings["pictures"] += time.perf_counter() - t
-
-
-def _failed(case, folder, state, status, exc, timings, start) -> None:
-    state["status"], state["error"] = status, str(exc).splitlines()[0]
-    try:
-        _write_summary(case, folder, state, timings, start)
-    except IOFailure:
-        pass
 
 
 def _files(case: Case3D, folder: Path) -> dict:

@@ -58,11 +58,8 @@ def _classify(bbox, spec) -> int:
 def build(spec: dict, out: str) -> dict:
     import gmsh
 
-    gmsh.initialize(["-noenv"], readConfigFiles=False)
+    _start(spec, "fluid")
     try:
-        gmsh.option.setNumber("General.Terminal", 1)
-        gmsh.option.setNumber("General.NumThreads", int(spec.get("threads", 1)))
-        gmsh.model.add("fluid")
         occ = gmsh.model.occ
         box = spec["box"]
         body = occ.addBox(*box["origin"], *box["size"])
@@ -94,6 +91,16 @@ def build(spec: dict, out: str) -> dict:
         return {"tetrahedra": _generate(out, box["mesh_size"], "the fluid"), "labels": sorted(labelled)}
     finally:
         gmsh.finalize()
+
+
+def _start(spec: dict, model: str) -> None:
+    """gmsh's global state for one model, its messages on the terminal (the run's log)."""
+    import gmsh
+
+    gmsh.initialize(["-noenv"], readConfigFiles=False)
+    gmsh.option.setNumber("General.Terminal", 1)
+    gmsh.option.setNumber("General.NumThreads", int(spec.get("threads", 1)))
+    gmsh.model.add(model)
 
 
 def _generate(out: str, largest: float, what: str) -> int:
@@ -140,11 +147,8 @@ def build_structure(spec: dict, out: str) -> dict:
     import gmsh
 
     structure = spec["structure"]
-    gmsh.initialize(["-noenv"], readConfigFiles=False)
+    _start(spec, "structure")
     try:
-        gmsh.option.setNumber("General.Terminal", 1)
-        gmsh.option.setNumber("General.NumThreads", int(spec.get("threads", 1)))
-        gmsh.model.add("structure")
         occ = gmsh.model.occ
         if structure["shape"] == "cylinder":
             axis, half = structure["axis"], structure["length"] / 2

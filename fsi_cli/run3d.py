@@ -18,7 +18,7 @@ from pathlib import Path
 from . import freefem, protocol, templates3d
 from .case.geometry3d import FACE_LABELS, hole_label
 from .case.schema3d import Case3D
-from .errors import CaseError, FsiError, IOFailure, MesherError
+from .errors import FsiError, IOFailure, MesherError
 from .files import atomic_write_text, write_json
 from .freefem import tail
 from .results import SCHEMA_VERSION
@@ -43,14 +43,20 @@ def run(case: Case3D, folder: Path | None = None, *, force: bool = False, progre
     gmsh's failures are raised after a summary with the status ``freefem_failed`` (the status of
     a failed external step, which --resume takes and the exit codes know; its `error` names
     gmsh or FreeFem++) is written."""
-    folder = Path(folder) if folder is not None else case.output_folder()
     ff = ff or freefem.locate()
+    return in_new_folder(case, folder, force, lambda f: _execute(case, f, ff, progress or (lambda event: None), threads))
+
+
+def in_new_folder(case: Case3D, folder: Path | None, force: bool, execute) -> tuple[Path, dict]:
+    """execute(folder) in the run's folder made ready as the 2D run makes it (checked, locked,
+    emptied of an earlier run's results with --force, run.json first): (folder, summary)."""
+    folder = Path(folder) if folder is not None else case.output_folder()
     inspect_folder(folder)
     make_folder(folder)
     with locked(folder, "output.folder"):
         prepare_folder(folder, force)
         write_marker(folder, case)
-        return folder, _execute(case, folder, ff, progress or (lambda event: None), threads)
+        return folder, execute(folder)
 
 
 def _execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads: int | None) -> dict:
@@ -82,24 +88,24 @@ def _execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads:
         _write_history(case, folder, scalars, timings["fluid"])
         _write_outputs(case, folder, state, timings)
         state["status"] = _status(case, scalars)
-    except CaseError as exc:
-        _failed(case, folder, state, "freefem_failed", exc, timings, start)
-        raise
-    except FsiError as exc:
-        _failed(case, folder, state, "io_failed" if isinstance(exc, IOFailure) else "freefem_failed", exc, timings,
-                start)
-        raise
-    except KeyboardInterrupt:
-        state["status"] = "interrupted"
-        _write_summary(case, folder, state, timings, start)
+    except (FsiError, KeyboardInterrupt) as exc:
+        record_failure(state, exc, lambda: _write_summary(case, folder, state, timings, start))
         raise
     return _write_summary(case, folder, state, timings, start)
 
 
-def _failed(case, folder, state, status, exc, timings, start) -> None:
-    state["status"], state["error"] = status, str(exc).splitlines()[0]
+def record_failure(state: dict, exc: BaseException, write_summary) -> None:
+    """A failed or interrupted 3D run's status in its summary, written before the exception goes on:
+    gmsh's and FreeFEM's failures (and a case the step found wrong) are freefem_failed, the
+    file system's io_failed, an interrupt interrupted (its summary must be written: --resume reads it)."""
+    if isinstance(exc, KeyboardInterrupt):
+        state["status"] = "interrupted"
+        write_summary()
+        return
+    state["status"] = "io_failed" if isinstance(exc, IOFailure) else "freefem_failed"
+    state["error"] = str(exc).splitlines()[0]
     try:
-        _write_summary(case, folder, state, timings, start)
+        write_summary()
     except IOFailure:
         pass
 

@@ -198,6 +198,14 @@ def constant_names(value: dict, variables: tuple[str, ...]) -> dict:
     return value
 
 
+def probe_names(value: dict) -> dict:
+    """A case's [probes] names: the columns of history.csv are made of them."""
+    for name in value:
+        if not is_name(name):
+            raise ValueError(f"probe name {name!r} must start with a letter and hold only letters, digits and _")
+    return value
+
+
 class ChosenDefaults(Strict):
     """A case whose numerics keys left out are chosen by fsi (case/defaults.py): the choices and
     their reasons, and the case written back with each chosen key left out again."""
@@ -241,10 +249,7 @@ class Case(ChosenDefaults):
     @field_validator("probes")
     @classmethod
     def _probe_names(cls, value):
-        for name in value:
-            if not is_name(name):
-                raise ValueError(f"probe name {name!r} must start with a letter and hold only letters, digits and _")
-        return value
+        return probe_names(value)
 
     @model_validator(mode="after")
     def _consistent(self):

@@ -20,8 +20,8 @@ from ..errors import CaseError
 from . import defaults
 from .geometry3d import (FACES, HOLE_SHAPES, STRUCTURE_SHAPES, CylinderHole, Geometry3, SphereHole, overlap, placement_problem,
                          structure_placement_problem)
-from .schema import AUTO_EPSILON, CaseInfo, ChosenDefaults, Coupling, Output, Run, constant_names
-from .types import Finite, Flag, FormulaField, Positive, PositiveOrAuto, Strict, is_name
+from .schema import AUTO_EPSILON, CaseInfo, ChosenDefaults, Coupling, Output, Run, constant_names, probe_names
+from .types import Finite, Flag, FormulaField, Positive, PositiveOrAuto, Strict
 
 NOT_BUILT = "not built in 3D yet"
 # the tables and keys a 2D case may hold that 3D does not build yet, with the reason
@@ -274,10 +274,7 @@ class Case3D(ChosenDefaults):
     @field_validator("probes")
     @classmethod
     def _probe_names(cls, value):
-        for name in value:
-            if not is_name(name):
-                raise ValueError(f"probe name {name!r} must start with a letter and hold only letters, digits and _")
-        return value
+        return probe_names(value)
 
     @property
     def name(self) -> str:
