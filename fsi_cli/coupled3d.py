@@ -23,10 +23,11 @@ import numpy as np
 
 from . import coupling, fields, freefem, norms, protocol, run3d, templates3d, validity
 from .case.schema3d import Case3D
-from .errors import CaseError, FsiError, IOFailure
+from .errors import CaseError, FsiError, IOFailure, NonFiniteFieldError
+from .newton_figures import fluid_steps, listing, still_falling
 from .files import atomic_write_text, write_json
 from .results import INVALID, SCHEMA_VERSION
-from .runner import checkpoint
+from .runner import checkpoint, newton
 from .runner.folder import CHECKPOINT, RESULT_FOLDERS, prepare_folder, refuse_strangers, write_marker
 from .runner.loop import DIVERGED, Iterate, Stop, fixed_point
 from .verdicts import PASS
@@ -206,12 +207,21 @@ def _iterate(case, folder, ff, structure: Structure, state, timings, progress, r
             fluid_seconds = _step(ff, folder, case, "fluid3d.edp", f"fluid3d_{k}", k)
             timings["fluid"] += fluid_seconds
             fscal = fields.read_scalars(work / protocol.fluid_scalars(k))
+            # not "> tolerance": a NaN change is not a converged Newton either
+            if case.effects.convection and not fscal.get(protocol.NEWTON_CHANGE, 0.0) <= case.fluid.newton_tolerance:
+                raise Stop("newton_not_converged", iteration, _fluid_newton_diagnosis(case, fscal))
         for name in (protocol.proposal(iteration), protocol.structure_scalars(iteration)):
             (work / name).unlink(missing_ok=True)
         structure_seconds = _step(ff, folder, case, protocol.STRUCTURE3D_SCRIPT, f"structure3d_{k}", k)
         timings["structure"] += structure_seconds
         sscal = fields.read_scalars(work / protocol.structure_scalars(iteration))
-        proposed = fields.read_array(work / protocol.proposal(iteration), expected=structure.n_u)
+        if (case.structure.law == "saint_venant_kirchhoff"
+                and not sscal.get(protocol.SVK_CHANGE, 0.0) <= case.structure.newton_tolerance):
+            raise Stop("structure_newton_not_converged", iteration, newton.structure_diagnosis(case, sscal))
+        try:
+            proposed = fields.read_array(work / protocol.proposal(iteration), expected=structure.n_u)
+        except NonFiniteFieldError as exc:
+            raise Stop("diverged_nan", iteration, f"the structure step produced NaN or infinite values: {exc}") from None
         return proposed, {"fluid": fscal, "structure": sscal, "fluid_seconds": fluid_seconds,
                           "structure_seconds": structure_seconds}
 
@@ -294,6 +304,18 @@ def _judge(case: Case3D, folder: Path, structure: Structure, state: dict) -> Non
     state["checks"] = validity.evaluate(outcome)
     if validity.failed(state["checks"]):
         state["status"] = INVALID
+
+
+def _fluid_newton_diagnosis(case: Case3D, scalars: dict) -> str:
+    steps = fluid_steps(scalars)
+    text = (f"Newton's method for the Navier-Stokes step stopped after {len(steps)} iterations with a relative "
+            f"update {scalars.get(protocol.NEWTON_CHANGE, float('nan')):.2e} above fluid.newton_tolerance "
+            f"{case.fluid.newton_tolerance:.0e}")
+    if steps:
+        text += f"; its last steps (residual |r| / |r0|, update |dv| / |v|): {listing(steps)}"
+    if still_falling(steps):
+        return text + f"; the residual was still falling: try a larger fluid.newton_max_iterations ({case.fluid.newton_max_iterations} now)"
+    return text + "; the flow is too fast for Newton from the Stokes solution on this mesh: a finer mesh or a smaller inflow"
 
 
 def _max_norm(u: np.ndarray) -> float:

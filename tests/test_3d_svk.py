@@ -104,3 +104,39 @@ def test_the_linear_law_error_judges_each_of_three_components():
     disp = np.array([[0.0, 0.0, 0.0], [0.01, -0.3, 1e-9]])
     # a step of 1e-3 on uz is not judged: uz is below the component floor of the largest
     assert validity.linear_law_error((0.002, 0.003, 1e-3), disp) == (pytest.approx(0.2), "x")
+
+
+# ---------------------------------------------------------------------- Newton that stops short
+@pytest.mark.freefem
+def test_a_3d_structure_newton_that_stops_short_ends_the_run_with_its_diagnosis(tmp_path):
+    from fsi_cli import pipeline
+
+    s = pipeline.run(case_mod.validate(beam(3, 0.05, newton_max_iterations=2)), tmp_path / "short").summary
+    assert s["status"] == "structure_newton_not_converged" and not s["converged"]
+    assert "stopped after 2 iterations" in s["diagnosis"] and "structure.newton_max_iterations" in s["diagnosis"]
+
+
+@pytest.mark.freefem
+def test_a_3d_navier_stokes_newton_that_stops_short_ends_the_coupled_run(tmp_path):
+    from fsi_cli import pipeline
+    from test_3d_structure import channel_with_building
+
+    data = channel_with_building()
+    data["effects"]["convection"] = True
+    data["fluid"]["newton_max_iterations"] = 1
+    s = pipeline.run(case_mod.validate(data), tmp_path / "short").summary
+    assert s["status"] == "newton_not_converged" and s["stopped_at_iteration"] == 1
+    assert "Navier-Stokes step stopped after 1 iterations" in s["diagnosis"]
+
+
+def test_a_newton_whose_updates_fall_while_its_residual_rises_asks_for_more_steps():
+    from fsi_cli import protocol as p
+    from fsi_cli.runner import newton
+
+    case = case_mod.validate(beam(3, 0.05, newton_max_iterations=3))
+    steps = {p.SVK_CHANGE: 1e-3, **{f"{p.SVK_RESIDUAL}{i}": r for i, r in ((1, 1.0), (2, 600.0), (3, 50.0))},
+             **{f"{p.SVK_UPDATE}{i}": u for i, u in ((1, 1.0), (2, 0.15), (3, 1e-3))}}
+    assert "larger structure.newton_max_iterations (3 now)" in newton.structure_diagnosis(case, steps)
+    # and a Newton that gets nowhere is told the load is too large
+    flat = {**steps, f"{p.SVK_UPDATE}2": 1.0, f"{p.SVK_UPDATE}3": 1.0, f"{p.SVK_RESIDUAL}3": 900.0}
+    assert "the load is too large" in newton.structure_diagnosis(case, flat)

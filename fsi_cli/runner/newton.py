@@ -24,10 +24,12 @@ def structure_diagnosis(case: Case, scalars: dict) -> str:
             f"relative change {change:.2e} above structure.newton_tolerance {st.newton_tolerance:.0e}")
     if steps:
         text += f"; its last steps (residual |r| / |r0|, update |du| / |u|): {listing(steps)}"
-    if still_falling(steps):
-        return text + f"; the residual was still falling: try a larger structure.newton_max_iterations ({st.newton_max_iterations} now)"
+    # a large deformation's Newton may raise its residual before it falls: its updates say it converges too
+    if still_falling(steps) or still_falling([(update, residual) for residual, update in steps]):
+        return text + (f"; it was still converging: try a larger structure.newton_max_iterations "
+                       f"({st.newton_max_iterations} now)")
     return text + ("; the load is too large for Newton from the last iterate: try coupling.relaxation below 1 "
-                   "(smaller steps of the coupling), a finer structure mesh, or a smaller inflow")
+                   "(smaller steps of the coupling) where the fluid loads it, a finer structure mesh, or a smaller load")
 
 
 # ------------------------------------------------------------------ live: the lines a running step logs
