@@ -21,7 +21,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from . import coupling, fields, freefem, norms, protocol, run3d, templates3d, validity
+from . import coupling, fields, freefem, geometry_checks, norms, protocol, run3d, templates3d, validity
 from .case.schema3d import Case3D
 from .errors import CaseError, FsiError, IOFailure, NonFiniteFieldError
 from .newton_figures import fluid_steps, listing, still_falling
@@ -61,7 +61,12 @@ class Structure:
         vertices = fields.read_binary_array(work / protocol.STRUCTURE_VERTICES, expected=3 * self.mesh.n_vertices)
         nodes = fields.read_binary_array(work / protocol.DOFS, expected=self.n_u)
         self.vertices, self.nodes = vertices.reshape(-1, 3), nodes.reshape(-1, 3)
-        self.vertex_dofs = _vertex_dofs(self.vertices, self.nodes, work / protocol.DOFS)
+        # FreeFEM numbers a vector space of equal components node by node, x, y, z together, so
+        # u.reshape(-1, 3) is per node
+        try:
+            self.vertex_dofs = geometry_checks.vertex_dofs(SimpleNamespace(points=self.vertices), self.nodes)
+        except ValueError as exc:
+            raise FsiError(f"{work / protocol.DOFS}: {exc}") from None
 
     def norm(self, u: np.ndarray) -> float:
         return norms.dof_norm(u, self.mass)
@@ -95,19 +100,6 @@ class Structure:
                 raise FsiError("the structure's P2 space has no node at the middle of an edge")
             out += 4 * lam[i] * lam[j] * values[node]
         return out
-
-
-def _vertex_dofs(vertices: np.ndarray, nodes: np.ndarray, path: Path) -> np.ndarray:
-    """The node of the displacement space at each vertex. FreeFEM numbers a vector space of equal
-    components node by node, x, y, z together (so u.reshape(-1, 3) is per node): a vertex with no
-    node at its point would mean otherwise, and is refused."""
-    scale = max(float(np.abs(vertices).max()), 1.0)
-    key = lambda a: [tuple(r) for r in np.round(a / scale, 10)]  # noqa: E731
-    where = {k: i for i, k in enumerate(key(nodes))}
-    found = [where.get(k) for k in key(vertices)]
-    if any(f is None for f in found):
-        raise FsiError(f"{path}: a vertex of the structure has no displacement node at its point")
-    return np.asarray(found, dtype=np.int64)
 
 
 def run(case: Case3D, folder: Path | None = None, *, force: bool = False, progress=None,
@@ -276,7 +268,8 @@ def _iterate(case, folder, ff, structure: Structure, state, timings, progress, r
         settings_loop = settings
     try:
         state["status"] = fixed_point(propose, u, structure.norm, updater, settings_loop, accept=accept,
-                                      reject=reject, first=first, changes=changes, iterates=iterates)
+                                      reject=reject, check=lambda it: _check_deformed(case, structure, it),
+                                      first=first, changes=changes, iterates=iterates)
     except Stop as stop:
         state["status"], state["diagnosis"] = stop.status, stop.diagnosis
         state["stopped_at_iteration"] = stop.iteration
@@ -304,6 +297,19 @@ def _judge(case: Case3D, folder: Path, structure: Structure, state: dict) -> Non
     state["checks"] = validity.evaluate(outcome)
     if validity.failed(state["checks"]):
         state["status"] = INVALID
+
+
+def _check_deformed(case: Case3D, structure: Structure, it: Iterate) -> None:
+    """The deformed structure must stay a mesh (no inverted tetrahedron) inside D, as in 2D."""
+    what = f"the displacement of iteration {it.iteration}"
+    moved = structure.at_vertices(it.next)
+    flipped = geometry_checks.inverted_tetrahedra(structure.mesh.points, structure.mesh.tetrahedra, moved)
+    if flipped:
+        raise Stop("inverted_elements", it.iteration,
+                   f"{what} inverts {flipped} of {structure.mesh.n_tetrahedra} structure tetrahedra")
+    outside = geometry_checks.outside_bounds(structure.mesh.points + moved, case.geometry.fluid.bounds)
+    if outside:
+        raise Stop("left_domain", it.iteration, f"{what} moves {outside} structure vertices outside the fluid box D")
 
 
 def _fluid_newton_diagnosis(case: Case3D, scalars: dict) -> str:

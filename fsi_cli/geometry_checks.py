@@ -31,12 +31,32 @@ def inverted_triangles(mesh: TriMesh, vertex_displacement: np.ndarray) -> int:
     return int(np.count_nonzero(bad))
 
 
+def inverted_tetrahedra(points: np.ndarray, tetrahedra: np.ndarray, vertex_displacement: np.ndarray) -> int:
+    """Number of tetrahedra whose orientation flips (or that collapse) under the displacement."""
+    def signed(p: np.ndarray) -> np.ndarray:
+        a = p[tetrahedra]
+        return np.linalg.det(np.stack([a[:, i] - a[:, 0] for i in (1, 2, 3)], axis=2))
+
+    before, after = signed(points), signed(points + vertex_displacement)
+    bad = (np.sign(after) != np.sign(before)) | (after == 0) | ~np.isfinite(after)
+    return int(np.count_nonzero(bad))
+
+
 def outside_box(points: np.ndarray, bounds: tuple[float, float, float, float]) -> int:
     """Number of points outside the box (x0, x1, y0, y1), with a relative tolerance."""
     x0, x1, y0, y1 = bounds
-    tol = 1e-9 * max(x1 - x0, y1 - y0)
-    x, y = points[:, 0], points[:, 1]
-    return int(np.count_nonzero((x < x0 - tol) | (x > x1 + tol) | (y < y0 - tol) | (y > y1 + tol)))
+    return outside_bounds(points, ((x0, x1), (y0, y1)))
+
+
+def outside_bounds(points: np.ndarray, bounds) -> int:
+    """Number of points outside the box ((x0, x1), (y0, y1)[, (z0, z1)]), with a relative tolerance;
+    a point with a coordinate that is not finite is outside."""
+    tol = 1e-9 * max(hi - lo for lo, hi in bounds)
+    out = np.zeros(len(points), dtype=bool)
+    for i, (lo, hi) in enumerate(bounds):
+        c = points[:, i]
+        out |= ~((c >= lo - tol) & (c <= hi + tol))
+    return int(np.count_nonzero(out))
 
 
 def interpolate(mesh: TriMesh, vertex_values: np.ndarray, point) -> np.ndarray:

@@ -140,3 +140,25 @@ def test_a_newton_whose_updates_fall_while_its_residual_rises_asks_for_more_step
     # and a Newton that gets nowhere is told the load is too large
     flat = {**steps, f"{p.SVK_UPDATE}2": 1.0, f"{p.SVK_UPDATE}3": 1.0, f"{p.SVK_RESIDUAL}3": 900.0}
     assert "the load is too large" in newton.structure_diagnosis(case, flat)
+
+
+# ---------------------------------------------------------------------- the deformed structure
+@pytest.mark.freefem
+def test_a_3d_structure_pushed_out_of_the_box_stops_the_run(tmp_path):
+    from fsi_cli import pipeline
+
+    # five times softer: the linear law's tip goes 1.5 m down, through the box's floor 0.55 m below
+    s = pipeline.run(case_mod.validate(beam(3, 0.05, law="linear", young_modulus=E / 5)), tmp_path / "out").summary
+    assert s["status"] == "left_domain" and "outside the fluid box D" in s["diagnosis"]
+
+
+def test_a_tetrahedron_turned_inside_out_is_counted():
+    from fsi_cli import geometry_checks
+
+    cells = np.array([[0, 1, 2, 3]])
+    assert geometry_checks.inverted_tetrahedra(TET, cells, np.zeros_like(TET)) == 0
+    through = np.zeros_like(TET)
+    through[3, 2] = -6.0  # the apex pushed through the opposite face
+    assert geometry_checks.inverted_tetrahedra(TET, cells, through) == 1
+    assert geometry_checks.outside_bounds(TET + through, ((0, 1), (0, 2), (0, 3))) == 1
+    assert geometry_checks.outside_bounds(np.array([[np.nan, 0.0, 0.0]]), ((0, 1), (0, 2), (0, 3))) == 1
