@@ -820,7 +820,7 @@ def _check_3d(case, as_json: bool, as_toml: bool) -> None:
     if as_toml:
         click.echo(case_mod.to_toml(case), nl=False)
         return
-    effects = [e for e in ("inflow", "convection", "gravity") if getattr(case.effects, e)]
+    effects = case.effects.named()
     click.echo(f"case {case.name}: valid, 3D" + (f" ({case.case.title})" if case.case.title else ""))
     click.echo(f"fluid mesh: a box with {len(case.geometry.holes)} hole(s), about {est['fluid_tetrahedra']:,} tetrahedra, "
                f"{est['fluid_unknowns']:,} unknowns ({case.fluid.element}/P1)")

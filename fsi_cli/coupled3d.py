@@ -458,7 +458,7 @@ def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start
         "displacement_change": last.get("displacement_change"),
         "convergence_measure": last.get("convergence_measure"),
         "v_structure_l2": last.get("v_structure_l2"),
-        "scene": {"effects": [e for e in ("inflow", "convection", "gravity") if getattr(case.effects, e)],
+        "scene": {"effects": case.effects.named(),
                   "steps": {"mesh": "run", "fluid": "run" if flow else "skipped", "structure": "run",
                             "coupling": "run" if flow else "skipped"}},
         "coupling": {"method": case.coupling.method if flow else "none", "measure": case.coupling.measure,

@@ -297,7 +297,7 @@ def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start
         "converged": state["status"] == "converged",
         "dimension": 3,
         "iterations": 1 if scalars else 0,
-        "scene": {"effects": [e for e in ("inflow", "convection") if getattr(case.effects, e)],
+        "scene": {"effects": case.effects.named(),
                   "steps": {"mesh": "run", "fluid": "run", "structure": "skipped", "coupling": "skipped"}},
         "forces": forces(case, scalars),
         "reynolds": _reynolds(case, scalars),

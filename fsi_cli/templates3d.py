@@ -84,7 +84,10 @@ def context(case: Case3D, plugin_dir: str | None = None) -> dict:
                     "scalars": protocol.probe_velocity3(i) if pr.field == "velocity" else (protocol.probe(i),)}
                    for i, pr in enumerate(case.probes.values()) if pr.field != "displacement"],
         "structure": {"element": case.structure.element, "epsilon": number(case.epsilon()),
-                      "clamped_labels": clamped_labels(case)} if case.has_structure else None,
+                      "clamped_labels": clamped_labels(case),
+                      # the structure feels the flow's pressure and the fluid's hydrostatic one
+                      "hydrostatic_pressure": hydrostatic_pressure(case) if case.effects.fluid_weight != "off" else None}
+        if case.has_structure else None,
     }
 
 
@@ -94,14 +97,20 @@ def clamped_labels(case: Case3D) -> list[int]:
 
 def structure_context(case: Case3D, plugin_dir: str | None, script: str) -> dict:
     lam, mu = case.structure.lame()
-    g, rho = case.gravity, case.structure.density if case.effects.gravity else 0.0
+    e, g = case.effects, case.gravity
+    weighs = e.fluid_weight != "off"
+    # (37)'s f_S - f_F, each present only when its effect is on
+    rho = (case.structure.density if e.gravity else 0.0) - (case.fluid.density if weighs else 0.0)
+    note = ("f_S - f_F = (rho_S - rho_F) g" if e.gravity and weighs else "its weight f_S = rho_S g" if e.gravity
+            else "no body force (effects.gravity is off)")
     return {
         "script": script, "version": __version__, "p": protocol.names(), "plugins": plugins(plugin_dir),
         "solver": case.run.solver, "element": case.structure.element,
         "lame_lambda": number(lam), "lame_mu": number(mu),
-        # (37)'s f_S - f_F: the structure's weight; the fluid's weight is not built in 3D
         "body_force": {"on": rho != 0.0, "x": number(rho * g[0]), "y": number(rho * g[1]), "z": number(rho * g[2]),
-                       "note": "its weight f_S = rho_S g" if rho else "no body force (effects.gravity is off)"},
+                       "note": note},
+        # a fluid at rest: its hydrostatic pressure alone acts on the structure (buoyancy, with f_S - f_F)
+        "hydrostatic_pressure": hydrostatic_pressure(case) if weighs and not fluid_flow(case) else None,
         "fluid_flow": fluid_flow(case), "clamped_labels": clamped_labels(case),
         "law": case.structure.law,
         # the St. Venant-Kirchhoff forms: the law itself, or the linear law's check of what it leaves out
@@ -112,6 +121,13 @@ def structure_context(case: Case3D, plugin_dir: str | None, script: str) -> dict
         "newton_tolerance": number(case.structure.newton_tolerance),
         "newton_max_iterations": case.structure.newton_max_iterations,
     }
+
+
+def hydrostatic_pressure(case: Case3D) -> str:
+    """p_h = rho_F g . (x - x_ref), 0 at the height hydrostatic_reference_y: a FreeFEM expression of numbers."""
+    (gx, gy, gz), (x0, _, z0) = case.gravity, case.geometry.fluid.origin
+    return (f"{number(case.fluid.density)} * ({number(gx)} * (x - {number(x0)}) + {number(gy)} * "
+            f"(y - {number(case.hydrostatic_reference_y())}) + {number(gz)} * (z - {number(z0)}))")
 
 
 def fluid_flow(case: Case3D) -> bool:

@@ -162,3 +162,46 @@ def test_a_tetrahedron_turned_inside_out_is_counted():
     assert geometry_checks.inverted_tetrahedra(TET, cells, through) == 1
     assert geometry_checks.outside_bounds(TET + through, ((0, 1), (0, 2), (0, 3))) == 1
     assert geometry_checks.outside_bounds(np.array([[np.nan, 0.0, 0.0]]), ((0, 1), (0, 2), (0, 3))) == 1
+
+
+# ---------------------------------------------------------------------- the fluid's weight
+def immersed(fluid_density: float, **changes) -> dict:
+    """The beam, stiffer (small displacements, linear law), in a fluid at rest that weighs."""
+    data = beam(3, 0.05, law="linear", young_modulus=1e10)
+    data["effects"]["fluid_weight"] = "hydrostatic"
+    data["fluid"]["density"] = fluid_density
+    data["fluid"].update(changes)
+    return data
+
+
+@pytest.mark.freefem
+def test_a_beam_in_a_fluid_at_rest_that_weighs_half_as_much_bends_half_as_far(tmp_path):
+    """Buoyancy: the hydrostatic pressure on the beam's faces lifts it by rho_F g per unit volume,
+    so in a fluid of half its density its net load, and its deflection, are halved: to beam theory's
+    accuracy, since a pressure on the faces is not quite a load in the volume (the tip face's
+    pressure, varying over its height, bends it too, by (t / L)^2 / 6 = 0.2 % of the weight's moment)."""
+    from fsi_cli import pipeline
+
+    dry = pipeline.run(case_mod.validate(beam(3, 0.05, law="linear", young_modulus=1e10)), tmp_path / "dry").summary
+    wet = pipeline.run(case_mod.validate(immersed(RHO / 2)), tmp_path / "wet").summary
+    assert dry["status"] == wet["status"] == "converged"
+    assert "fluid weight (hydrostatic)" in wet["scene"]["effects"]
+    assert tip_3d(tmp_path / "wet")[1] == pytest.approx(0.5 * tip_3d(tmp_path / "dry")[1], rel=5e-3)
+    # the level where p_h = 0 moves a uniform pressure onto the free faces: it squeezes the beam
+    # along its axis, and bends it no more
+    high = pipeline.run(case_mod.validate(immersed(RHO / 2, hydrostatic_reference_y=0.2)), tmp_path / "high").summary
+    assert high["status"] == "converged"
+    assert tip_3d(tmp_path / "high")[1] == pytest.approx(tip_3d(tmp_path / "wet")[1], rel=5e-3)
+
+
+@pytest.mark.parametrize("changes, key, reason", [
+    ({"effects": {"fluid_weight": "body"}}, "effects.fluid_weight", "'hydrostatic' takes it into a known pressure"),
+    ({"effects": {"fluid_weight": "hydrostatic", "gravity": False}}, "effects.fluid_weight", "needs effects.gravity"),
+    ({"effects": {"fluid_weight": "heavy"}}, "effects.fluid_weight", "'off' or 'hydrostatic'"),
+])
+def test_the_fluid_s_weight_in_3d_is_hydrostatic_and_needs_gravity(changes, key, reason):
+    data = immersed(RHO / 2)
+    data["effects"].update(changes["effects"])
+    with pytest.raises(Exception) as info:
+        case_mod.validate(data, source="case.toml")
+    assert key in str(info.value) and reason in str(info.value) and "\n" not in str(info.value)

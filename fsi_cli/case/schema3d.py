@@ -37,9 +37,8 @@ REFUSED = {
     ("coupling", "initial_displacement"): "an initial displacement is " + NOT_BUILT + " (u^0 = 0)",
     ("fluid", "newton_continuation"): "the inflow continuation is " + NOT_BUILT,
     ("fluid", "warm_start"): "a warm start is " + NOT_BUILT,
-    ("fluid", "hydrostatic_reference_y"): "the fluid's weight is " + NOT_BUILT,
 }
-EFFECTS_3D = ("inflow", "convection", "gravity")
+EFFECTS_3D = ("inflow", "convection", "gravity", "fluid_weight")
 
 
 def is_3d(data) -> bool:
@@ -76,6 +75,9 @@ def refuse_unbuilt(data: dict, source: str | None) -> None:
             raise CaseError(".".join(path), reason, source)
     effects = data.get("effects")
     if isinstance(effects, dict):
+        if effects.get("fluid_weight") == "body":
+            raise CaseError("effects.fluid_weight", "'body' (the weight as a body force of the flow) is " + NOT_BUILT
+                            + ": 'hydrostatic' takes it into a known pressure, which the structure feels", source)
         for name, value in effects.items():
             if name not in EFFECTS_3D and value not in (False, None, "off", "none"):
                 what = "the conforming indicator" if name == "indicator" and value == "conforming" else f"effect {name!r}"
@@ -134,6 +136,7 @@ class Fluid3(Strict):
     newton_tolerance: Positive = 1e-10
     newton_max_iterations: Annotated[int, Field(strict=True, ge=1, le=100)] = 20
     reference_length: Positive | None = None  # for the Reynolds number (default: the first hole's diameter)
+    hydrostatic_reference_y: Finite | None = None  # where the hydrostatic pressure is 0 (default: the box's bottom)
     boundary: dict[str, BoundaryCondition3]
 
     @field_validator("boundary")
@@ -150,12 +153,18 @@ class Fluid3(Strict):
 
 
 class Effects3(Strict):
-    """The physics a 3D scene calls for: the given velocities, convection (Navier-Stokes), and the
-    structure's weight rho_S g (the fluid's weight is not built in 3D)."""
+    """The physics a 3D scene calls for: the given velocities, convection (Navier-Stokes), the
+    structure's weight rho_S g, and the fluid's as a hydrostatic pressure the structure feels."""
 
     inflow: Flag = False
     convection: Flag = False
     gravity: Flag = False
+    fluid_weight: Literal["off", "hydrostatic"] = "off"
+
+    def named(self) -> list[str]:
+        """The effects that are on, by name (the fluid's weight with its mode)."""
+        on = [e for e in ("inflow", "convection", "gravity") if getattr(self, e)]
+        return on + ([f"fluid weight ({self.fluid_weight})"] if self.fluid_weight != "off" else [])
 
 
 class Structure3(Strict):
@@ -299,6 +308,10 @@ class Case3D(ChosenDefaults):
         part = self.geometry.structure or self.geometry.fluid
         return axis, part.origin[axis] + part.size[axis] / 2
 
+    def hydrostatic_reference_y(self) -> float:
+        ref = self.fluid.hydrostatic_reference_y
+        return self.geometry.fluid.origin[1] if ref is None else ref
+
     def velocity_faces(self) -> list[str]:
         return [f for f, bc in self.fluid.boundary.items() if bc.type == "velocity"]
 
@@ -367,6 +380,12 @@ def check(case: Case3D) -> None:
     if all(bc.type == "outflow" for bc in case.fluid.boundary.values()) and not g.holes:
         raise CaseError("fluid.boundary", "every face is an outflow and there is no hole: nothing holds the flow "
                                           "(give a face no_slip or a velocity)")
+    if case.effects.fluid_weight != "off":
+        if not case.effects.gravity:
+            raise CaseError("effects.fluid_weight", "the fluid's weight needs effects.gravity = true")
+        if not case.has_structure:
+            raise CaseError("effects.fluid_weight", "in 3D the fluid's weight acts on a structure (its hydrostatic "
+                                                    "pressure); there is none (geometry.structure)")
     velocity = case.velocity_faces()
     if velocity and not case.effects.inflow:
         raise CaseError("effects.inflow", f"the face(s) {', '.join(velocity)} give velocities: set effects.inflow = true")
