@@ -191,7 +191,7 @@ def test_a_beam_in_a_fluid_at_rest_that_weighs_half_as_much_bends_half_as_far(tm
     # along its axis, and bends it no more
     high = pipeline.run(case_mod.validate(immersed(RHO / 2, hydrostatic_reference_y=0.2)), tmp_path / "high").summary
     assert high["status"] == "converged"
-    assert tip_3d(tmp_path / "high")[1] == pytest.approx(tip_3d(tmp_path / "wet")[1], rel=5e-3)
+    assert tip_3d(tmp_path / "high")[1] == pytest.approx(tip_3d(tmp_path / "wet")[1], rel=1e-5)
 
 
 @pytest.mark.parametrize("changes, key, reason", [
