@@ -39,7 +39,7 @@ FILES = {"fluid_vtk": "vtk/fluid_final.vtu", "structure_vtk": "vtk/structure_fin
 PICTURES = (run3d.PICTURE, "deformed_structure")
 COLUMNS = ["iteration", "displacement_change", "convergence_measure", "relaxation", "max_displacement",
            "force_x", "force_y", "force_z", "load_x", "load_y", "load_z", "chi_volume", "v_structure_l2",
-           "fluid_residual", "structure_residual", "fluid_seconds", "structure_seconds", "note"]
+           "fluid_residual", "structure_residual", "fluid_reused", "fluid_seconds", "structure_seconds", "note"]
 
 
 def columns(case: Case3D) -> list[str]:
@@ -225,6 +225,7 @@ def _iterate(case, folder, ff, structure: Structure, state, timings, progress, r
                **{c: f.get(c) for c in ("force_x", "force_y", "force_z", "chi_volume", "v_structure_l2")},
                **{c: s.get(c) for c in ("load_x", "load_y", "load_z")},
                "fluid_residual": f.get(protocol.RESIDUAL), "structure_residual": s.get(protocol.RESIDUAL),
+               "fluid_reused": bool(f.get(protocol.REUSED, 0)) if f else None,
                "fluid_seconds": it.record["fluid_seconds"], "structure_seconds": it.record["structure_seconds"],
                "note": ""}
         # the fluid probes of the iteration's fluid step, the displacement ones of its accepted u

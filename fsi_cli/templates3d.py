@@ -84,7 +84,7 @@ def context(case: Case3D, plugin_dir: str | None = None) -> dict:
                     "scalars": protocol.probe_velocity3(i) if pr.field == "velocity" else (protocol.probe(i),)}
                    for i, pr in enumerate(case.probes.values()) if pr.field != "displacement"],
         "structure": {"element": case.structure.element, "epsilon": number(case.epsilon()),
-                      "clamped_labels": clamped_labels(case),
+                      "clamped_labels": clamped_labels(case), "reuse": case.run.reuse_fluid,
                       # the structure feels the flow's pressure and the fluid's hydrostatic one
                       "hydrostatic_pressure": hydrostatic_pressure(case) if case.effects.fluid_weight != "off" else None}
         if case.has_structure else None,

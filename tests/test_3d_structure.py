@@ -292,3 +292,28 @@ def test_an_interrupted_coupled_3d_run_resumes_to_the_same_numbers(tmp_path):
     for which in ("fluid", "structure"):
         pvd = f"vtk/{which}.pvd"
         assert (tmp_path / "cut" / pvd).read_text() == (tmp_path / "whole" / pvd).read_text()
+
+
+@pytest.mark.freefem
+def test_a_fluid_step_whose_indicator_has_not_changed_reuses_the_flow_with_the_same_numbers(tmp_path):
+    """A stiff building moves far less than a tetrahedron: chi is the same at every iteration,
+    so the fluid steps after the first take the previous flow instead of solving for it again."""
+    import csv
+
+    from fsi_cli import pipeline
+
+    data = channel_with_building()
+    data["structure"]["young_modulus"] = 2e8
+    data["coupling"].update(measure="relative", tolerance=1e-8)
+    runs = {}
+    for reuse in (True, False):
+        data["run"] = {"reuse_fluid": reuse}
+        folder = tmp_path / f"reuse_{reuse}"
+        runs[reuse] = pipeline.run(case_mod.validate(data), folder).summary
+        rows = list(csv.DictReader(open(folder / "history.csv")))
+        assert [r["fluid_reused"] for r in rows] == ["False"] + ["True" if reuse else "False"] * (len(rows) - 1)
+    on, off = runs[True], runs[False]
+    assert on["status"] == off["status"] == "converged" and on["iterations"] == off["iterations"] >= 2
+    assert on["max_displacement"] == pytest.approx(off["max_displacement"], rel=1e-9)
+    assert on["forces"]["structure"]["drag"] == pytest.approx(off["forces"]["structure"]["drag"], rel=1e-9)
+    assert on["timings"]["fluid"] < off["timings"]["fluid"]
