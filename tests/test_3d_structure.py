@@ -225,3 +225,44 @@ def test_an_interrupted_coupled_3d_run_resumes_to_the_same_numbers(tmp_path):
     # every number but the steps' wall times (the last two columns before the note)
     strip = lambda rows: [",".join(r.split(",")[:-3]) for r in rows]  # noqa: E731
     assert strip(cut_rows) == strip(whole_rows)
+
+
+# ---------------------------------------------------------------------- fsi check's memory rule
+def test_a_stokes_step_is_estimated_at_one_factorization_a_navier_stokes_step_at_two():
+    """Navier-Stokes keeps the Stokes matrix's factorization while it factorizes each Jacobian, a
+    Stokes step holds one: the same mesh's Stokes estimate is about half the Navier-Stokes one."""
+    for element in ("P1b", "P2"):
+        stokes = case_mod.validate(_set(channel_with_building(), "fluid.element", element))
+        navier_stokes = case_mod.validate(_set(_set(channel_with_building(), "fluid.element", element),
+                                               "effects.convection", True))
+        a, b = case_mod.estimate(stokes), case_mod.estimate(navier_stokes)
+        assert a["fluid_unknowns"] == b["fluid_unknowns"]
+        assert 1.5 < b["memory_mb"] / a["memory_mb"] < 2.5
+
+
+@pytest.mark.freefem
+def test_fsi_check_estimates_the_peak_memory_of_a_coupled_3d_run(tmp_path):
+    """The tall building of cases/ on a coarse mesh (about 11 000 tetrahedra, the smallest size of
+    the fit in docs/3d.md): the estimate within a quarter of the run's peak resident memory (the
+    largest of its processes, FreeFem++'s fluid step)."""
+    import subprocess
+    import sys
+    import tomllib
+    from pathlib import Path
+
+    from fsi_cli.resources import cases_dir
+
+    path = cases_dir() / "tall_building_3d.toml"
+    sizes = ["--set", "geometry.fluid.mesh_size=40", "--set", "geometry.structure.mesh_size=15"]
+    data = tomllib.loads(path.read_text())
+    data["geometry"]["fluid"]["mesh_size"], data["geometry"]["structure"]["mesh_size"] = 40.0, 15.0
+    estimated = case_mod.estimate(case_mod.validate(data))["memory_mb"]
+    # a fresh interpreter whose only descendants are this run's: RUSAGE_CHILDREN's peak is theirs
+    code = ("import resource, subprocess, sys; r = subprocess.run(sys.argv[1:]); "
+            "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss); sys.exit(r.returncode)")
+    out = subprocess.run([sys.executable, "-c", code, sys.executable, "-m", "fsi_cli", "run", str(path), *sizes,
+                          "--out", str(tmp_path / "run"), "--quiet"],
+                         capture_output=True, text=True, cwd=Path(__file__).resolve().parent.parent)
+    assert out.returncode == 0, out.stderr
+    peak_mb = int(out.stdout.split()[-1]) / 1024  # Linux gives kilobytes
+    assert estimated == pytest.approx(peak_mb, rel=0.25)

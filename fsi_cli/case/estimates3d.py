@@ -20,8 +20,12 @@ HOLE_EXPONENT = 0.46
 VERTICES_PER_TETRA = 0.24
 EDGES_PER_VERTEX = 5.8
 # peak memory (MiB) of the fluid step, a power of the unknowns per element (MUMPS's fill-in grows faster
-# than the unknowns in 3D, and P2's rows are denser than P1b's): MB = coefficient * unknowns^exponent
-MEMORY_MB = {"P1b": (4.45e-3, 1.10), "P2": (4.69e-3, 1.18)}
+# than the unknowns in 3D, and P2's rows are denser than P1b's): MB = coefficient * unknowns^exponent.
+# Keyed by (element, convection): a Navier-Stokes step holds two factorizations at once (the Stokes
+# matrix's, kept because every Jacobian adds that matrix, and the Jacobian's), a Stokes step one, so
+# Stokes takes about half; a coupled step (the penalization and the load) costs what a fluid step does
+MEMORY_MB = {("P1b", True): (4.45e-3, 1.10), ("P2", True): (4.69e-3, 1.18),
+             ("P1b", False): (1.22e-3, 1.16), ("P2", False): (2.02e-3, 1.20)}
 # wall time of one linear solve of the fluid step (assembly and factorization): the same form
 SOLVE_SECONDS = {"P1b": (1.30e-7, 1.58), "P2": (1.50e-6, 1.45)}
 # the solves of a Navier-Stokes step: the Stokes solve and Newton's steps to 1e-10 at Re = 20
@@ -87,7 +91,8 @@ def estimate(case) -> dict:
         velocity_nodes = vertices + tets
     unknowns = int(3 * velocity_nodes + vertices)
     solves = NEWTON_SOLVES if case.effects.convection else 1
-    (mc, me), (sc, se) = MEMORY_MB[case.fluid.element], SOLVE_SECONDS[case.fluid.element]
+    (mc, me) = MEMORY_MB[case.fluid.element, bool(case.effects.convection)]
+    sc, se = SOLVE_SECONDS[case.fluid.element]
     return {
         "dimension": 3,
         **({"structure_tetrahedra": structure_tetrahedra(case)} if getattr(case, "has_structure", False) else {}),
