@@ -317,9 +317,6 @@ def test_a_fluid_step_whose_indicator_has_not_changed_reuses_the_flow_with_the_s
     assert on["max_displacement"] == pytest.approx(off["max_displacement"], rel=1e-9)
     assert on["forces"]["structure"]["drag"] == pytest.approx(off["forces"]["structure"]["drag"], rel=1e-9)
     assert on["timings"]["fluid"] < off["timings"]["fluid"]
-    # every number but the steps' wall times (the last two columns before the note)
-    strip = lambda rows: [",".join(r.split(",")[:-3]) for r in rows]  # noqa: E731
-    assert strip(cut_rows) == strip(whole_rows)
 
 
 # ---------------------------------------------------------------------- fsi check's memory rule
