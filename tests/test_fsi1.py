@@ -63,6 +63,17 @@ def test_fsi1_elastic_flap_svk_on_a_moving_conforming_mesh(tmp_path):
     assert fluid["newton_iterations"] < fields.read_scalars(work / "fluid_0.scalars")["newton_iterations"]
     structure = fields.read_scalars(work / f"structure_{n}.scalars")
     assert structure["svk_change"] < 1e-6 and 1 <= structure["svk_iterations"] <= 20  # the case file's tolerance
+    # the tangent (assembled from fields of A_ijkl) is the residual's derivative: Newton converges
+    # quadratically, where a tangent off by a relative d would shrink each small update by d only
+    pairs = 0
+    for k in range(1, n + 1):
+        sk = fields.read_scalars(work / f"structure_{k}.scalars")
+        updates = [sk[f"svk_update_{i}"] for i in range(1, int(sk["svk_iterations"]) + 1)]
+        for before, after in zip(updates, updates[1:]):
+            if 1e-6 < before < 1e-2:
+                assert after < 100 * before**2, (k, updates)
+                pairs += 1
+    assert pairs >= 2
 
 
 def test_svk_is_the_linear_law_for_small_loads(tmp_path):
