@@ -687,11 +687,11 @@ def run(ctx, case_file, out, force, quiet, as_json, assignments, resume_dir, acc
             _say(f"fsi: warning: {w}")
         balance = s.get("force_balance")
         if balance and not quiet and not as_json:
-            (fx, fy), (lx, ly), (hx, hy) = (balance[k] for k in ("fluid_on_structure", "applied_to_structure",
-                                                                 "held_by_supports"))
-            click.echo(f"force balance: fluid on the structure ({fx:.6g}, {fy:.6g}) N/m = applied ({lx:.6g}, {ly:.6g})"
-                       f" + held by the supports ({hx:.6g}, {hy:.6g}); mismatch {balance['relative_mismatch']:.1e}",
-                       err=True)
+            f, load, held = (", ".join(f"{c:.6g}" for c in balance[k])
+                             for k in ("fluid_on_structure", "applied_to_structure", "held_by_supports"))
+            unit = "N" if len(balance["fluid_on_structure"]) == 3 else "N/m"
+            click.echo(f"force balance: fluid on the structure ({f}) {unit} = applied ({load}) + held by the supports "
+                       f"({held}); mismatch {balance['relative_mismatch']:.1e}", err=True)
         checks = s.get("validity") or []
         if checks and not quiet and not as_json and all(c["verdict"] == "pass" for c in checks):
             click.echo(f"validity: {len(checks)} checks passed ({', '.join(c['name'] for c in checks)})", err=True)

@@ -202,6 +202,14 @@ def _iterate(case, folder, ff, structure: Structure, state, timings, progress, r
             # not "> tolerance": a NaN change is not a converged Newton either
             if case.effects.convection and not fscal.get(protocol.NEWTON_CHANGE, 0.0) <= case.fluid.newton_tolerance:
                 raise Stop("newton_not_converged", iteration, _fluid_newton_diagnosis(case, fscal))
+            pen = case.penalization
+            if (case.effects.penalty_law == "power"
+                    and not fscal.get(protocol.PICARD_CHANGE, 0.0) <= pen.picard_tolerance):
+                raise Stop("picard_not_converged", iteration,
+                           f"the Picard iterations of the power-law penalization stopped after "
+                           f"{int(fscal.get(protocol.PICARD_ITERATIONS, 0))} with a relative change "
+                           f"{fscal.get(protocol.PICARD_CHANGE, float('nan')):.2e} above penalization.picard_tolerance "
+                           f"{pen.picard_tolerance:.0e}: a larger penalization.picard_max_iterations, or alpha nearer 2")
         for name in (protocol.proposal(iteration), protocol.structure_scalars(iteration)):
             (work / name).unlink(missing_ok=True)
         structure_seconds = _step(ff, folder, case, protocol.STRUCTURE3D_SCRIPT, f"structure3d_{k}", k)
@@ -279,9 +287,10 @@ def _iterate(case, folder, ff, structure: Structure, state, timings, progress, r
 
 
 def _judge(case: Case3D, folder: Path, structure: Structure, state: dict) -> None:
-    """The validity checks of 2D (fsi_cli/validity.py) on a converged run: a failed one makes it
-    converged_invalid. The force balance is not measured in 3D, so it is not judged."""
+    """The validity checks of 2D (fsi_cli/validity.py) on a converged run, the force balance of the
+    last fluid step's scalars among them: a failed one makes it converged_invalid."""
     state["checks"] = []
+    state["force_balance"] = validity.action_reaction(state.get("fluid") or {}, 3)
     u = state.get("u")
     if state["status"] != "converged" or u is None:
         return
@@ -289,6 +298,7 @@ def _judge(case: Case3D, folder: Path, structure: Structure, state: dict) -> Non
     last = folder / "work" / protocol.structure_scalars(state["iterations"])
     outcome = validity.Outcome(case, SimpleNamespace(structure_solve=True, fluid_solve=flow, iterate=flow),
                                state.get("fluid") or {}, structure_points=structure.mesh.points,
+                               force_balance=state.get("force_balance"),
                                structure_triangles=structure.mesh.tetrahedra,
                                vertex_displacement=structure.at_vertices(u),
                                structure_scalars=fields.read_scalars(last) if last.is_file() else None)
@@ -468,6 +478,7 @@ def _write_summary(case: Case3D, folder: Path, state: dict, timings: dict, start
         "epsilon": case.epsilon() if flow else None,
         "forces": forces,
         "loads": {k: last.get(k) for k in ("load_x", "load_y", "load_z")},
+        "force_balance": state.get("force_balance"),
         "probes": state.get("probes") or run3d.probe_values(case, {}),
         "indicator": {"chi_volume": f.get(protocol.CHI_VOLUME), "deformed_volume": f.get(protocol.DEFORMED_VOLUME),
                       "structure_volume": f.get(protocol.STRUCTURE_VOLUME)} if f else None,

@@ -146,7 +146,7 @@ STRUCTURE3D_SCALARS = "structure3d.scalars"
 STRUCTURE3D_SETUP_SCRIPT, STRUCTURE3D_SCRIPT = "structure3d_setup.edp", "structure3d.edp"
 STRUCTURE_VOLUME = "structure_volume"
 DEFORMED_VOLUME, CHI_VOLUME = "deformed_volume", "chi_volume"
-LOAD_Z, FORCE_Z = "load_z", "force_z"
+LOAD_Z, FORCE_Z, LOAD_HELD_Z = "load_z", "force_z", "load_held_z"
 
 
 def mesh3d_files() -> tuple[str, ...]:

@@ -85,10 +85,19 @@ def context(case: Case3D, plugin_dir: str | None = None) -> dict:
                    for i, pr in enumerate(case.probes.values()) if pr.field != "displacement"],
         "structure": {"element": case.structure.element, "epsilon": number(case.epsilon()),
                       "clamped_labels": clamped_labels(case), "reuse": case.run.reuse_fluid,
+                      "power_law": _power_law(case),
                       # the structure feels the flow's pressure and the fluid's hydrostatic one
                       "hydrostatic_pressure": hydrostatic_pressure(case) if case.effects.fluid_weight != "off" else None}
         if case.has_structure else None,
     }
+
+
+def _power_law(case: Case3D) -> dict | None:
+    pen = case.penalization
+    if case.effects.penalty_law != "power":
+        return None
+    return {"alpha": number(pen.alpha), "delta": number(pen.delta), "tolerance": number(pen.picard_tolerance),
+            "max_iterations": pen.picard_max_iterations}
 
 
 def clamped_labels(case: Case3D) -> list[int]:

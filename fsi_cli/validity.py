@@ -40,6 +40,21 @@ class Outcome:
 
 
 # ------------------------------------------------------------------ measures (pure)
+def action_reaction(scalars: dict, dimension: int = 2) -> dict | None:
+    """Action and reaction: the fluid's force on the structure, (1/eps) int chi v, against the load
+    the structure step applied and what its supports took, component by component. A structure
+    load that loses the flap's drag shows here as a mismatch (the check Turek-Hron's FSI1 needed)."""
+    p = protocol
+    axes = ((p.FORCE_X, p.LOAD_X, p.LOAD_HELD_X), (p.FORCE_Y, p.LOAD_Y, p.LOAD_HELD_Y),
+            (p.FORCE_Z, p.LOAD_Z, p.LOAD_HELD_Z))[:dimension]
+    if not all(k in scalars for axis in axes for k in axis):
+        return None
+    f, load, held = ([float(scalars[axis[i]]) for axis in axes] for i in range(3))
+    scale = max(max(abs(c) for c in f), 1e-300)
+    return {"fluid_on_structure": f, "applied_to_structure": load, "held_by_supports": held,
+            "relative_mismatch": max(abs(a + b - c) for a, b, c in zip(load, held, f)) / scale}
+
+
 def gradients(points: np.ndarray, cells: np.ndarray, disp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per cell (triangle or tetrahedron), grad u (m, d, d) of the P1 interpolant of the vertex
     displacements, and the cells' areas or volumes."""
@@ -153,16 +168,20 @@ def force_balance(o: Outcome) -> Check | None:
     c, b = o.case, o.force_balance
     if b is None or not _elastic_solved(o) or not o.plan.fluid_solve:
         return None
-    fx, fy = b["fluid_on_structure"]
-    mismatch = b["relative_mismatch"] * max(abs(fx), abs(fy))
-    area = o.fluid_scalars.get(protocol.STRUCTURE_AREA, 0.0)
-    weight = c.structure.density * math.hypot(*c.gravity) * area if c.effects.gravity else 0.0
-    total = max(abs(fx), abs(fy)) + weight
+    largest = max(abs(f) for f in b["fluid_on_structure"])
+    mismatch = b["relative_mismatch"] * largest
+    three_d = getattr(c, "dimension", 2) == 3
+    size = o.fluid_scalars.get(protocol.STRUCTURE_VOLUME if three_d else protocol.STRUCTURE_AREA, 0.0)
+    weight = c.structure.density * math.hypot(*c.gravity) * size if c.effects.gravity else 0.0
+    total = largest + weight
     figure = mismatch / total if total > 0 else 0.0
+    if three_d:  # the load is the fluid's penalization force carried over: a mismatch is a defect of fsi's
+        cure = ": the structure's load lost part of the fluid's force (report it)"
+    else:
+        cure = "" if physics.follows_structure(c) else ': effects.indicator = "conforming" makes them agree'
     return judge("force_balance", figure, BALANCE_WARN, BALANCE_FAIL,
                  f"the load the structure feels differs from the fluid's force on it by {100 * figure:.2g}% of the "
-                 f"structure's whole load" + ("" if physics.follows_structure(c) else
-                                               ': effects.indicator = "conforming" makes them agree'))
+                 f"structure's whole load" + cure)
 
 
 def penalization(o: Outcome) -> Check | None:

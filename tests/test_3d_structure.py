@@ -77,7 +77,8 @@ HOSTILE = [
     ("structure.element", "P3", "structure.element", "'P1' or 'P2'"),
     ("structure.poisson_ratio", 0.5, "structure.poisson_ratio", "less than 0.5"),
     ("structure.rigid", True, "structure.rigid", "not built in 3D yet"),
-    ("penalization.alpha", 1.5, "penalization.alpha", "epsilon alone"),
+    ("penalization.alpha", 1.5, "penalization.alpha", "penalty_law = \"power\""),
+    ("penalization.regularization", 0.1, "penalization.regularization", "regularized indicator"),
     ("coupling.initial_displacement", {"x": "0"}, "coupling.initial_displacement", "u^0 = 0"),
     ("coupling.method", "newton", "coupling.method", "'aitken'"),
 ]
@@ -345,6 +346,7 @@ def test_fsi_check_estimates_the_peak_memory_of_a_coupled_3d_run(tmp_path):
     from fsi_cli.resources import cases_dir
 
     path = cases_dir() / "tall_building_3d.toml"
+    # pictures off: the estimate is of FreeFem++'s fluid step, not of the Python process drawing
     sizes = ["--set", "geometry.fluid.mesh_size=40", "--set", "geometry.structure.mesh_size=15"]
     data = tomllib.loads(path.read_text())
     data["geometry"]["fluid"]["mesh_size"], data["geometry"]["structure"]["mesh_size"] = 40.0, 15.0
@@ -353,8 +355,93 @@ def test_fsi_check_estimates_the_peak_memory_of_a_coupled_3d_run(tmp_path):
     code = ("import resource, subprocess, sys; r = subprocess.run(sys.argv[1:]); "
             "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss); sys.exit(r.returncode)")
     out = subprocess.run([sys.executable, "-c", code, sys.executable, "-m", "fsi_cli", "run", str(path), *sizes,
-                          "--out", str(tmp_path / "run"), "--quiet"],
+                          "--out", str(tmp_path / "run"), "--quiet", "--set", "output.pictures=false"],
                          capture_output=True, text=True, cwd=Path(__file__).resolve().parent.parent)
     assert out.returncode == 0, out.stderr
     peak_mb = int(out.stdout.split()[-1]) / 1024  # Linux gives kilobytes
     assert estimated == pytest.approx(peak_mb, rel=0.25)
+@pytest.mark.freefem
+def test_the_power_law_penalization_in_3d_tends_to_the_linear_law_and_holds_the_fluid_out_harder(tmp_path):
+    """The paper's P(v)_i = |v_i|^(alpha-1) sgn(v_i): at alpha near 2 it is the linear law; at 1.5 it
+    penalizes the slow flow in the structure harder (|v|^0.5 >> |v| there), so less of it goes through.
+    With either law the structure's load is the fluid's force on it, to rounding (the force balance:
+    the load weighted by chi(x + u) on the structure lost half of it on this mesh)."""
+    from fsi_cli import pipeline
+
+    def run(name, **penalization):
+        data = channel_with_building()
+        data["coupling"].update(measure="relative", tolerance=1e-6)
+        if penalization:
+            data["effects"]["penalty_law"] = "power"
+            data["penalization"] = penalization
+        return pipeline.run(case_mod.validate(data), tmp_path / name).summary
+
+    linear, near, power = run("linear"), run("near", alpha=1.9999), run("power", alpha=1.5)
+    assert linear["status"] == near["status"] == power["status"] == "converged"
+    assert near["max_displacement"] == pytest.approx(linear["max_displacement"], rel=1e-4)
+    assert power["v_structure_l2"] < 0.1 * linear["v_structure_l2"]
+    assert "power-law penalization" in power["scene"]["effects"]
+    for s in (linear, power):
+        balance = s["force_balance"]
+        assert balance["relative_mismatch"] < 1e-9
+        drag, load, held = (balance[k][0] for k in ("fluid_on_structure", "applied_to_structure", "held_by_supports"))
+        assert abs(held) < 0.2 * abs(drag) and load == pytest.approx(drag - held, rel=1e-9)
+        assert {c["name"]: c["verdict"] for c in s["validity"]}["force_balance"] == "pass"
+    # the two laws give the same answer where the penalization holds the fluid out
+    assert power["max_displacement"] == pytest.approx(linear["max_displacement"], rel=0.1)
+
+
+@pytest.mark.parametrize("changes, key, reason", [
+    ({"effects": {"penalty_law": "power", "convection": True}}, "effects.penalty_law", "Stokes flow only"),
+    ({"effects": {"penalty_law": "power"}}, "penalization.alpha", "1 < alpha < 2"),
+    ({"penalization": {"alpha": 0.5}}, "penalization.alpha", "greater than 1"),
+    ({"penalization": {"regularization": 0.1}}, "penalization.regularization", "regularized indicator"),
+])
+def test_hostile_power_law_keys_in_3d_are_one_line_naming_the_key(changes, key, reason):
+    data = channel_with_building()
+    for table, values in changes.items():
+        data.setdefault(table, {}).update(values)
+    err = _error(data)
+    assert key in str(err) and reason in str(err) and "\n" not in str(err)
+
+
+# ---------------------------------------------------------------------- the force balance (pure)
+def _scalars(force, load, held) -> dict:
+    from fsi_cli import protocol as p
+
+    names = ((p.FORCE_X, p.FORCE_Y, p.FORCE_Z), (p.LOAD_X, p.LOAD_Y, p.LOAD_Z),
+             (p.LOAD_HELD_X, p.LOAD_HELD_Y, p.LOAD_HELD_Z))
+    return {k: v for keys, values in zip(names, (force, load, held)) for k, v in zip(keys, values)}
+
+
+def test_the_force_balance_compares_each_of_three_components_with_the_largest_force():
+    from fsi_cli import validity
+
+    s = _scalars((2.0, 0.0, 1.0), (1.0, 0.0, 0.6), (0.5, 0.1, 0.0))
+    b = validity.action_reaction(s, 3)
+    assert b["fluid_on_structure"] == [2.0, 0.0, 1.0]
+    assert b["relative_mismatch"] == pytest.approx(0.5 / 2.0)   # x: 1.0 + 0.5 - 2.0; z: 0.6 - 1.0
+    assert validity.action_reaction(s, 2)["relative_mismatch"] == pytest.approx(0.5 / 2.0)
+    from fsi_cli import protocol as p
+
+    assert validity.action_reaction({k: v for k, v in s.items() if k != p.LOAD_HELD_Z}, 3) is None
+
+
+def test_a_3d_run_whose_load_is_not_the_fluids_force_fails_the_force_balance():
+    import numpy as np
+    from types import SimpleNamespace
+
+    from fsi_cli import protocol as p, validity
+
+    case = case_mod.validate(channel_with_building())
+    plan = SimpleNamespace(structure_solve=True, fluid_solve=True, iterate=True)
+
+    def check(load):
+        balance = validity.action_reaction(_scalars((2.0, 0.1, 0.0), load, (0.2, 0.0, 0.0)), 3)
+        o = validity.Outcome(case, plan, {p.STRUCTURE_VOLUME: 0.002}, vertex_displacement=np.zeros((4, 3)),
+                             force_balance=balance)
+        return validity.force_balance(o)
+
+    assert check((1.8, 0.1, 0.0)).verdict == "pass"
+    lost = check((0.9, 0.1, 0.0))
+    assert lost.verdict == "fail" and "fluid's force" in lost.message

@@ -38,7 +38,8 @@ REFUSED = {
     ("fluid", "newton_continuation"): "the inflow continuation is " + NOT_BUILT,
     ("fluid", "warm_start"): "a warm start is " + NOT_BUILT,
 }
-EFFECTS_3D = ("inflow", "convection", "gravity", "fluid_weight")
+EFFECTS_3D = ("inflow", "convection", "gravity", "fluid_weight", "penalty_law")
+PENALIZATION_3D = ("epsilon", "alpha", "delta", "picard_tolerance", "picard_max_iterations")
 
 
 def is_3d(data) -> bool:
@@ -95,9 +96,9 @@ def refuse_unbuilt(data: dict, source: str | None) -> None:
     penalization = data.get("penalization")
     if isinstance(penalization, dict):
         for key in penalization:
-            if key != "epsilon":
-                raise CaseError(f"penalization.{key}", "3D takes penalization.epsilon alone (the power law and "
-                                "the regularized indicator are " + NOT_BUILT + ")", source)
+            if key not in PENALIZATION_3D:
+                raise CaseError(f"penalization.{key}", f"3D takes penalization.{', '.join(PENALIZATION_3D)} (the "
+                                "regularized indicator is " + NOT_BUILT + ")", source)
     run = data.get("run")
     if isinstance(run, dict) and run.get("resident"):
         raise CaseError("run.resident", "the resident process is " + NOT_BUILT + " (a 3D fluid scene is one step)", source)
@@ -160,11 +161,13 @@ class Effects3(Strict):
     convection: Flag = False
     gravity: Flag = False
     fluid_weight: Literal["off", "hydrostatic"] = "off"
+    penalty_law: Literal["linear", "power"] = "linear"
 
     def named(self) -> list[str]:
-        """The effects that are on, by name (the fluid's weight with its mode)."""
+        """The effects that are on, by name (the fluid's weight with its mode, the power law)."""
         on = [e for e in ("inflow", "convection", "gravity") if getattr(self, e)]
-        return on + ([f"fluid weight ({self.fluid_weight})"] if self.fluid_weight != "off" else [])
+        return (on + ([f"fluid weight ({self.fluid_weight})"] if self.fluid_weight != "off" else [])
+                + (["power-law penalization"] if self.penalty_law == "power" else []))
 
 
 class Structure3(Strict):
@@ -187,6 +190,12 @@ class Structure3(Strict):
 class Penalization3(Strict):
     # "auto": AUTO_EPSILON h^2 / mu_F as in 2D, h the fluid's mesh size in the structure's box
     epsilon: PositiveOrAuto = "auto"
+    # the paper's power law (effects.penalty_law = "power"), as in 2D: P(v)_i = |v_i|^(alpha-1) sgn(v_i)
+    # regularized near 0 as v_i (v_i^2 + delta^2)^((alpha-2)/2), solved by Picard iterations
+    alpha: Annotated[float, Field(strict=True, gt=1, le=2, allow_inf_nan=False)] = 2.0
+    delta: Positive = 1e-6
+    picard_tolerance: Positive = 1e-8
+    picard_max_iterations: Annotated[int, Field(strict=True, ge=1, le=500)] = 50
 
 
 class Slice(Strict):
@@ -380,6 +389,19 @@ def check(case: Case3D) -> None:
     if all(bc.type == "outflow" for bc in case.fluid.boundary.values()) and not g.holes:
         raise CaseError("fluid.boundary", "every face is an outflow and there is no hole: nothing holds the flow "
                                           "(give a face no_slip or a velocity)")
+    # a power-law key away from its default does nothing under the linear law (a written-back case
+    # holds every key at its default, so "set" is "changed")
+    pen = case.penalization
+    unused = [k for k in PENALIZATION_3D[1:] if pen and getattr(pen, k) != Penalization3.model_fields[k].default]
+    if unused and case.effects.penalty_law != "power":
+        raise CaseError(f"penalization.{unused[0]}", "is a key of the power law: it needs effects.penalty_law = \"power\"")
+    if case.effects.penalty_law == "power":
+        if not case.has_structure:
+            raise CaseError("effects.penalty_law", "a penalty law needs a penalized structure")
+        if case.effects.convection:
+            raise CaseError("effects.penalty_law", "the power law is solved with Stokes flow only: switch effects.convection off")
+        if case.penalization.alpha == 2.0:
+            raise CaseError("penalization.alpha", "the power law needs 1 < alpha < 2 (alpha = 2 is the linear law)")
     if case.effects.fluid_weight != "off":
         if not case.effects.gravity:
             raise CaseError("effects.fluid_weight", "the fluid's weight needs effects.gravity = true")

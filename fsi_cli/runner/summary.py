@@ -87,7 +87,7 @@ def build(case: Case, plan: scene.Plan, st: RunState, history: list[dict], *, st
     chi_area, deformed_area = scalars.get(p.CHI_AREA), scalars.get(p.DEFORMED_AREA)
     # the epsilon the fluid step penalized with (none when no fluid step solved)
     v, epsilon = scalars.get(p.V_STRUCTURE_L2), scalars.get(p.EPSILON)
-    balance = force_balance(scalars)
+    balance = validity.action_reaction(scalars)
     checks = validity.evaluate(outcome(case, plan, st, balance, folder)) if status == "converged" else []
     if validity.failed(checks):
         status = INVALID
@@ -164,19 +164,6 @@ def band_counts(case: Case, fmesh: fields.TriMesh) -> dict:
     region = fmesh.triangle_labels[int(np.argmin(np.linalg.norm(bary - centre, axis=1)))]
     inside = int(np.count_nonzero(fmesh.triangle_labels == region))
     return {"fluid_triangles_in_band": inside, "fluid_triangles_outside_band": fmesh.n_triangles - inside}
-
-
-def force_balance(scalars: dict) -> dict | None:
-    """Action and reaction: the fluid's force on the structure, (1/eps) int chi v, against the load
-    the structure step applied and what its supports took. A structure load that loses the flap's
-    drag shows here as a mismatch (the check Turek-Hron's FSI1 needed)."""
-    keys = (p.FORCE_X, p.FORCE_Y, p.LOAD_X, p.LOAD_Y, p.LOAD_HELD_X, p.LOAD_HELD_Y)
-    if not all(k in scalars for k in keys):
-        return None
-    fx, fy, lx, ly, hx, hy = (float(scalars[k]) for k in keys)
-    scale = max(abs(fx), abs(fy), 1e-300)
-    return {"fluid_on_structure": [fx, fy], "applied_to_structure": [lx, ly], "held_by_supports": [hx, hy],
-            "relative_mismatch": max(abs(lx + hx - fx), abs(ly + hy - fy)) / scale}
 
 
 def forces(case: Case, scalars: dict) -> dict:
