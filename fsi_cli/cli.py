@@ -828,7 +828,10 @@ def _check_3d(case, as_json: bool, as_toml: bool) -> None:
 
     if case.has_structure:
         flow = fluid_flow(case)
-        click.echo(f"structure: a {case.geometry.structure.shape}, about {est['structure_tetrahedra']:,} tetrahedra ({case.structure.element}, "
+        sb = case.geometry.structure
+        shape = (f"a mesh file, {est['structure_tetrahedra']:,} tetrahedra" if sb.shape == "mesh"
+                 else f"a {sb.shape}, about {est['structure_tetrahedra']:,} tetrahedra")
+        click.echo(f"structure: {shape} ({case.structure.element}, "
                    f"{case.structure.law.replace('_', ' ')}), clamped {', '.join(case.geometry.structure.clamped)}"
                    + (f"; epsilon {case.epsilon():.3g}" if flow else ""))
         steps = ("mesh (gmsh), structure set-up, then per iteration fluid" + (" (Newton)" if case.effects.convection

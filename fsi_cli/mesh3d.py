@@ -200,7 +200,8 @@ def main(argv: list[str]) -> int:
             return 3
     try:
         report = build(spec, argv[1])
-        if len(argv) == 4 and spec.get("structure"):
+        # a structure from a mesh file is written by fsi itself (fsi_cli/meshfiles3d.py)
+        if len(argv) == 4 and spec.get("structure") and spec["structure"]["shape"] != "mesh":
             report["structure"] = build_structure(spec, argv[3])
     except GeometryError as exc:
         print(f"geometry: {exc}", file=sys.stderr)

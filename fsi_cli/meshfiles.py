@@ -318,12 +318,13 @@ def _physical_names(buf, label: str) -> list[tuple[int, int, str]]:
     return groups
 
 
-def _check_groups(groups: list[tuple[int, int, str]], label: str) -> dict[str, int]:
-    """Names of the lines and surfaces are plain and unique, one tag each; returns the line names."""
+def _check_groups(groups: list[tuple[int, int, str]], label: str, dim: int = 1) -> dict[str, int]:
+    """Names of the lines and surfaces are plain and unique, one tag each; returns the names of
+    dimension `dim` (the boundary lines of a 2D mesh, the boundary surfaces of a 3D one)."""
     seen: dict[str, tuple[int, int]] = {}
     owner: dict[tuple[int, int], str] = {}
-    for dim, tag, name in groups:
-        if dim not in (1, 2):
+    for group_dim, tag, name in groups:
+        if group_dim not in (1, 2):
             continue  # points and volumes are never read
         if not NAME.fullmatch(name):
             raise MeshFileError(f"{label}: physical name {_one_line(repr(name), 80)} is not a plain name ({NAME_RULE})")
@@ -331,13 +332,13 @@ def _check_groups(groups: list[tuple[int, int, str]], label: str) -> dict[str, i
             raise MeshFileError(f"{label}: physical name {name!r} has tag {tag} (tags are 1 to {MAX_TAG})")
         if name in seen:
             raise MeshFileError(f"{label}: physical name {name!r} is given to two groups "
-                                f"(dimension {seen[name][0]} tag {seen[name][1]} and dimension {dim} tag {tag})")
-        if (dim, tag) in owner:
-            raise MeshFileError(f"{label}: physical tag {tag} (dimension {dim}) has two names, "
-                                f"{owner[dim, tag]!r} and {name!r}")
-        seen[name] = (dim, tag)
-        owner[dim, tag] = name
-    return {name: tag for (dim, tag), name in owner.items() if dim == 1}
+                                f"(dimension {seen[name][0]} tag {seen[name][1]} and dimension {group_dim} tag {tag})")
+        if (group_dim, tag) in owner:
+            raise MeshFileError(f"{label}: physical tag {tag} (dimension {group_dim}) has two names, "
+                                f"{owner[group_dim, tag]!r} and {name!r}")
+        seen[name] = (group_dim, tag)
+        owner[group_dim, tag] = name
+    return {name: tag for (d, tag), name in owner.items() if d == dim}
 
 
 def _read_meshio(f, label: str):
@@ -365,6 +366,13 @@ _IGNORED_CELLS = {"vertex"}
 
 
 def read_gmsh(path: Path) -> NamedMesh:
+    m, names, label = read_checked(path, 1)
+    return _convert(m, names, label)
+
+
+def read_checked(path: Path, dim: int) -> tuple[object, dict[str, int], str]:
+    """A gmsh file read by meshio after every check of what meshio would trust unread: (the
+    meshio mesh, the physical names of dimension `dim` and their tags, the file's printable name)."""
     label = _label(path)
     try:
         f = open(path, "rb")
@@ -379,11 +387,11 @@ def read_gmsh(path: Path) -> NamedMesh:
             raise MeshFileError(f"{label}: {size / 2**20:,.0f} MiB (limit {MAX_FILE_BYTES // 2**20} MiB)")
         with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
             header = _scan(buf, label)
-        names = _check_groups(header.groups, label)
+        names = _check_groups(header.groups, label, dim)
         _check_node_tags(f, header, label)
         _check_element_blocks_41(f, header, size, label)
         m = _read_meshio(f, label)
-    return _convert(m, names, label)
+    return m, names, label
 
 
 def _convert(m, names: dict[str, int], label: str) -> NamedMesh:

@@ -160,6 +160,12 @@ def mesh(case: Case3D, folder: Path) -> dict:
         raise MesherError(f"gmsh failed to mesh the 3D scene (exit {code})", log_file, tail(log_file))
     from .meshfiles import MeshFileError, read_tetra_msh
 
+    sb = case.geometry.structure
+    if sb is not None and sb.shape == "mesh":
+        from .meshfiles3d import write_freefem
+
+        write_freefem(work / protocol.STRUCTURE3D_MESH, sb.mesh())
+
     labels = sorted(FACE_LABELS.values()) + [hole_label(i) for i in range(len(case.geometry.holes))]
     try:
         got = read_tetra_msh(work / protocol.MESH3D, labels)

@@ -101,7 +101,8 @@ def _power_law(case: Case3D) -> dict | None:
 
 
 def clamped_labels(case: Case3D) -> list[int]:
-    return sorted(surface_label(f) for f in case.geometry.structure.clamped)
+    sb = case.geometry.structure
+    return sorted(sb.label(f) for f in sb.clamped)
 
 
 def structure_context(case: Case3D, plugin_dir: str | None, script: str) -> dict:

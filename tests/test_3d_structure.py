@@ -69,7 +69,7 @@ HOSTILE = [
     ("geometry.structure.size", [0.1, 0.0, 0.1], "geometry.structure.size.1", "greater than 0"),
     ("geometry.structure.clamped", ["ground"], "geometry.structure.clamped", "'ground' is not a face"),
     ("geometry.structure.clamped", [], "geometry.structure.clamped", "at least one clamped face"),
-    ("geometry.structure.shape", "sphere", "geometry.structure.shape", "a 3D structure is a box or a cylinder"),
+    ("geometry.structure.shape", "sphere", "geometry.structure.shape", "a 3D structure is a box, a cylinder or a mesh_file"),
     ("geometry.structure.mesh_size", 0.2, "geometry.structure.mesh_size", "larger than the structure's smallest"),
     ("structure.model", "plane_strain", "structure.model", "2D models"),
     ("structure.law", "neo_hookean", "structure.law", "'linear' or 'saint_venant_kirchhoff'"),

@@ -80,8 +80,11 @@ def test_a_kill_at_a_checkpoint_write_resumes_to_the_uninterrupted_result(tmp_pa
 def test_sighup_ends_a_run_like_sigterm_and_it_resumes(tmp_path, uninterrupted):
     fake = make_fake_freefem(tmp_path, "fluid", 2, "time.sleep(120)")
     env = {**os.environ, "FREEFEM": fake}
+    # the hang-up's default action in the child, as a terminal's shell gives it: a suite started
+    # under nohup passes SIG_IGN down, and fsi rightly keeps ignoring a hang-up it was told to
     proc = subprocess.Popen([sys.executable, "-m", "fsi_cli", "run", str(soft_case(tmp_path, **PER_STEP)), "--quiet"], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_DFL))
     try:
         end = time.monotonic() + ENDED
         while not processes_running(fake, "fluid.edp -k 2"):

@@ -60,6 +60,8 @@ def _refined(case) -> float:
 
 def structure_tetrahedra(case) -> int:
     sb = case.geometry.structure
+    if sb.shape == "mesh":  # the file's own
+        return len(sb.mesh().tetrahedra)
     return int(math.ceil(TETRA_PER_H3 * sb.volume() / sb.mesh_size**3))
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal, Union
 
-from pydantic import Discriminator, Field, Tag, model_validator
+from pydantic import Discriminator, Field, Tag, ValidationInfo, model_validator
 
 from .types import Finite, Positive, SafeName, Strict, _number_or_word
 
@@ -190,7 +190,10 @@ class _StructureBase(Strict):
 
     def labels(self) -> list[int]:
         """The FreeFEM labels of the structure's surfaces, as its mesh carries them."""
-        return sorted(surface_label(f) for f in self.faces())
+        return sorted(self.label(f) for f in self.faces())
+
+    def label(self, face: str) -> int:
+        return surface_label(face)
 
 
 class StructureBox3(_StructureBase):
@@ -260,14 +263,94 @@ class StructureCylinder3(_StructureBase):
         return max(self.length, 2 * self.radius), min(self.length, 2 * self.radius)
 
 
+class StructureMesh3(_StructureBase):
+    """The structure Omega_S^0 as a gmsh volume mesh of linear tetrahedra (mesh_file, relative to
+    the case file; fsi_cli/meshfiles3d.py reads and checks it): its surfaces are its named
+    physical surfaces, and clamped names the held ones. Its box (the fluid is refined there) is
+    the mesh's bounding box, its mesh size the mean edge."""
+
+    shape: Literal["mesh"] = "mesh"
+    mesh_file: str
+    # from the file, never from the case (a key given beside mesh_file is refused)
+    origin: Vector
+    size: tuple[Positive, Positive, Positive]
+
+    @model_validator(mode="before")
+    @classmethod
+    def _from_file(cls, data, info: ValidationInfo):
+        if not isinstance(data, dict) or not isinstance(data.get("mesh_file"), str):
+            return data
+        mesh = _volume(data["mesh_file"], info)
+        (x0, x1), (y0, y1), (z0, z1) = mesh.extent
+        found = {"origin": [x0, y0, z0], "size": [x1 - x0, y1 - y0, z1 - z0], "mesh_size": mesh.mean_edge()}
+        for key, value in found.items():
+            # a case fsi wrote back holds them as found; a user's own value would be ignored: refused
+            if key in data and not _same(data[key], value):
+                raise ValueError(f"{key}: comes from mesh_file (its bounding box and mean edge): leave it out")
+        return {**data, **found, "mesh_file": str(mesh_path(data["mesh_file"], info))}
+
+    def mesh(self):
+        from .. import meshfiles3d
+
+        return meshfiles3d.load(self.mesh_file)
+
+    def faces(self) -> tuple[str, ...]:
+        return tuple(sorted(self.mesh().names))
+
+    def label(self, face: str) -> int:
+        return self.mesh().names[face]
+
+    def default_clamped(self) -> str:
+        raise ValueError(f"clamped: name the mesh's held surfaces (its physical surfaces: {', '.join(self.faces())})")
+
+    def extent(self) -> tuple[tuple[float, float], ...]:
+        return tuple((o, o + s) for o, s in zip(self.origin, self.size))
+
+    def smallest(self) -> float:
+        return min(self.size)
+
+    def volume(self) -> float:
+        return self.mesh().volume()
+
+
+def _same(given, found) -> bool:
+    try:
+        pairs = list(zip(given, found, strict=True)) if isinstance(found, list) else [(given, found)]
+        return all(abs(float(a) - b) <= 1e-12 * max(1.0, abs(b)) for a, b in pairs)
+    except (TypeError, ValueError):
+        return False
+
+
+def mesh_path(text: str, info: ValidationInfo):
+    from .. import meshfiles
+
+    try:
+        return meshfiles.resolve(text, (info.context or {}).get("base_dir"))
+    except meshfiles.MeshFileError as exc:
+        raise ValueError(f"mesh_file: {exc}") from None
+
+
+def _volume(text: str, info: ValidationInfo):
+    from .. import meshfiles, meshfiles3d
+
+    path = mesh_path(text, info)
+    try:
+        return meshfiles3d.load(path)
+    except meshfiles.MeshFileError as exc:
+        raise ValueError(f"mesh_file: {exc}") from None
+
+
 def _structure_shape(value) -> str | None:
-    # a structure that does not name its shape is a box
-    return value.get("shape", "box") if isinstance(value, dict) else getattr(value, "shape", None)
+    # a structure that does not name its shape is a box, or a mesh if it gives a mesh file
+    if isinstance(value, dict):
+        return value.get("shape", "mesh" if "mesh_file" in value else "box")
+    return getattr(value, "shape", None)
 
 
-Structure3Shape = Annotated[Union[Annotated[StructureBox3, Tag("box")], Annotated[StructureCylinder3, Tag("cylinder")]],
+Structure3Shape = Annotated[Union[Annotated[StructureBox3, Tag("box")], Annotated[StructureCylinder3, Tag("cylinder")],
+                                  Annotated[StructureMesh3, Tag("mesh")]],
                             Discriminator(_structure_shape)]
-STRUCTURE_SHAPES = ("box", "cylinder")
+STRUCTURE_SHAPES = ("box", "cylinder", "mesh")
 
 
 def surface_label(face: str) -> int:

@@ -30,7 +30,6 @@ REFUSED = {
     ("geometry", "fluid", "mesh_file"): "mesh files are " + NOT_BUILT + " (the box and its holes are meshed by gmsh)",
     ("geometry", "fluid", "refinement"): "a refinement band is " + NOT_BUILT + " (the fluid is refined in the "
                                          "structure's box at geometry.structure.mesh_size)",
-    ("geometry", "structure", "mesh_file"): "structure mesh files are " + NOT_BUILT + " (the box is meshed by gmsh)",
     ("geometry", "structure", "rollers"): "rollers are " + NOT_BUILT,
     ("structure", "model"): "plane_strain and plane_stress are 2D models: a 3D structure is a solid (leave model out)",
     ("structure", "rigid"): "a rigid structure is " + NOT_BUILT,
@@ -91,8 +90,8 @@ def refuse_unbuilt(data: dict, source: str | None) -> None:
                         "[structure] needs geometry.structure (its box)", source)
     shape = (data.get("geometry") or {}).get("structure", {}) if isinstance(data.get("geometry"), dict) else {}
     if isinstance(shape, dict) and shape.get("shape", "box") not in STRUCTURE_SHAPES:
-        raise CaseError("geometry.structure.shape", f"a 3D structure is a box or a cylinder (got {shape.get('shape')!r}; "
-                        "other shapes are " + NOT_BUILT + ")", source)
+        raise CaseError("geometry.structure.shape", f"a 3D structure is a box, a cylinder or a mesh_file (got "
+                        f"{shape.get('shape')!r}; other shapes are " + NOT_BUILT + ")", source)
     penalization = data.get("penalization")
     if isinstance(penalization, dict):
         for key in penalization:
