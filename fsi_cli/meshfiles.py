@@ -365,6 +365,36 @@ def _read_meshio(f, label: str):
 _IGNORED_CELLS = {"vertex"}
 
 
+def cell_blocks(m, cell: str, boundary: str, ignored: set[str], label: str, only: str):
+    """meshio's blocks of `cell` (the mesh's elements) and of `boundary` with their physical tags
+    (0 where the file gives none); any other kind but `ignored` is refused, saying `only`."""
+    physical = m.cell_data.get("gmsh:physical")
+    cells, sides, tags = [], [], []
+    for i, block in enumerate(m.cells):
+        if block.type == cell:
+            cells.append(block.data)
+        elif block.type == boundary:
+            sides.append(block.data)
+            tags.append(physical[i] if physical is not None else np.zeros(len(block.data), dtype=int))
+        elif block.type not in ignored:
+            raise MeshFileError(f"{label}: {len(block.data)} {block.type} cell(s): {only}")
+    n_cells = sum(len(b.data) for b in m.cells)
+    if n_cells > MAX_ELEMENTS:
+        raise MeshFileError(f"{label}: {n_cells:,} elements (limit {MAX_ELEMENTS:,})")
+    return cells, sides, tags
+
+
+def node_indices(blocks: list, width: int, n_points: int, what: str, label: str) -> np.ndarray:
+    """The blocks of one kind of cell as one (n, width) array of node indices, each a node the file
+    defines: meshio turns a node number the file does not define into an index out of range, or
+    -1 (which numpy would quietly read as the last node)."""
+    cells = np.concatenate(blocks).astype(np.int64).reshape(-1, width)
+    outside = np.any((cells < 0) | (cells >= n_points), axis=1)
+    if np.any(outside):
+        raise MeshFileError(f"{label}: {int(outside.sum())} {what}(s) use nodes the file does not define")
+    return cells
+
+
 def read_gmsh(path: Path) -> NamedMesh:
     m, names, label = read_checked(path, 1)
     return _convert(m, names, label)
@@ -408,34 +438,16 @@ def _convert(m, names: dict[str, int], label: str) -> NamedMesh:
     points = raw[:, :2]
     n_points = len(points)
 
-    physical = m.cell_data.get("gmsh:physical")
-    tris, edges, edge_tags = [], [], []
-    for i, block in enumerate(m.cells):
-        if block.type == "triangle":
-            tris.append(block.data)
-        elif block.type == "line":
-            edges.append(block.data)
-            edge_tags.append(physical[i] if physical is not None else np.zeros(len(block.data), dtype=int))
-        elif block.type not in _IGNORED_CELLS:
-            raise MeshFileError(f"{label}: {len(block.data)} {block.type} cell(s): only linear triangles and "
-                                "lines are read (mesh with Mesh.ElementOrder = 1 and no recombination)")
-    n_cells = sum(len(b.data) for b in m.cells)
-    if n_cells > MAX_ELEMENTS:
-        raise MeshFileError(f"{label}: {n_cells:,} elements (limit {MAX_ELEMENTS:,})")
+    tris, edges, edge_tags = cell_blocks(m, "triangle", "line", _IGNORED_CELLS, label,
+                                         "only linear triangles and lines are read (mesh with Mesh.ElementOrder = 1 "
+                                         "and no recombination)")
     if not tris:
         raise MeshFileError(f"{label}: no triangles")
     if not edges or not names:
         raise MeshFileError(f"{label}: no named boundary lines (gmsh physical groups of dimension 1)")
-    triangles = np.concatenate(tris).astype(np.int64).reshape(-1, 3)
-    edges_all = np.concatenate(edges).astype(np.int64).reshape(-1, 2)
+    triangles = node_indices(tris, 3, n_points, "triangle", label)
+    edges_all = node_indices(edges, 2, n_points, "boundary line", label)
     tags_all = np.concatenate(edge_tags).astype(np.int64)
-
-    # meshio turns a node number the file does not define into an index out of range, or -1
-    # (which numpy would quietly read as the last node)
-    for what, cells in (("triangle", triangles), ("boundary line", edges_all)):
-        outside = np.any((cells < 0) | (cells >= n_points), axis=1)
-        if np.any(outside):
-            raise MeshFileError(f"{label}: {int(outside.sum())} {what}(s) use nodes the file does not define")
 
     _check_tags(tags_all, names, label)
 

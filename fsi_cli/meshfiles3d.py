@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .meshfiles import DEGENERATE, MAX_ELEMENTS, MAX_VERTICES, MeshFileError, read_checked
+from .meshfiles import DEGENERATE, MAX_VERTICES, MeshFileError, cell_blocks, node_indices, read_checked
 
 # physical points and lines carry nothing fsi reads
 _IGNORED_CELLS = {"vertex", "line"}
@@ -71,30 +71,15 @@ def _convert(m, names: dict[str, int], label: str) -> VolumeMesh:
         raise MeshFileError(f"{label}: {len(raw):,} nodes (limit {MAX_VERTICES:,})")
     if not np.all(np.isfinite(raw)):
         raise MeshFileError(f"{label}: node(s) with non-finite coordinates (nan or inf)")
-    physical = m.cell_data.get("gmsh:physical")
-    tets, tris, tags = [], [], []
-    for i, block in enumerate(m.cells):
-        if block.type == "tetra":
-            tets.append(block.data)
-        elif block.type == "triangle":
-            tris.append(block.data)
-            tags.append(physical[i] if physical is not None else np.zeros(len(block.data), dtype=int))
-        elif block.type not in _IGNORED_CELLS:
-            raise MeshFileError(f"{label}: {len(block.data)} {block.type} cell(s): only linear tetrahedra and their "
-                                "boundary triangles are read (Mesh.ElementOrder = 1)")
-    if sum(len(b.data) for b in m.cells) > MAX_ELEMENTS:
-        raise MeshFileError(f"{label}: more than {MAX_ELEMENTS:,} elements")
+    tets, tris, tags = cell_blocks(m, "tetra", "triangle", _IGNORED_CELLS, label,
+                                   "only linear tetrahedra and their boundary triangles are read (Mesh.ElementOrder = 1)")
     if not tets:
         raise MeshFileError(f"{label}: no tetrahedra (a 3D structure is a volume mesh)")
     if not tris or not names:
         raise MeshFileError(f"{label}: no named boundary surfaces (gmsh physical groups of dimension 2)")
-    tet = np.concatenate(tets).astype(np.int64).reshape(-1, 4)
-    tri = np.concatenate(tris).astype(np.int64).reshape(-1, 3)
+    tet = node_indices(tets, 4, len(raw), "tetrahedron", label)
+    tri = node_indices(tris, 3, len(raw), "boundary triangle", label)
     tri_tags = np.concatenate(tags).astype(np.int64)
-    for what, cells in (("tetrahedron", tet), ("boundary triangle", tri)):
-        outside = np.any((cells < 0) | (cells >= len(raw)), axis=1)
-        if np.any(outside):
-            raise MeshFileError(f"{label}: {int(outside.sum())} {what}(s) use nodes the file does not define")
     unnamed = ~np.isin(tri_tags, list(names.values()))
     if np.any(unnamed):
         raise MeshFileError(f"{label}: {int(unnamed.sum())} boundary triangle(s) in no named physical surface "

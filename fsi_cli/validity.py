@@ -205,7 +205,29 @@ def coupling(o: Outcome) -> Check | None:
                  f"above {COUPLING_FAIL:g} the fixed point is not reached: lower coupling.tolerance")
 
 
-CHECKS: list[Callable[[Outcome], Check | None]] = [small_strain, bending_locking, force_balance, penalization, coupling]
+# the structure's thickness in the fluid's tetrahedra below which the P0 indicator does not resolve it
+RESOLUTION_3D_FAIL = 2.0
+
+
+def resolution_3d(o: Outcome) -> Check | None:
+    """2D's resolution check (fsi_cli/physics/indicator.py) for a 3D structure of known proportions:
+    a box's thinnest side, a cylinder's length or diameter, in fluid tetrahedra. (A mesh file's
+    bounding box says nothing of its thickness: not judged.)"""
+    c = o.case
+    if getattr(c, "dimension", 2) != 3 or not c.has_structure or not o.plan.fluid_solve:
+        return None
+    sb = c.geometry.structure
+    if not hasattr(sb, "proportions"):
+        return None
+    thickness, h = sb.proportions()[1], c.mesh_size_at_structure()
+    return judge("resolution", thickness / h, None, RESOLUTION_3D_FAIL,
+                 f"the structure is {thickness:g} m thick, {thickness / h:.2g} fluid mesh sizes (h = {h:g} m in its box): "
+                 f"below {RESOLUTION_3D_FAIL:g} the P0 indicator does not resolve it: a smaller geometry.structure.mesh_size "
+                 "(the fluid takes it in the structure's box)", below=True)
+
+
+CHECKS: list[Callable[[Outcome], Check | None]] = [small_strain, bending_locking, force_balance, penalization, coupling,
+                                                    resolution_3d]
 
 
 def evaluate(o: Outcome) -> list[Check]:

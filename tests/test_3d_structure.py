@@ -445,3 +445,25 @@ def test_a_3d_run_whose_load_is_not_the_fluids_force_fails_the_force_balance():
     assert check((1.8, 0.1, 0.0)).verdict == "pass"
     lost = check((0.9, 0.1, 0.0))
     assert lost.verdict == "fail" and "fluid's force" in lost.message
+
+
+def test_a_3d_structure_one_fluid_tetrahedron_thick_fails_the_resolution_check():
+    """2D's rule: below two fluid mesh sizes through its thinnest side, the P0 indicator does not
+    resolve the structure. The building is 0.1 thick; the fluid takes the structure's size in its box."""
+    import numpy as np
+    from types import SimpleNamespace
+
+    from fsi_cli import validity
+
+    plan = SimpleNamespace(structure_solve=True, fluid_solve=True, iterate=True)
+
+    def check(size):
+        case = case_mod.validate(_set(channel_with_building(), "geometry.structure.mesh_size", size))
+        return validity.resolution_3d(validity.Outcome(case, plan, {}, vertex_displacement=np.zeros((4, 3))))
+
+    assert check(0.05).verdict == "pass" and check(0.05).figure == pytest.approx(2.0)
+    coarse = check(0.1)
+    assert coarse.verdict == "fail" and "geometry.structure.mesh_size" in coarse.message
+    at_rest = case_mod.validate(channel_with_building())
+    assert validity.resolution_3d(validity.Outcome(at_rest, SimpleNamespace(structure_solve=True, fluid_solve=False,
+                                                                            iterate=False), {})) is None
