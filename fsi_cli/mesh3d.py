@@ -17,6 +17,8 @@ import json
 import math
 import sys
 
+from . import protocol
+
 # a surface lies on a face of the box when its bounding box is this flat there (relative to the
 # box), and at least OCC_PAD: OpenCASCADE widens every bounding box by its tolerance, 1e-7
 FLAT = 1e-6
@@ -28,6 +30,9 @@ class GeometryError(Exception):
 
 
 def _solid(occ, hole: dict) -> int:
+    if hole["shape"] == "step":
+        # fsi copied the case's file into work/ under this name: the spec holds no path
+        return _one_solid(occ.importShapes(protocol.cad_hole(hole["index"])), protocol.cad_hole(hole["index"]))
     if hole["shape"] == "box":
         return occ.addBox(*hole["origin"], *hole["size"])
     if hole["shape"] == "sphere":
@@ -35,6 +40,29 @@ def _solid(occ, hole: dict) -> int:
     d, length = hole["direction"], hole["length"]
     base = [c - 0.5 * length * a for c, a in zip(hole["center"], d)]
     return occ.addCylinder(*base, *(length * a for a in d), hole["radius"])
+
+
+def _one_solid(dimtags, name: str) -> int:
+    solids = [tag for dim, tag in dimtags if dim == 3]
+    if len(solids) != 1:
+        raise GeometryError(f"{name} holds {len(solids)} solids, not one")
+    return solids[0]
+
+
+def describe(path: str) -> dict:
+    """The one solid of a STEP or BREP file: its bounding box, volume and surface area."""
+    import gmsh
+
+    _start({}, "describe")
+    try:
+        occ = gmsh.model.occ
+        tag = _one_solid(occ.importShapes(path), "the file")
+        occ.synchronize()
+        surfaces = gmsh.model.getBoundary([(3, tag)], combined=False, oriented=False)
+        return {"bbox": list(occ.getBoundingBox(3, tag)), "volume": occ.getMass(3, tag),
+                "area": sum(occ.getMass(2, s) for _, s in surfaces)}
+    finally:
+        gmsh.finalize()
 
 
 def _classify(bbox, spec) -> int:
@@ -189,6 +217,13 @@ def _structure_label(bbox, own: dict, structure: dict) -> int:
 
 
 def main(argv: list[str]) -> int:
+    if len(argv) == 2 and argv[0] == "--describe":
+        try:
+            print(json.dumps(describe(argv[1])))
+        except GeometryError as exc:
+            print(f"geometry: {exc}", file=sys.stderr)
+            return 3
+        return 0
     if len(argv) not in (3, 4):
         print("usage: python -m fsi_cli.mesh3d SPEC.json OUT.msh REPORT.json [STRUCTURE.msh]", file=sys.stderr)
         return 2

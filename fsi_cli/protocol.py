@@ -149,6 +149,11 @@ DEFORMED_VOLUME, CHI_VOLUME = "deformed_volume", "chi_volume"
 LOAD_Z, FORCE_Z, LOAD_HELD_Z = "load_z", "force_z", "load_held_z"
 
 
+def cad_hole(index: int) -> str:
+    """A 3D CAD hole's file in work/, as fsi_cli/mesh3d.py reads it."""
+    return f"hole_{int(index)}.step"
+
+
 def mesh3d_files() -> tuple[str, ...]:
     return (MESH3D_SPEC, MESH3D_REPORT, MESH3D, MESH3D_SAVED, FLOW3D, FLUID3D_SCALARS, STRUCTURE3D_MESH,
             STRUCTURE3D_SAVED, STRUCTURE3D_SCALARS)
@@ -163,7 +168,8 @@ def work_file(name: str) -> bool:
     fixed = mesh_step_files() + (FLUID_INPUT_MESH, STRUCTURE_INPUT_MESH) + CHECKPOINT_FILES + mesh3d_files()
     iterates = "|".join(f"{re.escape(a)}\\d{{1,9}}{re.escape(b)}" for a, b in ITERATE_FILES.values())
     temporary = r"\.[A-Za-z0-9_]{1,64}\.tmp\d{1,10}(-[0-9a-f]{8})?\.(txt|msh|scalars|bin|json|npz)"  # files.replacing's
-    return re.fullmatch("|".join([*map(re.escape, fixed), iterates, temporary]), name) is not None
+    cad = r"hole_\d{1,3}\.step"  # cad_hole's
+    return re.fullmatch("|".join([*map(re.escape, fixed), iterates, temporary, cad]), name) is not None
 
 
 def step_outputs(name: str, k: int | None) -> tuple[str, ...]:

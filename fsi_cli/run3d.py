@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -137,6 +138,11 @@ def mesh(case: Case3D, folder: Path) -> dict:
     log_file.unlink(missing_ok=True)
     for name in (protocol.MESH3D, protocol.MESH3D_REPORT, protocol.STRUCTURE3D_MESH):
         (work / name).unlink(missing_ok=True)
+    for i, hole in enumerate(case.geometry.holes):
+        if hole.shape == "step":  # the child reads it under a name of fsi's
+            target = work / protocol.cad_hole(i)
+            target.unlink(missing_ok=True)
+            shutil.copyfile(hole.file, target)
     with open(os.open(log_file, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644), "wb") as log:
         log.write(("$ " + " ".join(argv) + "\n").encode())
         log.flush()

@@ -122,11 +122,17 @@ def parse_vary(text: str) -> Knob:
 
 def level_case(case: Case, knob: Knob, value) -> Case:
     if knob.name == "mesh" and getattr(case, "dimension", 2) == 3:
-        # the box's size and every hole's together; gmsh meshes the level anew
+        # the box's size, every hole's and the structure's (also the fluid's in its box) together;
+        # gmsh meshes the level anew
         g = case.geometry
         changes = {"geometry.fluid.mesh_size": g.fluid.mesh_size * value}
         if g.holes:
             changes["geometry.holes"] = [{**h.model_dump(mode="json"), "mesh_size": h.mesh_size * value} for h in g.holes]
+        if g.structure is not None:
+            if g.structure.shape == "mesh":
+                raise CaseError("geometry.structure.mesh_file", "--refine cannot refine a mesh read from a file; give "
+                                "the structure's shape and its mesh_size instead")
+            changes["geometry.structure.mesh_size"] = g.structure.mesh_size * value
         return with_overrides(case, "--refine", **changes)
     if knob.name == "mesh":
         # every mesh size of the scene shrinks together: fluid box, structure, band and holes (a

@@ -19,7 +19,9 @@ def mesh_spec(case: Case3D, threads: int = 1) -> dict:
     for i, h in enumerate(case.geometry.holes):
         entry = {"shape": h.shape, "label": hole_label(i), "mesh_size": float(h.mesh_size),
                  "extent": [list(map(float, e)) for e in h.extent()]}
-        if h.shape == "box":
+        if h.shape == "step":
+            entry.update(index=i)  # its file is copied into work/ (fsi_cli/run3d.py): no path here
+        elif h.shape == "box":
             entry.update(origin=list(map(float, h.origin)), size=list(map(float, h.size)))
         else:
             entry.update(center=list(map(float, h.center)), radius=float(h.radius))

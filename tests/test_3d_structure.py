@@ -317,7 +317,14 @@ def test_a_fluid_step_whose_indicator_has_not_changed_reuses_the_flow_with_the_s
     assert on["status"] == off["status"] == "converged" and on["iterations"] == off["iterations"] >= 2
     assert on["max_displacement"] == pytest.approx(off["max_displacement"], rel=1e-9)
     assert on["forces"]["structure"]["drag"] == pytest.approx(off["forces"]["structure"]["drag"], rel=1e-9)
-    assert on["timings"]["fluid"] < off["timings"]["fluid"]
+    # a reused step solves nothing: FreeFEM's own solve clock stays at 0 there (no wall-time race)
+    from fsi_cli import fields, protocol
+
+    for reuse, expect_zero in ((True, True), (False, False)):
+        work = tmp_path / f"reuse_{reuse}" / "work"
+        solve = [fields.read_scalars(work / protocol.fluid_scalars(k))[protocol.SECONDS + "solve"]
+                 for k in range(1, runs[reuse]["iterations"])]
+        assert all(s == 0 for s in solve) if expect_zero else all(s > 0 for s in solve)
 
 
 # ---------------------------------------------------------------------- fsi check's memory rule

@@ -157,3 +157,21 @@ def test_a_3d_study_runs_three_gmsh_levels_with_measured_h(tmp_path):
     assert "drag_coefficient" in res.stdout and "tetrahedra" in res.stdout and "measured ratios" in res.stdout
     folders = sorted(p.name for p in (out / "mesh").iterdir())
     assert folders == ["level0_1.96", "level1_1.4", "level2_1"]
+
+
+def test_a_3d_level_refines_the_structure_with_the_box_and_refuses_a_structure_from_a_file(tmp_path):
+    """The structure's mesh size is also the fluid's in its box: a level that kept it would refine
+    everything but where the answer is made. A mesh from a file has no size to divide."""
+    from test_3d_meshfile import building_file, with_mesh
+    from test_3d_structure import channel_with_building
+
+    knob = study.mesh_knob(2, coarse=True, ratio=2.0, three_d=True)
+    case = case_mod.validate(channel_with_building())
+    coarse = study.level_case(case, knob, knob.values[0])
+    assert coarse.geometry.fluid.mesh_size == pytest.approx(0.2)
+    assert coarse.geometry.structure.mesh_size == pytest.approx(0.1)
+    assert coarse.epsilon() == pytest.approx(4 * case.epsilon())   # "auto" follows the level's h
+    from_file = case_mod.validate(with_mesh(channel_with_building(), building_file(tmp_path)))
+    with pytest.raises(CaseError) as info:
+        study.level_case(from_file, knob, knob.values[0])
+    assert "geometry.structure.mesh_file" in str(info.value)

@@ -55,7 +55,9 @@ def frontal_area(hole) -> float:
         return hole.size[1] * hole.size[2]
     if isinstance(hole, SphereHole):
         return math.pi * hole.radius**2
-    assert isinstance(hole, CylinderHole)
+    if not isinstance(hole, CylinderHole):  # a CAD solid: the shadow of its bounding box
+        (_, _), (y0, y1), (z0, z1) = hole.extent()
+        return (y1 - y0) * (z1 - z0)
     # the shadow of a cylinder of axis d: a rectangle 2 r L sin(theta) and the two end discs'
     # half-ellipses, pi r^2 |cos(theta)| together, theta the angle between d and x
     dx = hole.direction[0]

@@ -4,9 +4,10 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Annotated, Literal, Union
 
-from pydantic import Discriminator, Field, Tag, ValidationInfo, model_validator
+from pydantic import Discriminator, Field, PrivateAttr, Tag, ValidationInfo, model_validator
 
 from .types import Finite, Positive, SafeName, Strict, _number_or_word
 
@@ -157,9 +158,51 @@ class CylinderHole(_HoleBase):
         return 2 * math.pi * self.radius * self.length + 2 * math.pi * self.radius**2
 
 
+class CadHole(_HoleBase):
+    """A hole whose shape is the one solid of a STEP or BREP file (file, relative to the case
+    file; read by gmsh's OpenCASCADE: fsi_cli/cad.py). fsi knows its bounding box, volume and
+    area: where it lies, and whether a probe is in it, are judged by that box."""
+
+    shape: Literal["step"]
+    file: str
+    _info: dict = PrivateAttr(default_factory=dict)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _resolve(cls, data, info: ValidationInfo):
+        if isinstance(data, dict) and isinstance(data.get("file"), str):
+            data = {**data, "file": str(mesh_path(data["file"], info, "file"))}
+        return data
+
+    @model_validator(mode="after")
+    def _read(self):
+        from .. import cad
+
+        try:
+            self._info = cad.describe(Path(self.file))
+        except cad.CadError as exc:
+            raise ValueError(f"file: {exc}") from None
+        return self
+
+    def extent(self) -> tuple[tuple[float, float], ...]:
+        return self._info["extent"]
+
+    def contains(self, point) -> bool:
+        return all(lo < c < hi for c, (lo, hi) in zip(point, self.extent()))
+
+    def smallest(self) -> float:
+        return min(hi - lo for lo, hi in self.extent()) / 2
+
+    def volume(self) -> float:
+        return self._info["volume"]
+
+    def area(self) -> float:
+        return self._info["area"]
+
+
 # a hole by its shape: an error names the keys of that shape alone, not of every union branch
-Hole3 = Annotated[Union[BoxHole, SphereHole, CylinderHole], Field(discriminator="shape")]
-HOLE_SHAPES = ("box", "sphere", "cylinder")
+Hole3 = Annotated[Union[BoxHole, SphereHole, CylinderHole, CadHole], Field(discriminator="shape")]
+HOLE_SHAPES = ("box", "sphere", "cylinder", "step")
 
 
 # the curved surface of a cylinder structure (its ends are named as the box's faces they face)
@@ -321,13 +364,13 @@ def _same(given, found) -> bool:
         return False
 
 
-def mesh_path(text: str, info: ValidationInfo):
+def mesh_path(text: str, info: ValidationInfo, key: str = "mesh_file"):
     from .. import meshfiles
 
     try:
         return meshfiles.resolve(text, (info.context or {}).get("base_dir"))
     except meshfiles.MeshFileError as exc:
-        raise ValueError(f"mesh_file: {exc}") from None
+        raise ValueError(f"{key}: {exc}") from None
 
 
 def _volume(text: str, info: ValidationInfo):

@@ -69,7 +69,7 @@ def _describe(error: dict, root: Any = Case) -> tuple[str, str]:
     message = _bound_message(kind, error.get("ctx") or {}, error.get("input")) or error["msg"]
     message = message.removeprefix("Value error, ")
     # a model's own check that concerns one of its keys says so as "key: reason"
-    sub = re.match(r"(mesh_file|points|clamped|origin|size|mesh_size): (.*)", message, flags=re.S)
+    sub = re.match(r"(mesh_file|file|points|clamped|origin|size|mesh_size): (.*)", message, flags=re.S)
     if sub:
         key, message = f"{key}.{sub.group(1)}" if key else sub.group(1), sub.group(2)
     if "input" in error and kind not in ("value_error",) and not isinstance(error["input"], dict):

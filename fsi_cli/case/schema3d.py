@@ -332,6 +332,8 @@ class Case3D(ChosenDefaults):
             h = self.geometry.holes[0]
             if isinstance(h, (CylinderHole, SphereHole)):
                 return 2 * h.radius, f"diameter of hole {h.name!r}"
+            if h.shape == "step":
+                return 2 * h.smallest(), f"smallest side of hole {h.name!r}'s box"
             return min(h.size), f"smallest side of hole {h.name!r}"
         return self.geometry.fluid.size[1], "the height of the fluid box"
 
