@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 SUFFIXES = (".step", ".stp", ".brep")
+MAX_FILE_BYTES = 200 * 1024 * 1024  # as a mesh file's (fsi_cli/meshfiles.py)
 DESCRIBE_SECONDS = 60.0
 
 _CACHE: dict[tuple[str, int, int], dict] = {}
@@ -32,6 +33,8 @@ def describe(path: Path) -> dict:
     if path.suffix.lower() not in SUFFIXES:
         raise CadError(f"{path.name}: a CAD solid is a STEP or BREP file ({', '.join(SUFFIXES)})")
     stat = path.stat()
+    if stat.st_size > MAX_FILE_BYTES:
+        raise CadError(f"{path.name}: {stat.st_size / 2**20:,.0f} MiB (limit {MAX_FILE_BYTES // 2**20} MiB)")
     key = (str(path), stat.st_mtime_ns, stat.st_size)
     if key not in _CACHE:
         _CACHE[key] = _ask_gmsh(path)

@@ -61,6 +61,7 @@ def test_a_cad_hole_knows_its_box_volume_and_area(tmp_path):
     ("two", "2 solids, not one"),
     ("surface", "0 solids, not one"),
     ("suffix", "a STEP or BREP file"),
+    ("huge", "limit 200 MiB"),
 ])
 def test_a_cad_file_that_is_not_one_solid_is_one_line_naming_the_key(tmp_path, what, reason):
     path = tmp_path / "ball.step"
@@ -70,6 +71,9 @@ def test_a_cad_file_that_is_not_one_solid_is_one_line_naming_the_key(tmp_path, w
         write_step(path, (0.3, 0.2, 0.2, 0.05), (0.6, 0.2, 0.2, 0.05))
     elif what == "surface":
         write_step(path)
+    elif what == "huge":  # sparse: 300 MiB announced, nothing written
+        with open(path, "wb") as f:
+            f.truncate(300 * 2**20)
     elif what == "suffix":
         path = tmp_path / "ball.geo"  # gmsh's scripts can run commands: never read
         path.write_text('SystemCall "touch pwned";\n')
