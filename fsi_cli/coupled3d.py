@@ -176,12 +176,15 @@ def _mesh_counts(case: Case3D, work: Path) -> dict:
     return {"tetrahedra": got.tetrahedra, "vertices": got.vertices}
 
 
-def _step(ff, folder: Path, case: Case3D, script: str, log: str, k: int | None) -> float:
+def _step(ff, folder: Path, case: Case3D, script: str, log: str, k: int | None, progress=None) -> float:
+    """One FreeFem++ step; a fluid step given `progress` reports its Newton lines while it runs."""
     work = folder / "work"
     refuse_strangers(work, "output.folder")
-    return freefem.run_script(ff, folder / "scripts" / script, work, folder / "logs" / f"{log}.log",
-                              args=[] if k is None else ["-k", str(k)], timeout=case.run.step_timeout,
-                              step=log.replace("3d", " 3D").replace("_", " "), threads=None)
+    log_file = folder / "logs" / f"{log}.log"
+    with run3d.newton_lines(case, log_file, (k or 0) + 1, progress if script == protocol.FLUID3D_SCRIPT else None):
+        return freefem.run_script(ff, folder / "scripts" / script, work, log_file,
+                                  args=[] if k is None else ["-k", str(k)], timeout=case.run.step_timeout,
+                                  step=log.replace("3d", " 3D").replace("_", " "), threads=None)
 
 
 def _iterate(case, folder, ff, structure: Structure, state, timings, progress, resume: bool) -> None:
@@ -196,7 +199,7 @@ def _iterate(case, folder, ff, structure: Structure, state, timings, progress, r
         if flow:
             for name in (protocol.load(k), protocol.fluid_scalars(k)):
                 (work / name).unlink(missing_ok=True)
-            fluid_seconds = _step(ff, folder, case, "fluid3d.edp", f"fluid3d_{k}", k)
+            fluid_seconds = _step(ff, folder, case, protocol.FLUID3D_SCRIPT, f"fluid3d_{k}", k, progress)
             timings["fluid"] += fluid_seconds
             fscal = fields.read_scalars(work / protocol.fluid_scalars(k))
             # not "> tolerance": a NaN change is not a converged Newton either

@@ -8,6 +8,7 @@ Algorithm 1 (fsi_cli/coupled3d.py), which meshes with mesh() here."""
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import os
 import shutil
@@ -79,8 +80,10 @@ def _execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads:
         progress({"event": "meshes", "fluid_tetrahedra": state["mesh"]["tetrahedra"]})
         t = time.perf_counter()
         refuse_strangers(work, "output.folder")
-        freefem.run_script(ff, folder / "scripts" / f"{protocol.FLUID3D_SCRIPT}", work, folder / "logs" / "fluid3d.log",
-                           timeout=case.run.step_timeout, step="3D fluid step", threads=threads)
+        log = folder / "logs" / "fluid3d.log"
+        with newton_lines(case, log, 1, progress):
+            freefem.run_script(ff, folder / "scripts" / f"{protocol.FLUID3D_SCRIPT}", work, log,
+                               timeout=case.run.step_timeout, step="3D fluid step", threads=threads)
         timings["fluid"] = time.perf_counter() - t
         from . import fields
 
@@ -109,6 +112,16 @@ def record_failure(state: dict, exc: BaseException, write_summary) -> None:
         write_summary()
     except IOFailure:
         pass
+
+
+def newton_lines(case: Case3D, log: Path, iteration: int, progress):
+    """While a 3D fluid step that runs Newton works (a P2 step of minutes), its log's Newton lines
+    as progress events, as 2D's steps give them."""
+    if progress is None or not case.effects.convection:
+        return contextlib.nullcontext()
+    from .runner import newton
+
+    return newton.LogWatch(log, "fluid", iteration, progress, quiet=newton.QUIET_SECONDS)
 
 
 def _status(case: Case3D, scalars: dict) -> str:

@@ -303,19 +303,26 @@ def test_stokes_in_a_box_with_a_hole(tmp_path, shape):
 
 
 @pytest.mark.freefem
-def test_schaefer_turek_3d1z_on_a_coarse_mesh(tmp_path):
+def test_schaefer_turek_3d1z_on_a_coarse_mesh(tmp_path, monkeypatch):
     """Navier-Stokes around the spanning cylinder at about 5 000 tetrahedra (P2/P1), against the
     reference 6.185: the band 5.9-6.4 holds twice over the error docs/3d.md measured at this mesh,
     and misses Stokes flow (c_D far lower on such meshes, docs/3d.md), a lost density or a force
-    off by a factor."""
+    off by a factor. Its Newton steps are progress events while the step runs."""
     from fsi_cli import pipeline
+    from fsi_cli.runner import newton
 
+    monkeypatch.setattr(newton, "QUIET_SECONDS", 0.0)  # every line, however quick the step
     data = _set(_set(st3d(), "geometry.fluid.mesh_size", 0.1), "geometry.holes.0.mesh_size", 0.025)
     data["fluid"]["newton_tolerance"] = 1e-8
     data["output"] = {"pictures": False}
     case = case_mod.validate(data)
-    s = pipeline.run(case, tmp_path / "run").summary
+    events = []
+    s = pipeline.run(case, tmp_path / "run", progress=events.append).summary
     assert s["status"] == "converged" and s["newton_iterations"] >= 3
+    lines = [e for e in events if e["event"] == "newton"]
+    # in order from the first (a line logged in the step's last half second may not be polled)
+    assert [e["newton"] for e in lines] == list(range(1, len(lines) + 1)) and 1 <= len(lines) <= s["newton_iterations"]
+    assert all(e["step"] == "fluid" and e["iteration"] == 1 and e["update"] >= 0 for e in lines)
     f = s["forces"]["cylinder"]
     u, d, h = 0.2, 0.1, 0.41
     c_d, c_l = 2 * f["drag"] / (u**2 * d * h), 2 * f["lift"] / (u**2 * d * h)
