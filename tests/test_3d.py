@@ -125,7 +125,7 @@ HOSTILE = [
     ("geometry.holes.0.axis", [1.0, 1.0, 0.0], "geometry.holes.0", "not a unit vector"),
     ("geometry.holes.0.axis", "w", "geometry.holes.0.axis", ""),
     ("geometry.holes.0.shape", "circle", "geometry.holes.0.shape", "2D holes"),
-    ("geometry.holes.0.mesh_size", 0.08, "geometry.holes.0.mesh_size", "larger than hole 'cylinder'"),
+    ("geometry.holes.0.mesh_size", 0.08, "geometry.holes.0.mesh_size", "larger than the radius of hole 'cylinder'"),
     ("geometry.structure", {"origin": [1, 0, 0], "size": [0.1, 0.1, 0.1], "mesh_size": 0.05},
      "structure", "geometry.structure needs [structure]"),
     ("structure", {"young_modulus": 1e6, "poisson_ratio": 0.3, "density": 1.0}, "geometry.structure",

@@ -338,6 +338,10 @@ class Case3D(ChosenDefaults):
         return self.geometry.fluid.size[1], "the height of the fluid box"
 
 
+def _smallest_is(hole) -> str:
+    return {"box": "the smallest side", "step": "half the smallest side of the box"}.get(hole.shape, "the radius")
+
+
 def check(case: Case3D) -> None:
     """What concerns several keys: each hole inside D and apart from the others, resolved by its
     mesh size; the face conditions as the effects say; every formula finite on its face."""
@@ -355,10 +359,9 @@ def check(case: Case3D) -> None:
         problem = placement_problem(hole, box)
         if problem:
             raise CaseError(key, f"hole {hole.name!r} {problem}")
-        if hole.mesh_size > hole.smallest():
-            raise CaseError(f"{key}.mesh_size", f"{hole.mesh_size:g} is larger than hole {hole.name!r}'s "
-                                                f"{'radius' if hole.shape != 'box' else 'smallest side'} "
-                                                f"{hole.smallest():g}: its surface would not be resolved")
+        if hole.mesh_size > hole.smallest() * (1 + 1e-9):  # a CAD solid's box carries rounding
+            raise CaseError(f"{key}.mesh_size", f"{hole.mesh_size:g} is larger than {_smallest_is(hole)} of hole "
+                                                f"{hole.name!r}, {hole.smallest():.6g}: its surface would not be resolved")
         for j, other in enumerate(g.holes[:i]):
             if overlap(hole, other):
                 raise CaseError(key, f"hole {hole.name!r} meets hole {other.name!r} (their bounding boxes overlap; "
