@@ -151,7 +151,7 @@ def execute(case: Case3D, folder: Path, ff: freefem.FreeFem, progress, threads: 
         structure = Structure(work)
         state["structure_mesh"] = {"tetrahedra": structure.mesh.n_tetrahedra, "vertices": structure.mesh.n_vertices,
                                    "unknowns": structure.n_u, "element": case.structure.element}
-        _iterate(case, folder, ff, structure, state, timings, progress, resume)
+        _iterate(case, folder, ff, structure, state, timings, progress, resume, start)
         if state.get("u") is not None:  # a resumed run that had nothing left to do, too
             state["probes"] = run3d.probe_values(case, state.get("fluid") or {},
                                                  lambda point: structure.value_at(state["u"], point))
@@ -187,7 +187,7 @@ def _step(ff, folder: Path, case: Case3D, script: str, log: str, k: int | None, 
                                   step=log.replace("3d", " 3D").replace("_", " "), threads=None)
 
 
-def _iterate(case, folder, ff, structure: Structure, state, timings, progress, resume: bool) -> None:
+def _iterate(case, folder, ff, structure: Structure, state, timings, progress, resume: bool, start: float) -> None:
     work = folder / "work"
     flow = templates3d.fluid_flow(case)
     settings = case.coupling
@@ -251,7 +251,8 @@ def _iterate(case, folder, ff, structure: Structure, state, timings, progress, r
             timings["write_vtk"] += time.perf_counter() - t
         _write_history(folder, state["history"], columns(case))
         checkpoint.save(work, it.iteration, list(it.changes), updater, state["history"], state["vtk_series"], [])
-        progress({"event": "iteration", **row, "measure": settings.measure, "tolerance": settings.tolerance})
+        progress({"event": "iteration", **row, "measure": settings.measure, "tolerance": settings.tolerance,
+                  "elapsed_seconds": time.perf_counter() - start})
 
     def reject(it: Iterate, stop: Stop) -> None:
         state["diagnosis"] = stop.diagnosis
