@@ -177,11 +177,13 @@ def _mesh_counts(case: Case3D, work: Path) -> dict:
 
 
 def _step(ff, folder: Path, case: Case3D, script: str, log: str, k: int | None, progress=None) -> float:
-    """One FreeFem++ step; a fluid step given `progress` reports its Newton lines while it runs."""
+    """One FreeFem++ step; a fluid or structure step given `progress` reports its Newton lines
+    while it runs."""
     work = folder / "work"
     refuse_strangers(work, "output.folder")
     log_file = folder / "logs" / f"{log}.log"
-    with run3d.newton_lines(case, log_file, (k or 0) + 1, progress if script == protocol.FLUID3D_SCRIPT else None):
+    step = "fluid" if script == protocol.FLUID3D_SCRIPT else "structure"
+    with run3d.newton_lines(case, log_file, (k or 0) + 1, progress, step):
         return freefem.run_script(ff, folder / "scripts" / script, work, log_file,
                                   args=[] if k is None else ["-k", str(k)], timeout=case.run.step_timeout,
                                   step=log.replace("3d", " 3D").replace("_", " "), threads=None)
@@ -215,7 +217,7 @@ def _iterate(case, folder, ff, structure: Structure, state, timings, progress, r
                            f"{pen.picard_tolerance:.0e}: a larger penalization.picard_max_iterations, or alpha nearer 2")
         for name in (protocol.proposal(iteration), protocol.structure_scalars(iteration)):
             (work / name).unlink(missing_ok=True)
-        structure_seconds = _step(ff, folder, case, protocol.STRUCTURE3D_SCRIPT, f"structure3d_{k}", k)
+        structure_seconds = _step(ff, folder, case, protocol.STRUCTURE3D_SCRIPT, f"structure3d_{k}", k, progress)
         timings["structure"] += structure_seconds
         sscal = fields.read_scalars(work / protocol.structure_scalars(iteration))
         if (case.structure.law == "saint_venant_kirchhoff"

@@ -114,14 +114,17 @@ def record_failure(state: dict, exc: BaseException, write_summary) -> None:
         pass
 
 
-def newton_lines(case: Case3D, log: Path, iteration: int, progress):
-    """While a 3D fluid step that runs Newton works (a P2 step of minutes), its log's Newton lines
-    as progress events, as 2D's steps give them."""
-    if progress is None or not case.effects.convection:
+def newton_lines(case: Case3D, log: Path, iteration: int, progress, step: str = "fluid"):
+    """While a 3D step that runs Newton works (Navier-Stokes in the fluid step, St. Venant-Kirchhoff
+    in the structure step: a P2 step of minutes), its log's Newton lines as progress events, as
+    2D's steps give them."""
+    newton_runs = (case.effects.convection if step == "fluid" else
+                   case.has_structure and case.structure.law == "saint_venant_kirchhoff")
+    if progress is None or not newton_runs:
         return contextlib.nullcontext()
     from .runner import newton
 
-    return newton.LogWatch(log, "fluid", iteration, progress, quiet=newton.QUIET_SECONDS)
+    return newton.LogWatch(log, step, iteration, progress, quiet=newton.QUIET_SECONDS)
 
 
 def _status(case: Case3D, scalars: dict) -> str:

@@ -320,8 +320,7 @@ def test_schaefer_turek_3d1z_on_a_coarse_mesh(tmp_path, monkeypatch):
     s = pipeline.run(case, tmp_path / "run", progress=events.append).summary
     assert s["status"] == "converged" and s["newton_iterations"] >= 3
     lines = [e for e in events if e["event"] == "newton"]
-    # in order from the first (a line logged in the step's last half second may not be polled)
-    assert [e["newton"] for e in lines] == list(range(1, len(lines) + 1)) and 1 <= len(lines) <= s["newton_iterations"]
+    assert [e["newton"] for e in lines] == list(range(1, s["newton_iterations"] + 1))
     assert all(e["step"] == "fluid" and e["iteration"] == 1 and e["update"] >= 0 for e in lines)
     f = s["forces"]["cylinder"]
     u, d, h = 0.2, 0.1, 0.41

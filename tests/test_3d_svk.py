@@ -47,14 +47,22 @@ def tip_3d(folder) -> np.ndarray:
 
 
 @pytest.mark.freefem
-def test_a_3d_beam_bent_far_follows_st_venant_kirchhoff_by_default_as_2d_does(tmp_path):
+def test_a_3d_beam_bent_far_follows_st_venant_kirchhoff_by_default_as_2d_does(tmp_path, monkeypatch):
     from fsi_cli import pipeline
+    from fsi_cli.runner import newton
 
+    monkeypatch.setattr(newton, "QUIET_SECONDS", 0.0)  # every Newton line as progress, however quick
     case3 = case_mod.validate(beam(3, 0.05))
     # no law given: the large-displacement law, as in 2D, and said so
     assert case3.structure.law == "saint_venant_kirchhoff"
-    s3 = pipeline.run(case3, tmp_path / "3d").summary
+    events = []
+    s3 = pipeline.run(case3, tmp_path / "3d", progress=events.append).summary
     assert s3["status"] == "converged" and s3["valid"]
+    lines = [e for e in events if e["event"] == "newton"]
+    assert lines and all(e["step"] == "structure" and e["iteration"] == 1 for e in lines)
+    # every step from the first to the converged one (its update below the tolerance)
+    assert [e["newton"] for e in lines] == list(range(1, len(lines) + 1))
+    assert lines[-1]["update"] < case3.structure.newton_tolerance < lines[0]["update"]
     assert {c["key"]: c["value"] for c in s3["choices"]}["structure.law"] == "saint_venant_kirchhoff"
     s2 = pipeline.run(case_mod.validate(beam(2, 0.025)), tmp_path / "2d").summary
     assert s2["status"] == "converged"

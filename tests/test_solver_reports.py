@@ -116,3 +116,9 @@ def test_a_running_steps_newton_lines_become_progress_events_whole_lines_only(tm
         f.write(b"ual 0.0123, update 4.5e-05\nNewton 3: residual nan, update x\n")
     watch.poll()
     assert [(e["newton"], e["residual"], e["update"]) for e in events[1:]] == [(2, 0.0123, 4.5e-05)]
+    # a watch that ends reads what its polls had not: the step's last lines are never lost
+    with open(log, "ab") as f:
+        f.write(b"Newton 4: residual 1e-9, update 1e-12\n")
+    with newton.LogWatch(log, "fluid", 3, events.append, quiet=0.0) as last:
+        last._offset = watch._offset   # as if it had read what the first one read
+    assert [e["newton"] for e in events] == [1, 2, 4]

@@ -58,6 +58,9 @@ class LogWatch:
     def __exit__(self, *exc) -> None:
         self._stop.set()
         self._thread.join()
+        # the lines of the step's last half second, which no poll of the thread read
+        if time.monotonic() - self._start >= self.quiet:
+            self.poll()
 
     def _run(self) -> None:
         while not self._stop.wait(POLL_SECONDS):
