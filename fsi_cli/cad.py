@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -42,13 +41,11 @@ def describe(path: Path) -> dict:
 
 
 def _ask_gmsh(path: Path) -> dict:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).resolve().parent.parent)]
-                                        + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-    env["OMP_NUM_THREADS"] = "1"
+    from .mesh3d import child_environment
+
     try:
         proc = subprocess.run([sys.executable, "-P", "-m", "fsi_cli.mesh3d", "--describe", str(path)],
-                              capture_output=True, text=True, timeout=DESCRIBE_SECONDS, env=env,
+                              capture_output=True, text=True, timeout=DESCRIBE_SECONDS, env=child_environment(),
                               stdin=subprocess.DEVNULL)
     except subprocess.TimeoutExpired:
         raise CadError(f"{path.name}: gmsh did not read it within {DESCRIBE_SECONDS:g} s") from None

@@ -25,6 +25,20 @@ FLAT = 1e-6
 OCC_PAD = 2e-7
 
 
+def child_environment() -> dict[str, str]:
+    """The environment of a child process running this module (called in fsi's process): it
+    imports this very fsi_cli, from where the parent has it (a checkout or site-packages), and
+    gmsh's OpenMP keeps to one thread."""
+    import os
+    from pathlib import Path
+
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).resolve().parent.parent)]
+                                        + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    env["OMP_NUM_THREADS"] = "1"
+    return env
+
+
 class GeometryError(Exception):
     """The booleans gave something other than the box minus its holes."""
 

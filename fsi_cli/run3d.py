@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 from . import freefem, protocol, templates3d
+from .mesh3d import child_environment
 from .case.geometry3d import FACE_LABELS, hole_label
 from .case.schema3d import Case3D
 from .errors import FsiError, IOFailure, MesherError
@@ -146,11 +147,7 @@ def mesh(case: Case3D, folder: Path) -> dict:
     if case.has_structure:
         argv.append(protocol.STRUCTURE3D_MESH)
     refuse_strangers(work, "output.folder")
-    env = dict(os.environ)
-    # the child imports this very fsi_cli, from where this process has it (a checkout or site-packages)
-    env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).resolve().parent.parent)]
-                                        + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-    env["OMP_NUM_THREADS"] = "1"
+    env = child_environment()
     log_file.unlink(missing_ok=True)
     for name in (protocol.MESH3D, protocol.MESH3D_REPORT, protocol.STRUCTURE3D_MESH):
         (work / name).unlink(missing_ok=True)

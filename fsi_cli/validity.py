@@ -205,10 +205,6 @@ def coupling(o: Outcome) -> Check | None:
                  f"above {COUPLING_FAIL:g} the fixed point is not reached: lower coupling.tolerance")
 
 
-# the structure's thickness in the fluid's tetrahedra below which the P0 indicator does not resolve it
-RESOLUTION_3D_FAIL = 2.0
-
-
 def resolution_3d(o: Outcome) -> Check | None:
     """2D's resolution check (fsi_cli/physics/indicator.py) for a 3D structure of known proportions:
     a box's thinnest side, a cylinder's length or diameter, in fluid tetrahedra. (A mesh file's
@@ -219,10 +215,12 @@ def resolution_3d(o: Outcome) -> Check | None:
     sb = c.geometry.structure
     if not hasattr(sb, "proportions"):
         return None
+    from .physics.indicator import RESOLUTION_FAIL, RESOLUTION_WARN  # 2D's thresholds: the same P0 indicator
+
     thickness, h = sb.proportions()[1], c.mesh_size_at_structure()
-    return judge("resolution", thickness / h, None, RESOLUTION_3D_FAIL,
+    return judge("resolution", thickness / h, RESOLUTION_WARN, RESOLUTION_FAIL,
                  f"the structure is {thickness:g} m thick, {thickness / h:.2g} fluid mesh sizes (h = {h:g} m in its box): "
-                 f"below {RESOLUTION_3D_FAIL:g} the P0 indicator does not resolve it: a smaller geometry.structure.mesh_size "
+                 f"below {RESOLUTION_FAIL:g} the P0 indicator does not resolve it: a smaller geometry.structure.mesh_size "
                  "(the fluid takes it in the structure's box)", below=True)
 
 
