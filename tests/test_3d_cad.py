@@ -9,9 +9,8 @@ import sys
 import pytest
 
 from fsi_cli import case as case_mod
-from fsi_cli.errors import CaseError
 
-from test_3d import box_with_hole
+from test_3d import _error, box_with_hole
 
 SPHERE = {"center": [0.4, 0.2, 0.2], "radius": 0.08}
 
@@ -36,12 +35,6 @@ def with_hole(hole) -> dict:
     data["geometry"]["holes"] = [hole]
     data["output"]["pictures"] = False
     return data
-
-
-def _error(data) -> CaseError:
-    with pytest.raises(CaseError) as info:
-        case_mod.validate(data, source="case.toml")
-    return info.value
 
 
 def test_a_cad_hole_knows_its_box_volume_and_area(tmp_path):

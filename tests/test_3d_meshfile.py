@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from fsi_cli import case as case_mod
-from fsi_cli.errors import CaseError
 
+from test_3d import _error
 from test_3d_structure import channel_with_building
 from test_3d_svk import RHO, beam, tip_3d
 
@@ -68,12 +68,6 @@ def building_file(tmp_path):
 def with_mesh(data, path, **more):
     data["geometry"]["structure"] = {"mesh_file": str(path), "clamped": ["base"], **more}
     return data
-
-
-def _error(data) -> CaseError:
-    with pytest.raises(CaseError) as info:
-        case_mod.validate(data, source="case.toml")
-    return info.value
 
 
 # ---------------------------------------------------------------------- reading the file
